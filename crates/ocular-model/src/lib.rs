@@ -1,0 +1,17 @@
+//! The immutable eye-plant Model of ocular.
+//!
+//! A [`Model`] is built once — from the embedded default (the paper's OpenSim
+//! model, [`default_model`]) or from any `.osim` file ([`load_osim`]) — and
+//! validated; it is then shared read-only by every simulation. Stepping lives
+//! in `ocular-sim`. Units are SI (m, kg, s, N, rad).
+
+mod error;
+
+pub mod curves;
+pub mod func;
+pub mod model;
+pub mod osim;
+
+pub use error::{Location, ModelError};
+pub use model::*;
+pub use osim::{default_model, load_osim, parse_osim, DEFAULT_MODEL_XML};

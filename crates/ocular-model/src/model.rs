@@ -1,0 +1,366 @@
+//! The immutable Model: bodies, joints, coordinates, muscles, passive forces,
+//! markers. Built once (normally by [`crate::osim`]), validated, then shared
+//! by `&` across any number of simulations. SI units throughout (m, kg, s, N, rad).
+
+use glam::{DMat3, DVec3};
+
+use crate::curves::SmoothCurve;
+use crate::func::Func1;
+
+/// A rigid transform: a point p in the child frame is `rotation·p + translation`
+/// in the parent frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Transform {
+    /// Orientation of the child frame in the parent frame.
+    pub rotation: DMat3,
+    /// Origin of the child frame in the parent frame (m).
+    pub translation: DVec3,
+}
+
+impl Transform {
+    /// The identity transform.
+    pub const IDENTITY: Self = Self {
+        rotation: DMat3::IDENTITY,
+        translation: DVec3::ZERO,
+    };
+
+    /// From body-fixed X-Y-Z Euler angles (rad) and a translation (m).
+    pub fn from_xyz_body_fixed(angles: DVec3, translation: DVec3) -> Self {
+        Self {
+            rotation: rotation_xyz_body_fixed(angles),
+            translation,
+        }
+    }
+
+    /// `self ∘ other`: maps other's child frame into self's parent frame.
+    pub fn compose(&self, other: &Transform) -> Transform {
+        Transform {
+            rotation: self.rotation * other.rotation,
+            translation: self.translation + self.rotation * other.translation,
+        }
+    }
+
+    /// The inverse transform.
+    pub fn inverse(&self) -> Transform {
+        let rt = self.rotation.transpose();
+        Transform {
+            rotation: rt,
+            translation: -(rt * self.translation),
+        }
+    }
+
+    /// Maps a point of the child frame into the parent frame.
+    #[inline]
+    pub fn apply(&self, p: DVec3) -> DVec3 {
+        self.rotation * p + self.translation
+    }
+}
+
+/// R = Rx(a)·Ry(b)·Rz(c): OpenSim's body-fixed X-Y-Z sequence.
+#[inline]
+pub fn rotation_xyz_body_fixed(a: DVec3) -> DMat3 {
+    DMat3::from_rotation_x(a.x) * DMat3::from_rotation_y(a.y) * DMat3::from_rotation_z(a.z)
+}
+
+/// Whether a coordinate is an angle (rad) or a distance (m).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MotionType {
+    /// Angle, rad.
+    Rotational,
+    /// Distance, m.
+    Translational,
+}
+
+/// A generalised coordinate of a joint.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Coordinate {
+    /// Name as in the model file.
+    pub name: String,
+    /// Angle or distance.
+    pub motion_type: MotionType,
+    /// Value at `initializeState()` (rad or m).
+    pub default_value: f64,
+    /// Default speed (rad/s or m/s). OpenSim's default is 0.
+    pub default_speed: f64,
+    /// [min, max] range (rad or m). Used to clamp moving-path-point functions.
+    pub range: [f64; 2],
+    /// OpenSim's `clamped` flag. Like OpenSim, a forward simulation does not
+    /// enforce the range; the flag is kept for tools that do.
+    pub clamped: bool,
+    /// Held at its default value throughout.
+    pub locked: bool,
+    /// Joint that owns it.
+    pub joint: usize,
+    /// Index among the joint's coordinates (FreeJoint: 0–2 rotations x, y, z; 3–5 translations).
+    pub axis: usize,
+    /// Index of this coordinate's rotational DoF in the state vector, if it has one.
+    pub dof: Option<usize>,
+}
+
+/// How a body is attached.
+#[derive(Debug, Clone, PartialEq)]
+pub enum BodyMotion {
+    /// The ground frame itself.
+    Ground,
+    /// Rigidly fixed in ground (welded, or every coordinate locked).
+    Fixed(Transform),
+    /// Rotates about a point fixed in ground, through a rotating joint.
+    Rotating(usize),
+}
+
+/// A rigid body.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Body {
+    /// Name as in the model file.
+    pub name: String,
+    /// Mass, kg.
+    pub mass: f64,
+    /// Mass centre in the body frame, m.
+    pub mass_center: DVec3,
+    /// Inertia about the mass centre in body axes, kg·m².
+    pub inertia: DMat3,
+    /// How it moves.
+    pub motion: BodyMotion,
+}
+
+/// A three-rotation joint (FreeJoint with locked translations, or BallJoint)
+/// whose parent is fixed in ground. Rotations are body-fixed X-Y-Z angles q;
+/// generalised speeds are the angular velocity u = ω expressed in the parent
+/// joint frame F (OpenSim/Simbody semantics, u ≠ q̇).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RotatingJoint {
+    /// Name as in the model file.
+    pub name: String,
+    /// Child body index.
+    pub body: usize,
+    /// Pose of the parent joint frame F in ground.
+    pub ground_to_f: Transform,
+    /// Translation of M in F from the (locked) translation coordinates, m.
+    pub locked_translation: DVec3,
+    /// Pose of the child joint frame M in the body frame.
+    pub body_to_m: Transform,
+    /// Coordinate indices of the three rotations (x, y, z).
+    pub rotation_coords: [usize; 3],
+    /// First state index of this joint's three DoFs.
+    pub first_dof: usize,
+    /// Inertia about the rotation centre, in body axes (kg·m²).
+    pub pivot_inertia: DMat3,
+    /// Mass centre relative to the rotation centre, in body axes (m).
+    pub pivot_to_com: DVec3,
+}
+
+impl RotatingJoint {
+    /// Pose of the body frame in ground for rotation angles `q` (rad).
+    #[inline]
+    pub fn body_pose(&self, q: DVec3) -> Transform {
+        let x_fm = Transform {
+            rotation: rotation_xyz_body_fixed(q),
+            translation: self.locked_translation,
+        };
+        self.ground_to_f
+            .compose(&x_fm)
+            .compose(&self.body_to_m.inverse())
+    }
+
+    /// The rotation centre in ground, m.
+    #[inline]
+    pub fn center(&self) -> DVec3 {
+        self.ground_to_f.apply(self.locked_translation)
+    }
+}
+
+/// Where a path point sits on its body.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PointLocation {
+    /// Fixed in the body frame, m.
+    Fixed(DVec3),
+    /// Each component a function of one coordinate (OpenSim `MovingPathPoint`).
+    Moving {
+        /// x(q), y(q), z(q) in the body frame, m.
+        functions: [Func1; 3],
+        /// The coordinate all three depend on; `None` when all are constants.
+        coordinate: Option<usize>,
+    },
+}
+
+/// A point of a muscle path.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PathPoint {
+    /// Name as in the model file.
+    pub name: String,
+    /// Body index.
+    pub body: usize,
+    /// Location on the body.
+    pub location: PointLocation,
+}
+
+/// A sphere the path may wrap over (OpenSim `WrapSphere`, all quadrants).
+#[derive(Debug, Clone, PartialEq)]
+pub struct WrapSphere {
+    /// Name as in the model file.
+    pub name: String,
+    /// Body it is fixed to.
+    pub body: usize,
+    /// Pose of the sphere frame in the body frame.
+    pub pose: Transform,
+    /// Radius, m.
+    pub radius: f64,
+}
+
+/// A wrap applied to a path.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PathWrap {
+    /// Index into [`Model::wrap_spheres`].
+    pub sphere: usize,
+    /// First path point considered (0-based, inclusive).
+    pub start: usize,
+    /// Last path point considered (0-based, inclusive).
+    pub end: usize,
+}
+
+/// A muscle's line of action.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GeometryPath {
+    /// Points from origin to insertion.
+    pub points: Vec<PathPoint>,
+    /// Wrap objects, in order.
+    pub wraps: Vec<PathWrap>,
+}
+
+/// A Millard 2012 equilibrium muscle (Millard et al. 2013).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Muscle {
+    /// Name as in the model file.
+    pub name: String,
+    /// Line of action.
+    pub path: GeometryPath,
+    /// F_max, N.
+    pub max_isometric_force: f64,
+    /// l_opt, m.
+    pub optimal_fiber_length: f64,
+    /// l_ts, m.
+    pub tendon_slack_length: f64,
+    /// Pennation at l_opt, rad.
+    pub pennation_angle_at_optimal: f64,
+    /// Largest pennation angle, rad (sets the minimum fibre length).
+    pub maximum_pennation_angle: f64,
+    /// v_max in l_opt per second.
+    pub max_contraction_velocity: f64,
+    /// Rigid tendon when true.
+    pub ignore_tendon_compliance: bool,
+    /// Activation equals the (clamped) excitation when true.
+    pub ignore_activation_dynamics: bool,
+    /// Parallel damping, normalised (β).
+    pub fiber_damping: f64,
+    /// Activation at `initializeState()`.
+    pub default_activation: f64,
+    /// Fibre length at `initializeState()` (compliant tendon only), m.
+    pub default_fiber_length: f64,
+    /// τ_act, s.
+    pub activation_time_constant: f64,
+    /// τ_deact, s.
+    pub deactivation_time_constant: f64,
+    /// Floor of activation.
+    pub minimum_activation: f64,
+    /// Smallest admissible excitation.
+    pub min_control: f64,
+    /// Largest admissible excitation.
+    pub max_control: f64,
+    /// Active force–length curve.
+    pub active_force_length: SmoothCurve,
+    /// Force–velocity curve.
+    pub force_velocity: SmoothCurve,
+    /// Passive fibre force–length curve.
+    pub fiber_force_length: SmoothCurve,
+    /// Tendon force–length curve.
+    pub tendon_force_length: SmoothCurve,
+    /// Fibre length below which the fibre is clamped, m.
+    pub minimum_fiber_length: f64,
+    /// Fixed-width parallelogram height l_opt·sin α_opt, m.
+    pub parallelogram_height: f64,
+}
+
+/// OpenSim's `CoordinateLimitForce`, in SI units (file values are per degree
+/// for rotational coordinates and are converted on import).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CoordinateLimitForce {
+    /// Name as in the model file.
+    pub name: String,
+    /// Coordinate it acts on.
+    pub coordinate: usize,
+    /// Upper limit, rad or m.
+    pub upper_limit: f64,
+    /// Stiffness beyond the upper limit, N·m/rad or N/m.
+    pub upper_stiffness: f64,
+    /// Lower limit, rad or m.
+    pub lower_limit: f64,
+    /// Stiffness beyond the lower limit, N·m/rad or N/m.
+    pub lower_stiffness: f64,
+    /// Damping beyond the limits, N·m·s/rad or N·s/m.
+    pub damping: f64,
+    /// Width over which stiffness and damping ramp in, rad or m.
+    pub transition: f64,
+}
+
+/// A point fixed on a body.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Marker {
+    /// Name as in the model file.
+    pub name: String,
+    /// Body index.
+    pub body: usize,
+    /// Location in the body frame, m.
+    pub location: DVec3,
+}
+
+/// The validated eye plant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Model {
+    /// Model name.
+    pub name: String,
+    /// Gravity in ground, m/s².
+    pub gravity: DVec3,
+    /// Bodies; index 0 is ground.
+    pub bodies: Vec<Body>,
+    /// Rotating joints (the only joints with degrees of freedom).
+    pub joints: Vec<RotatingJoint>,
+    /// Every coordinate of every joint, in file order.
+    pub coordinates: Vec<Coordinate>,
+    /// Muscles in file order (this order is the control order).
+    pub muscles: Vec<Muscle>,
+    /// Passive coordinate limit forces.
+    pub limit_forces: Vec<CoordinateLimitForce>,
+    /// Wrap spheres.
+    pub wrap_spheres: Vec<WrapSphere>,
+    /// Markers.
+    pub markers: Vec<Marker>,
+    /// Non-fatal findings of the import (e.g. forces with no effect).
+    pub warnings: Vec<String>,
+}
+
+impl Model {
+    /// Number of rotational degrees of freedom (3 per rotating joint).
+    pub fn dof_count(&self) -> usize {
+        3 * self.joints.len()
+    }
+
+    /// Index of the muscle with this name.
+    pub fn muscle_index(&self, name: &str) -> Option<usize> {
+        self.muscles.iter().position(|m| m.name == name)
+    }
+
+    /// Index of the coordinate with this name.
+    pub fn coordinate_index(&self, name: &str) -> Option<usize> {
+        self.coordinates.iter().position(|c| c.name == name)
+    }
+
+    /// Index of the body with this name.
+    pub fn body_index(&self, name: &str) -> Option<usize> {
+        self.bodies.iter().position(|b| b.name == name)
+    }
+
+    /// Index of the marker with this name.
+    pub fn marker_index(&self, name: &str) -> Option<usize> {
+        self.markers.iter().position(|m| m.name == name)
+    }
+}
