@@ -131,7 +131,10 @@ impl SmoothCurve {
         let (x0, x1, y0, y1, dydx0, dydx1) = ends;
         Self {
             name: name.to_owned(),
-            sections: corners.iter().map(|(px, py)| Section::new(*px, *py)).collect(),
+            sections: corners
+                .iter()
+                .map(|(px, py)| Section::new(*px, *py))
+                .collect(),
             x0,
             x1,
             y0,
@@ -218,10 +221,7 @@ fn corner(
     let y0m = y0 + curviness * (yc - y0);
     let x1m = x1 + curviness * (xc - x1);
     let y1m = y1 + curviness * (yc - y1);
-    Ok((
-        [x0, x0m, x0m, x1m, x1m, x1],
-        [y0, y0m, y0m, y1m, y1m, y1],
-    ))
+    Ok(([x0, x0m, x0m, x1m, x1m, x1], [y0, y0m, y0m, y1m, y1m, y1]))
 }
 
 fn scale_curviness(c: f64) -> f64 {
@@ -284,7 +284,11 @@ pub fn active_force_length(
         x0 > 0.0 && x1 > x0 + re && x2 > x1 + re && x3 > x2 + re,
         "need 0 < min < transition < 1 < max",
     )?;
-    check(name, (0.0..1.0).contains(&ylow), "minimum_value must be in [0, 1)")?;
+    check(
+        name,
+        (0.0..1.0).contains(&ylow),
+        "minimum_value must be in [0, 1)",
+    )?;
     check(
         name,
         dydx >= 0.0 && dydx < (1.0 - ylow) / (x2 - x1),
@@ -367,14 +371,26 @@ pub fn fiber_force_length(
             })
         }
     };
-    check(name, e1 > e0, "strain_at_one_norm_force must exceed strain_at_zero_force")?;
-    check(name, k_iso > 1.0 / (e1 - e0), "stiffness_at_one_norm_force too small")?;
+    check(
+        name,
+        e1 > e0,
+        "strain_at_one_norm_force must exceed strain_at_zero_force",
+    )?;
+    check(
+        name,
+        k_iso > 1.0 / (e1 - e0),
+        "stiffness_at_one_norm_force too small",
+    )?;
     check(
         name,
         k_low > 0.0 && k_low < 1.0 / (e1 - e0),
         "stiffness_at_low_force out of range",
     )?;
-    check(name, (0.0..=1.0).contains(&curv), "curviness must be in [0, 1]")?;
+    check(
+        name,
+        (0.0..=1.0).contains(&curv),
+        "curviness must be in [0, 1]",
+    )?;
     let c = scale_curviness(curv);
     let x_zero = 1.0 + e0;
     let x_iso = 1.0 + e1;
@@ -432,7 +448,11 @@ impl Default for ForceVelocityParams {
 /// Builds the force–velocity curve f_V(ṽᴹ).
 pub fn force_velocity(name: &str, p: &ForceVelocityParams) -> Result<SmoothCurve, ModelError> {
     let fmax_e = p.max_eccentric_velocity_force_multiplier;
-    check(name, fmax_e > 1.0, "max_eccentric_velocity_force_multiplier must exceed 1")?;
+    check(
+        name,
+        fmax_e > 1.0,
+        "max_eccentric_velocity_force_multiplier must exceed 1",
+    )?;
     check(
         name,
         p.concentric_slope_at_vmax >= 0.0 && p.concentric_slope_at_vmax < 1.0,
@@ -444,7 +464,11 @@ pub fn force_velocity(name: &str, p: &ForceVelocityParams) -> Result<SmoothCurve
             && p.concentric_slope_near_vmax < 1.0,
         "concentric_slope_near_vmax out of range",
     )?;
-    check(name, p.isometric_slope > 1.0, "isometric_slope must exceed 1")?;
+    check(
+        name,
+        p.isometric_slope > 1.0,
+        "isometric_slope must exceed 1",
+    )?;
     check(
         name,
         p.eccentric_slope_at_vmax >= 0.0 && p.eccentric_slope_at_vmax < fmax_e - 1.0,
@@ -458,7 +482,8 @@ pub fn force_velocity(name: &str, p: &ForceVelocityParams) -> Result<SmoothCurve
     )?;
     check(
         name,
-        (0.0..=1.0).contains(&p.concentric_curviness) && (0.0..=1.0).contains(&p.eccentric_curviness),
+        (0.0..=1.0).contains(&p.concentric_curviness)
+            && (0.0..=1.0).contains(&p.eccentric_curviness),
         "curviness must be in [0, 1]",
     )?;
     let cc = scale_curviness(p.concentric_curviness);
@@ -559,10 +584,26 @@ pub fn tendon_force_length(
             })
         }
     };
-    check(name, e_iso > 0.0, "strain_at_one_norm_force must be positive")?;
-    check(name, f_toe > 0.0 && f_toe < 1.0, "norm_force_at_toe_end must be in (0, 1)")?;
-    check(name, k_iso > 1.0 / e_iso, "stiffness_at_one_norm_force too small")?;
-    check(name, (0.0..=1.0).contains(&curv), "curviness must be in [0, 1]")?;
+    check(
+        name,
+        e_iso > 0.0,
+        "strain_at_one_norm_force must be positive",
+    )?;
+    check(
+        name,
+        f_toe > 0.0 && f_toe < 1.0,
+        "norm_force_at_toe_end must be in (0, 1)",
+    )?;
+    check(
+        name,
+        k_iso > 1.0 / e_iso,
+        "stiffness_at_one_norm_force too small",
+    )?;
+    check(
+        name,
+        (0.0..=1.0).contains(&curv),
+        "curviness must be in [0, 1]",
+    )?;
     let c = scale_curviness(curv);
     let x_iso = 1.0 + e_iso;
     let x_toe = (f_toe - 1.0) / k_iso + x_iso;
@@ -573,7 +614,12 @@ pub fn tendon_force_length(
     let x_toe_ctrl = x_foot + 0.5 * (x_toe_mid - x_foot);
     let y_toe_ctrl = dydx_toe_mid * (x_toe_ctrl - x_foot);
     let corners = [
-        corner(name, (1.0, 0.0, 0.0), (x_toe_ctrl, y_toe_ctrl, dydx_toe_mid), c)?,
+        corner(
+            name,
+            (1.0, 0.0, 0.0),
+            (x_toe_ctrl, y_toe_ctrl, dydx_toe_mid),
+            c,
+        )?,
         corner(
             name,
             (x_toe_ctrl, y_toe_ctrl, dydx_toe_mid),

@@ -197,8 +197,8 @@ mod tests {
 
     #[test]
     fn spline_interpolates_its_knots() {
-        let s = CubicSpline::new("t", vec![-1.0, 0.0, 0.5, 2.0], vec![1.0, -1.0, 0.3, 4.0])
-            .unwrap();
+        let s =
+            CubicSpline::new("t", vec![-1.0, 0.0, 0.5, 2.0], vec![1.0, -1.0, 0.3, 4.0]).unwrap();
         for (x, y) in [(-1.0, 1.0), (0.0, -1.0), (0.5, 0.3), (2.0, 4.0)] {
             assert!((s.value(x) - y).abs() < 1e-12, "{x}");
         }

@@ -13,8 +13,7 @@ use roxmltree::{Document, Node};
 
 use crate::curves::{
     active_force_length, fiber_force_length, force_velocity, tendon_force_length,
-    ActiveForceLengthParams, FiberForceLengthParams, ForceVelocityParams,
-    TendonForceLengthParams,
+    ActiveForceLengthParams, FiberForceLengthParams, ForceVelocityParams, TendonForceLengthParams,
 };
 use crate::func::{CubicSpline, Func1};
 use crate::model::*;
@@ -231,9 +230,8 @@ impl<'d, 'i> Importer<'d, 'i> {
                     _ => u.is_empty() || u == "N" || u == "newtons",
                 };
                 if !ok {
-                    let n = child(model, unit_tag).ok_or_else(|| {
-                        ModelError::NotAModel("unit element vanished".into())
-                    })?;
+                    let n = child(model, unit_tag)
+                        .ok_or_else(|| ModelError::NotAModel("unit element vanished".into()))?;
                     return Err(self.unsupported(n, format!("units '{u}' (ocular is SI only)")));
                 }
             }
@@ -286,7 +284,9 @@ impl<'d, 'i> Importer<'d, 'i> {
                 }
                 t if MUST_BE_EMPTY_SETS.contains(&t) => {
                     if let Some(o) = set_objects(Some(c)).first() {
-                        return Err(self.unsupported(*o, format!("{t} entries change the dynamics")));
+                        return Err(
+                            self.unsupported(*o, format!("{t} entries change the dynamics"))
+                        );
                     }
                 }
                 t if IGNORED_MODEL_CHILDREN.contains(&t) => {}
@@ -321,11 +321,13 @@ impl<'d, 'i> Importer<'d, 'i> {
         let mut wrap_spheres = Vec::new();
         let mut other_wraps: HashMap<String, Node> = HashMap::new();
         for (body_name, w) in wrap_nodes {
-            let body = *body_idx.get(body_name.as_str()).ok_or(ModelError::UnknownReference {
-                kind: "body",
-                name: body_name.clone(),
-                at: self.at(w),
-            })?;
+            let body = *body_idx
+                .get(body_name.as_str())
+                .ok_or(ModelError::UnknownReference {
+                    kind: "body",
+                    name: body_name.clone(),
+                    at: self.at(w),
+                })?;
             if w.tag_name().name() != "WrapSphere" {
                 other_wraps.insert(name_of(w), w);
                 continue;
@@ -361,10 +363,13 @@ impl<'d, 'i> Importer<'d, 'i> {
         let mut limit_forces = Vec::new();
         for f in force_nodes {
             let tag = f.tag_name().name();
-            let disabled = self.bool_or(f, "isDisabled", false)? || !self.bool_or(f, "appliesForce", true)?;
+            let disabled =
+                self.bool_or(f, "isDisabled", false)? || !self.bool_or(f, "appliesForce", true)?;
             if disabled {
-                self.warnings
-                    .push(format!("{tag} '{}' is disabled and has no effect", name_of(f)));
+                self.warnings.push(format!(
+                    "{tag} '{}' is disabled and has no effect",
+                    name_of(f)
+                ));
                 continue;
             }
             match tag {
@@ -420,11 +425,13 @@ impl<'d, 'i> Importer<'d, 'i> {
                 self.text_of(m, "body")
             }
             .unwrap_or_default();
-            let body = *body_idx.get(body_name.as_str()).ok_or(ModelError::UnknownReference {
-                kind: "body",
-                name: body_name.clone(),
-                at: self.at(m),
-            })?;
+            let body = *body_idx
+                .get(body_name.as_str())
+                .ok_or(ModelError::UnknownReference {
+                    kind: "body",
+                    name: body_name.clone(),
+                    at: self.at(m),
+                })?;
             markers.push(Marker {
                 name: name_of(m),
                 body,
@@ -569,11 +576,15 @@ impl<'d, 'i> Importer<'d, 'i> {
     fn joint_v4(&self, j: Node<'d, 'i>) -> Result<RawJoint<'d, 'i>> {
         let kind = self.joint_kind(j)?;
         let coords = self.coords(
-            child(j, "coordinates").map(|c| children(c).collect()).unwrap_or_default(),
+            child(j, "coordinates")
+                .map(|c| children(c).collect())
+                .unwrap_or_default(),
             kind,
             j,
         )?;
-        let frames: Vec<Node> = child(j, "frames").map(|f| children(f).collect()).unwrap_or_default();
+        let frames: Vec<Node> = child(j, "frames")
+            .map(|f| children(f).collect())
+            .unwrap_or_default();
         let resolve = |socket: &str| -> Result<(String, Transform)> {
             let target = self
                 .text_of(j, socket)
@@ -629,16 +640,22 @@ impl<'d, 'i> Importer<'d, 'i> {
             let before = pending.len();
             let mut rest = Vec::new();
             for rj in pending {
-                let parent = *index.get(rj.parent_body.as_str()).ok_or(ModelError::UnknownReference {
-                    kind: "body",
-                    name: rj.parent_body.clone(),
-                    at: self.at(rj.node),
-                })?;
-                let childb = *index.get(rj.child_body.as_str()).ok_or(ModelError::UnknownReference {
-                    kind: "body",
-                    name: rj.child_body.clone(),
-                    at: self.at(rj.node),
-                })?;
+                let parent =
+                    *index
+                        .get(rj.parent_body.as_str())
+                        .ok_or(ModelError::UnknownReference {
+                            kind: "body",
+                            name: rj.parent_body.clone(),
+                            at: self.at(rj.node),
+                        })?;
+                let childb =
+                    *index
+                        .get(rj.child_body.as_str())
+                        .ok_or(ModelError::UnknownReference {
+                            kind: "body",
+                            name: rj.child_body.clone(),
+                            at: self.at(rj.node),
+                        })?;
                 let parent_pose = match &motion[parent] {
                     None => {
                         rest.push(rj);
@@ -680,7 +697,9 @@ impl<'d, 'i> Importer<'d, 'i> {
                         translation: t_default,
                     };
                     motion[childb] = Some(BodyMotion::Fixed(
-                        ground_to_f.compose(&x_fm).compose(&rj.child_offset.inverse()),
+                        ground_to_f
+                            .compose(&x_fm)
+                            .compose(&rj.child_offset.inverse()),
                     ));
                 } else if rot_locked.iter().any(|&l| l) {
                     return Err(self.unsupported(
@@ -691,8 +710,8 @@ impl<'d, 'i> Importer<'d, 'i> {
                     let b = &raw_bodies[childb];
                     let pivot_in_body = rj.child_offset.translation;
                     let d = b.com - pivot_in_body;
-                    let parallel = b.mass * (DMat3::from_diagonal(DVec3::splat(d.length_squared()))
-                        - outer(d, d));
+                    let parallel = b.mass
+                        * (DMat3::from_diagonal(DVec3::splat(d.length_squared())) - outer(d, d));
                     joints.push(RotatingJoint {
                         name: rj.name.clone(),
                         body: childb,
@@ -782,11 +801,20 @@ impl<'d, 'i> Importer<'d, 'i> {
                 }
             }
             "SimmSpline" => {
-                let x = child(f, "x").map(|n| self.numbers(n)).transpose()?.unwrap_or_default();
-                let y = child(f, "y").map(|n| self.numbers(n)).transpose()?.unwrap_or_default();
+                let x = child(f, "x")
+                    .map(|n| self.numbers(n))
+                    .transpose()?
+                    .unwrap_or_default();
+                let y = child(f, "y")
+                    .map(|n| self.numbers(n))
+                    .transpose()?
+                    .unwrap_or_default();
                 Ok(Func1::Spline(CubicSpline::new(owner, x, y)?))
             }
-            _ => Err(self.unsupported(f, "function type not supported (SimmSpline, Constant, LinearFunction are)")),
+            _ => Err(self.unsupported(
+                f,
+                "function type not supported (SimmSpline, Constant, LinearFunction are)",
+            )),
         }
     }
 
@@ -812,17 +840,23 @@ impl<'d, 'i> Importer<'d, 'i> {
                 self.text_of(p, "body")
             }
             .unwrap_or_default();
-            let body = *body_idx.get(body_name.as_str()).ok_or(ModelError::UnknownReference {
-                kind: "body",
-                name: body_name.clone(),
-                at: self.at(p),
-            })?;
+            let body = *body_idx
+                .get(body_name.as_str())
+                .ok_or(ModelError::UnknownReference {
+                    kind: "body",
+                    name: body_name.clone(),
+                    at: self.at(p),
+                })?;
             let location = match p.tag_name().name() {
                 "PathPoint" => PointLocation::Fixed(self.vec3_or(p, "location", DVec3::ZERO)?),
                 "MovingPathPoint" => {
                     let mut funcs = Vec::with_capacity(3);
                     let mut coord: Option<usize> = None;
-                    for (ax, loc) in [("x", "x_location"), ("y", "y_location"), ("z", "z_location")] {
+                    for (ax, loc) in [
+                        ("x", "x_location"),
+                        ("y", "y_location"),
+                        ("z", "z_location"),
+                    ] {
                         let f = match child(p, loc) {
                             Some(h) => self.function(h, &format!("{name}.{}.{loc}", name_of(p)))?,
                             None => Func1::Constant(0.0),
@@ -834,11 +868,13 @@ impl<'d, 'i> Importer<'d, 'i> {
                             self.text_of(p, &format!("{ax}_coordinate"))
                         };
                         if let Some(cn) = cname.filter(|s| !s.is_empty()) {
-                            let ci = *coord_idx.get(cn.as_str()).ok_or(ModelError::UnknownReference {
-                                kind: "coordinate",
-                                name: cn.clone(),
-                                at: self.at(p),
-                            })?;
+                            let ci = *coord_idx.get(cn.as_str()).ok_or(
+                                ModelError::UnknownReference {
+                                    kind: "coordinate",
+                                    name: cn.clone(),
+                                    at: self.at(p),
+                                },
+                            )?;
                             if coord.is_some_and(|c| c != ci) {
                                 return Err(self.unsupported(
                                     p,
@@ -877,12 +913,15 @@ impl<'d, 'i> Importer<'d, 'i> {
             let wo = self.text_of(w, "wrap_object").unwrap_or_default();
             let Some(sphere) = spheres.iter().position(|s| s.name == wo) else {
                 if let Some(other) = other_wraps.get(&wo) {
-                    return Err(self.unsupported(*other, "wrap object type not supported (WrapSphere is)"));
+                    return Err(
+                        self.unsupported(*other, "wrap object type not supported (WrapSphere is)")
+                    );
                 }
                 // An inactive sphere is skipped by OpenSim too; anything else is a bad reference.
-                let exists_inactive = self.doc.descendants().any(|n| {
-                    n.tag_name().name() == "WrapSphere" && name_of(n) == wo
-                });
+                let exists_inactive = self
+                    .doc
+                    .descendants()
+                    .any(|n| n.tag_name().name() == "WrapSphere" && name_of(n) == wo);
                 if exists_inactive {
                     continue;
                 }
@@ -900,8 +939,16 @@ impl<'d, 'i> Importer<'d, 'i> {
                 None => [-1, -1],
             };
             let last = points.len() - 1;
-            let start = if range[0] < 1 { 0 } else { (range[0] - 1) as usize };
-            let end = if range[1] < 1 { last } else { (range[1] - 1) as usize };
+            let start = if range[0] < 1 {
+                0
+            } else {
+                (range[0] - 1) as usize
+            };
+            let end = if range[1] < 1 {
+                last
+            } else {
+                (range[1] - 1) as usize
+            };
             if start > last || end > last || start >= end {
                 return Err(self.unsupported(w, "wrap range outside the path"));
             }
@@ -992,10 +1039,26 @@ impl<'d, 'i> Importer<'d, 'i> {
             Some(c) => {
                 let d = ActiveForceLengthParams::default();
                 ActiveForceLengthParams {
-                    min_norm_active_fiber_length: self.f64_or(c, "min_norm_active_fiber_length", d.min_norm_active_fiber_length)?,
-                    transition_norm_fiber_length: self.f64_or(c, "transition_norm_fiber_length", d.transition_norm_fiber_length)?,
-                    max_norm_active_fiber_length: self.f64_or(c, "max_norm_active_fiber_length", d.max_norm_active_fiber_length)?,
-                    shallow_ascending_slope: self.f64_or(c, "shallow_ascending_slope", d.shallow_ascending_slope)?,
+                    min_norm_active_fiber_length: self.f64_or(
+                        c,
+                        "min_norm_active_fiber_length",
+                        d.min_norm_active_fiber_length,
+                    )?,
+                    transition_norm_fiber_length: self.f64_or(
+                        c,
+                        "transition_norm_fiber_length",
+                        d.transition_norm_fiber_length,
+                    )?,
+                    max_norm_active_fiber_length: self.f64_or(
+                        c,
+                        "max_norm_active_fiber_length",
+                        d.max_norm_active_fiber_length,
+                    )?,
+                    shallow_ascending_slope: self.f64_or(
+                        c,
+                        "shallow_ascending_slope",
+                        d.shallow_ascending_slope,
+                    )?,
                     minimum_value: self.f64_or(c, "minimum_value", d.minimum_value)?,
                 }
             }
@@ -1005,14 +1068,42 @@ impl<'d, 'i> Importer<'d, 'i> {
             Some(c) => {
                 let d = ForceVelocityParams::default();
                 ForceVelocityParams {
-                    concentric_slope_at_vmax: self.f64_or(c, "concentric_slope_at_vmax", d.concentric_slope_at_vmax)?,
-                    concentric_slope_near_vmax: self.f64_or(c, "concentric_slope_near_vmax", d.concentric_slope_near_vmax)?,
+                    concentric_slope_at_vmax: self.f64_or(
+                        c,
+                        "concentric_slope_at_vmax",
+                        d.concentric_slope_at_vmax,
+                    )?,
+                    concentric_slope_near_vmax: self.f64_or(
+                        c,
+                        "concentric_slope_near_vmax",
+                        d.concentric_slope_near_vmax,
+                    )?,
                     isometric_slope: self.f64_or(c, "isometric_slope", d.isometric_slope)?,
-                    eccentric_slope_at_vmax: self.f64_or(c, "eccentric_slope_at_vmax", d.eccentric_slope_at_vmax)?,
-                    eccentric_slope_near_vmax: self.f64_or(c, "eccentric_slope_near_vmax", d.eccentric_slope_near_vmax)?,
-                    max_eccentric_velocity_force_multiplier: self.f64_or(c, "max_eccentric_velocity_force_multiplier", d.max_eccentric_velocity_force_multiplier)?,
-                    concentric_curviness: self.f64_or(c, "concentric_curviness", d.concentric_curviness)?,
-                    eccentric_curviness: self.f64_or(c, "eccentric_curviness", d.eccentric_curviness)?,
+                    eccentric_slope_at_vmax: self.f64_or(
+                        c,
+                        "eccentric_slope_at_vmax",
+                        d.eccentric_slope_at_vmax,
+                    )?,
+                    eccentric_slope_near_vmax: self.f64_or(
+                        c,
+                        "eccentric_slope_near_vmax",
+                        d.eccentric_slope_near_vmax,
+                    )?,
+                    max_eccentric_velocity_force_multiplier: self.f64_or(
+                        c,
+                        "max_eccentric_velocity_force_multiplier",
+                        d.max_eccentric_velocity_force_multiplier,
+                    )?,
+                    concentric_curviness: self.f64_or(
+                        c,
+                        "concentric_curviness",
+                        d.concentric_curviness,
+                    )?,
+                    eccentric_curviness: self.f64_or(
+                        c,
+                        "eccentric_curviness",
+                        d.eccentric_curviness,
+                    )?,
                 }
             }
             None => ForceVelocityParams::default(),
@@ -1021,8 +1112,16 @@ impl<'d, 'i> Importer<'d, 'i> {
             Some(c) => {
                 let d = FiberForceLengthParams::default();
                 FiberForceLengthParams {
-                    strain_at_zero_force: self.f64_or(c, "strain_at_zero_force", d.strain_at_zero_force)?,
-                    strain_at_one_norm_force: self.f64_or(c, "strain_at_one_norm_force", d.strain_at_one_norm_force)?,
+                    strain_at_zero_force: self.f64_or(
+                        c,
+                        "strain_at_zero_force",
+                        d.strain_at_zero_force,
+                    )?,
+                    strain_at_one_norm_force: self.f64_or(
+                        c,
+                        "strain_at_one_norm_force",
+                        d.strain_at_one_norm_force,
+                    )?,
                     stiffness_at_low_force: self.opt_f64(c, "stiffness_at_low_force")?,
                     stiffness_at_one_norm_force: self.opt_f64(c, "stiffness_at_one_norm_force")?,
                     curviness: self.opt_f64(c, "curviness")?,
@@ -1034,7 +1133,11 @@ impl<'d, 'i> Importer<'d, 'i> {
             Some(c) => {
                 let d = TendonForceLengthParams::default();
                 TendonForceLengthParams {
-                    strain_at_one_norm_force: self.f64_or(c, "strain_at_one_norm_force", d.strain_at_one_norm_force)?,
+                    strain_at_one_norm_force: self.f64_or(
+                        c,
+                        "strain_at_one_norm_force",
+                        d.strain_at_one_norm_force,
+                    )?,
                     stiffness_at_one_norm_force: self.opt_f64(c, "stiffness_at_one_norm_force")?,
                     norm_force_at_toe_end: self.opt_f64(c, "norm_force_at_toe_end")?,
                     curviness: self.opt_f64(c, "curviness")?,
@@ -1050,8 +1153,14 @@ impl<'d, 'i> Importer<'d, 'i> {
         // Minimum fibre length: the larger of the active curve's floor and the
         // fixed-width pennation model's limit (OpenSim's rule).
         let h = lopt * alpha.sin();
-        let pen_min = if max_alpha > 1e-14 { h / max_alpha.sin() } else { 0.01 * lopt };
-        let min_fiber = (fal.domain().0 * lopt).max(pen_min).max(f64::EPSILON.powf(0.875));
+        let pen_min = if max_alpha > 1e-14 {
+            h / max_alpha.sin()
+        } else {
+            0.01 * lopt
+        };
+        let min_fiber = (fal.domain().0 * lopt)
+            .max(pen_min)
+            .max(f64::EPSILON.powf(0.875));
         Ok(Muscle {
             name: name.clone(),
             path: GeometryPath { points, wraps },
@@ -1087,11 +1196,13 @@ impl<'d, 'i> Importer<'d, 'i> {
         coordinates: &[Coordinate],
     ) -> Result<CoordinateLimitForce> {
         let cname = self.text_of(f, "coordinate").unwrap_or_default();
-        let ci = *coord_idx.get(cname.as_str()).ok_or(ModelError::UnknownReference {
-            kind: "coordinate",
-            name: cname.clone(),
-            at: self.at(f),
-        })?;
+        let ci = *coord_idx
+            .get(cname.as_str())
+            .ok_or(ModelError::UnknownReference {
+                kind: "coordinate",
+                name: cname.clone(),
+                at: self.at(f),
+            })?;
         if self.bool_or(f, "compute_dissipation_energy", false)? {
             self.warnings_note();
         }

@@ -62,7 +62,9 @@ fn opensim4_format_gives_the_same_model() {
             }
         }
         for s in [0.6, 0.9, 1.0, 1.3] {
-            assert!((x.active_force_length.value(s) - y.active_force_length.value(s)).abs() < 1e-12);
+            assert!(
+                (x.active_force_length.value(s) - y.active_force_length.value(s)).abs() < 1e-12
+            );
         }
     }
     for (x, y) in a.joints.iter().zip(&b.joints) {
@@ -72,10 +74,17 @@ fn opensim4_format_gives_the_same_model() {
 
 #[test]
 fn unsupported_joint_is_a_typed_error_with_its_line() {
-    let text = ocular_model::DEFAULT_MODEL_XML.replacen("<WeldJoint name=\"skulljnt\">", "<PinJoint name=\"skulljnt\">", 1)
+    let text = ocular_model::DEFAULT_MODEL_XML
+        .replacen(
+            "<WeldJoint name=\"skulljnt\">",
+            "<PinJoint name=\"skulljnt\">",
+            1,
+        )
         .replacen("</WeldJoint>", "</PinJoint>", 1);
     match parse_osim(&text) {
-        Err(ModelError::Unsupported { element, name, at, .. }) => {
+        Err(ModelError::Unsupported {
+            element, name, at, ..
+        }) => {
             assert_eq!(element, "PinJoint");
             assert_eq!(name, "skulljnt");
             assert_eq!(at.line, 56);
@@ -130,6 +139,9 @@ fn negative_force_is_invalid() {
     );
     assert!(matches!(
         parse_osim(&text),
-        Err(ModelError::InvalidParameter { field: "max_isometric_force", .. })
+        Err(ModelError::InvalidParameter {
+            field: "max_isometric_force",
+            ..
+        })
     ));
 }

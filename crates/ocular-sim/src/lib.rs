@@ -1,1 +1,28 @@
-//! sim
+//! Simulation of an ocular [`Model`]: the mutable [`Data`] and the step.
+//!
+//! `step(&Model, &mut Data)` advances one control interval with the
+//! excitations held constant (zero-order hold), integrating
+//!
+//! * q̇ = N(q)·u — body-fixed X-Y-Z angles q of each globe, angular velocity u
+//!   in the parent joint frame (OpenSim's FreeJoint/BallJoint with Euler angles);
+//! * I·u̇ = τ − u × I·u — muscle, passive-tissue and gravity moments about the
+//!   globe centre;
+//! * ȧ = f(u, a) — OpenSim's first-order activation dynamics.
+//!
+//! Each evaluation runs in stages: body kinematics → paths (moving points,
+//! sphere wrapping, length and lengthening speed) → muscles → forces →
+//! accelerations. Muscle forces reach the bodies as OpenSim applies them:
+//! point forces where the path crosses between bodies, plus a generalised
+//! force on the coordinate that drives each moving path point.
+
+mod muscle;
+mod path;
+mod plant;
+pub mod wrap;
+
+pub use muscle::MuscleState;
+pub use path::PathState;
+pub use plant::{step, step_for};
+pub use plant::{Data, Integrator, SimError, CONTROL_STEP};
+
+pub use ocular_model::Model;

@@ -1,0 +1,191 @@
+//! `ocular simulate`: excitations CSV in, trajectory CSV out.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use ocular_model::Model;
+use ocular_sim::{step, Data};
+
+/// Arguments of `ocular simulate`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Excitations CSV: a header of muscle names (rLR … lIO), one row per
+    /// 10 ms control step, values in [0, 1] held over the step.
+    #[arg(long)]
+    excitations: PathBuf,
+    /// Model file (.osim, OpenSim 3.x or 4.x); default: the paper's model, embedded.
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Output CSV (written only if the whole run succeeds).
+    #[arg(long)]
+    out: PathBuf,
+    /// Integrator and substeps per 10 ms step, e.g. rk4:4 or rk3:8.
+    #[arg(long, default_value = "rk4:4")]
+    integrator: String,
+}
+
+/// Reads an excitation file into rows ordered as the model's muscles.
+pub fn read_excitations(model: &Model, path: &Path) -> Result<Vec<Vec<f64>>> {
+    let mut rd = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .trim(csv::Trim::All)
+        .flexible(true)
+        .from_path(path)
+        .with_context(|| format!("reading {}", path.display()))?;
+    let header = rd.headers().context("reading the header")?.clone();
+    let mut col_of = vec![usize::MAX; model.muscles.len()];
+    for (c, name) in header.iter().enumerate() {
+        let Some(i) = model.muscle_index(name) else {
+            bail!(
+                "{}:1: unknown muscle '{name}' (the model has {})",
+                path.display(),
+                model
+                    .muscles
+                    .iter()
+                    .map(|m| m.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        };
+        if col_of[i] != usize::MAX {
+            bail!("{}:1: muscle '{name}' appears twice", path.display());
+        }
+        col_of[i] = c;
+    }
+    if let Some(i) = col_of.iter().position(|&c| c == usize::MAX) {
+        bail!(
+            "{}:1: no column for muscle '{}'",
+            path.display(),
+            model.muscles[i].name
+        );
+    }
+    let mut rows = Vec::new();
+    for (k, rec) in rd.records().enumerate() {
+        let line = k + 2;
+        let rec = rec.with_context(|| format!("{}:{line}: unreadable row", path.display()))?;
+        if rec.len() != header.len() {
+            bail!(
+                "{}:{line}: {} values, expected {}",
+                path.display(),
+                rec.len(),
+                header.len()
+            );
+        }
+        let mut row = vec![0.0; model.muscles.len()];
+        for (i, &c) in col_of.iter().enumerate() {
+            let text = &rec[c];
+            let v: f64 = text.parse().map_err(|_| {
+                anyhow::anyhow!(
+                    "{}:{line}: '{text}' for {} is not a number",
+                    path.display(),
+                    model.muscles[i].name
+                )
+            })?;
+            if !v.is_finite() {
+                bail!(
+                    "{}:{line}: {} is {v}, not finite",
+                    path.display(),
+                    model.muscles[i].name
+                );
+            }
+            if !(0.0..=1.0).contains(&v) {
+                bail!(
+                    "{}:{line}: {} = {v} is outside [0, 1]",
+                    path.display(),
+                    model.muscles[i].name
+                );
+            }
+            row[i] = v;
+        }
+        rows.push(row);
+    }
+    if rows.is_empty() {
+        bail!("{}: no excitation rows", path.display());
+    }
+    Ok(rows)
+}
+
+/// Column names of a trajectory CSV for `model`.
+pub fn header(model: &Model) -> Vec<String> {
+    let mut h = vec!["time".to_owned()];
+    let free: Vec<&str> = model
+        .coordinates
+        .iter()
+        .filter(|c| c.dof.is_some())
+        .map(|c| c.name.as_str())
+        .collect();
+    h.extend(free.iter().map(|n| n.to_string()));
+    h.extend(free.iter().map(|n| format!("{n}.speed")));
+    for m in &model.muscles {
+        for s in ["activation", "length", "fiber_length", "tendon_force"] {
+            h.push(format!("{}.{s}", m.name));
+        }
+    }
+    for mk in &model.markers {
+        for s in ["x", "y", "z"] {
+            h.push(format!("{}.{s}", mk.name));
+        }
+    }
+    h
+}
+
+/// One trajectory row at the current state.
+pub fn row(model: &Model, d: &mut Data) -> Vec<f64> {
+    d.refresh(model);
+    let mut r = vec![d.time];
+    let free: Vec<usize> = (0..model.coordinates.len())
+        .filter(|&i| model.coordinates[i].dof.is_some())
+        .collect();
+    r.extend(free.iter().map(|&i| d.coordinate_value(model, i)));
+    r.extend(free.iter().map(|&i| d.coordinate_speed(model, i)));
+    for i in 0..model.muscles.len() {
+        let ms = d.muscle(i);
+        r.extend([
+            ms.activation,
+            d.path(i).length,
+            ms.fiber_length,
+            ms.tendon_force,
+        ]);
+    }
+    for i in 0..model.markers.len() {
+        let p = d.marker_position(model, i);
+        r.extend([p.x, p.y, p.z]);
+    }
+    r
+}
+
+/// Runs the excitations from the default state and returns all rows.
+pub fn simulate(model: &Model, d: &mut Data, rows: &[Vec<f64>]) -> Result<Vec<Vec<f64>>> {
+    let mut out = vec![row(model, d)];
+    for (k, r) in rows.iter().enumerate() {
+        d.set_excitations(model, r)
+            .with_context(|| format!("excitation row {}", k + 2))?;
+        step(model, d).with_context(|| format!("step {} (t = {:.2} s)", k + 1, d.time))?;
+        out.push(row(model, d));
+    }
+    Ok(out)
+}
+
+pub fn run(a: &Args) -> Result<()> {
+    let model = crate::load_model(a.model.as_deref())?;
+    let rows = read_excitations(&model, &a.excitations)?;
+    let mut d = Data::new(&model);
+    d.integrator = crate::parse_integrator(&a.integrator)?;
+    let out = simulate(&model, &mut d, &rows)?;
+    let tmp = a.out.with_extension("csv.partial");
+    {
+        let f =
+            std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+        let mut w = std::io::BufWriter::new(f);
+        writeln!(w, "{}", header(&model).join(","))?;
+        for r in &out {
+            let line: Vec<String> = r.iter().map(|v| format!("{v:.12e}")).collect();
+            writeln!(w, "{}", line.join(","))?;
+        }
+        w.flush()?;
+    }
+    std::fs::rename(&tmp, &a.out).with_context(|| format!("writing {}", a.out.display()))?;
+    eprintln!("{} steps -> {}", rows.len(), a.out.display());
+    Ok(())
+}

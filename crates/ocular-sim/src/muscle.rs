@@ -1,0 +1,117 @@
+//! Millard 2012 equilibrium muscle with a rigid tendon (Millard et al. 2013,
+//! J Biomech Eng 135:021005), as OpenSim's `Millard2012EquilibriumMuscle`
+//! evaluates it, and OpenSim's first-order activation dynamics
+//! (`MuscleFirstOrderActivationDynamicModel`). The muscle knows nothing of paths.
+//!
+//! Rigid tendon: l_f = √(h² + (l_MT − l_ts)²) clamped below at l_min,
+//! v_f = v_MT·cos φ, F_T = F_max (a·f_L(l̃)·f_V(ṽ) + f_PE(l̃) + β·ṽ)·cos φ ≥ 0.
+//! Activation: ȧ = (u − â)/τ, â = clamp(a, a_min, 1),
+//! τ = τ_act (0.5 + 1.5 â) when u > â, else τ_deact / (0.5 + 1.5 â).
+
+use ocular_model::Muscle;
+
+/// Simbody's `SignificantReal` for f64 (ε^(7/8)).
+const SIGNIFICANT_REAL: f64 = 1.818_989_403_545_856_5e-14;
+
+/// Muscle state derived from path length, speed and activation.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct MuscleState {
+    /// Activation used for force (clamped to [a_min, 1]).
+    pub activation: f64,
+    /// Fibre length, m.
+    pub fiber_length: f64,
+    /// Fibre velocity, m/s.
+    pub fiber_velocity: f64,
+    /// Pennation angle cosine.
+    pub cos_pennation: f64,
+    /// Fibre force, N.
+    pub fiber_force: f64,
+    /// Tendon force (= path tension), N.
+    pub tendon_force: f64,
+}
+
+/// Clamps activation to the muscle's valid interval.
+#[inline]
+pub fn clamp_activation(m: &Muscle, a: f64) -> f64 {
+    a.clamp(m.minimum_activation, 1.0)
+}
+
+/// Activation used for force: the state, or the excitation when activation
+/// dynamics are ignored.
+#[inline]
+pub fn effective_activation(m: &Muscle, state: f64, excitation: f64) -> f64 {
+    if m.ignore_activation_dynamics {
+        clamp_activation(m, excitation)
+    } else {
+        clamp_activation(m, state)
+    }
+}
+
+/// ȧ for activation state `a` and excitation `u`, 1/s.
+#[inline]
+pub fn activation_derivative(m: &Muscle, a: f64, u: f64) -> f64 {
+    if m.ignore_activation_dynamics {
+        return 0.0;
+    }
+    let a = clamp_activation(m, a);
+    let tau = if u > a {
+        m.activation_time_constant * (0.5 + 1.5 * a)
+    } else {
+        m.deactivation_time_constant / (0.5 + 1.5 * a)
+    };
+    (u - a) / tau
+}
+
+/// Evaluates the rigid-tendon muscle for path length `lmt` (m) and lengthening
+/// speed `vmt` (m/s) at activation `a` (already clamped).
+#[inline]
+pub fn rigid_tendon(m: &Muscle, lmt: f64, vmt: f64, a: f64) -> MuscleState {
+    let lopt = m.optimal_fiber_length;
+    let h = m.parallelogram_height;
+    let along = lmt - m.tendon_slack_length;
+    let raw = if h == 0.0 {
+        along.max(0.0)
+    } else if along >= 0.0 {
+        (h * h + along * along).sqrt()
+    } else {
+        0.0
+    };
+    let lf = raw.max(m.minimum_fiber_length);
+    let sin_phi = (h / lf).min(m.maximum_pennation_angle.sin());
+    let cos_phi = (1.0 - sin_phi * sin_phi).sqrt();
+    let tendon_length = lmt - lf * cos_phi;
+    let (dlce, fv) = if tendon_length < m.tendon_slack_length - SIGNIFICANT_REAL {
+        (0.0, 1.0)
+    } else {
+        let dlce = vmt * cos_phi;
+        let n = dlce / (lopt * m.max_contraction_velocity);
+        (dlce, m.force_velocity.value(n))
+    };
+    let clamped = (lf <= m.minimum_fiber_length && dlce <= 0.0) || lf < m.minimum_fiber_length;
+    if clamped {
+        return MuscleState {
+            activation: a,
+            fiber_length: lf,
+            fiber_velocity: 0.0,
+            cos_pennation: cos_phi,
+            fiber_force: 0.0,
+            tendon_force: 0.0,
+        };
+    }
+    let nl = lf / lopt;
+    let nv = dlce / (lopt * m.max_contraction_velocity);
+    let fmax = m.max_isometric_force;
+    let active = fmax * a * m.active_force_length.value(nl) * fv;
+    let passive = fmax * m.fiber_force_length.value(nl);
+    let damping = fmax * m.fiber_damping * nv;
+    // A rigid tendon cannot push: saturate the damping so the fibre stays tensile.
+    let fm = (active + passive + damping).max(0.0);
+    MuscleState {
+        activation: a,
+        fiber_length: lf,
+        fiber_velocity: dlce,
+        cos_pennation: cos_phi,
+        fiber_force: fm,
+        tendon_force: fm * cos_phi,
+    }
+}

@@ -1,0 +1,255 @@
+//! Muscle paths: point positions and velocities in ground, sphere wrapping,
+//! length, lengthening speed and the forces a tension produces. Knows nothing
+//! of muscle physiology.
+
+use glam::{DMat3, DVec3};
+use ocular_model::{Model, PathPoint, PointLocation};
+
+use crate::wrap::{wrap_sphere, WrapOutcome};
+
+/// Pose and motion of one body at the current state.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct BodyKin {
+    pub rotation: DMat3,
+    pub origin: DVec3,
+    pub omega: DVec3,
+    /// Point about which the body rotates (its joint centre), ground.
+    pub pivot: DVec3,
+    /// Rotating joint index, if any.
+    pub joint: Option<usize>,
+}
+
+impl BodyKin {
+    pub const FIXED: BodyKin = BodyKin {
+        rotation: DMat3::IDENTITY,
+        origin: DVec3::ZERO,
+        omega: DVec3::ZERO,
+        pivot: DVec3::ZERO,
+        joint: None,
+    };
+
+    #[inline]
+    pub fn point(&self, p_body: DVec3) -> DVec3 {
+        self.rotation * p_body + self.origin
+    }
+
+    #[inline]
+    pub fn velocity_of(&self, p_ground: DVec3) -> DVec3 {
+        self.omega.cross(p_ground - self.pivot)
+    }
+}
+
+/// One point of the current (wrapped) path.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Node {
+    pub body: usize,
+    pub pos: DVec3,
+    pub vel: DVec3,
+    /// dP/dq in ground and the coordinate, for moving points.
+    pub moving: Option<(DVec3, usize)>,
+    /// Index of the wrap sphere for tangent points.
+    pub wrap: Option<usize>,
+}
+
+/// Geometry of one path at the current state.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PathState {
+    /// Length, m.
+    pub length: f64,
+    /// Lengthening speed, m/s.
+    pub speed: f64,
+    /// Whether the path wraps over its sphere.
+    pub wrapped: bool,
+    /// Previous tangent points in the sphere frame (OpenSim's fallback for a
+    /// segment through the centre).
+    pub(crate) previous: Option<(DVec3, DVec3)>,
+}
+
+/// Value and speed of a coordinate at the current state.
+pub(crate) struct CoordValue {
+    pub q: f64,
+    pub u: f64,
+}
+
+/// Computes the current path nodes, length and speed.
+pub(crate) fn compute_path(
+    model: &Model,
+    muscle: usize,
+    bodies: &[BodyKin],
+    coord: &dyn Fn(usize) -> CoordValue,
+    nodes: &mut Vec<Node>,
+    state: &mut PathState,
+) {
+    let path = &model.muscles[muscle].path;
+    nodes.clear();
+    for p in &path.points {
+        nodes.push(point_node(model, p, bodies, coord));
+    }
+    state.wrapped = false;
+    if let Some(w) = path.wraps.first() {
+        let sphere = &model.wrap_spheres[w.sphere];
+        let kb = &bodies[sphere.body];
+        let rot = kb.rotation * sphere.pose.rotation;
+        let centre = kb.point(sphere.pose.translation);
+        let to_sphere = |p: DVec3| rot.transpose() * (p - centre);
+        let mut best: Option<(usize, DVec3, DVec3, f64)> = None;
+        let mut best_change = f64::INFINITY;
+        for i in w.start..w.end {
+            let (a, b) = (nodes[i].pos, nodes[i + 1].pos);
+            if let WrapOutcome::Wrapped { r1, r2, arc } =
+                wrap_sphere(to_sphere(a), to_sphere(b), sphere.radius, state.previous)
+            {
+                let g1 = rot * r1 + centre;
+                let g2 = rot * r2 + centre;
+                let change = (g1 - a).length() + arc + (b - g2).length() - (b - a).length();
+                if change < best_change {
+                    best_change = change;
+                    best = Some((i, r1, r2, arc));
+                }
+            }
+        }
+        if let Some((i, r1, r2, _)) = best {
+            state.previous = Some((r1, r2));
+            state.wrapped = true;
+            for (k, r) in [(0, r1), (1, r2)] {
+                let pos = rot * r + centre;
+                nodes.insert(
+                    i + 1 + k,
+                    Node {
+                        body: sphere.body,
+                        pos,
+                        vel: kb.velocity_of(pos),
+                        moving: None,
+                        wrap: Some(w.sphere),
+                    },
+                );
+            }
+            let arc = best.map_or(0.0, |b| b.3);
+            state.length = segments_length(nodes, arc);
+        } else {
+            state.previous = None;
+            state.length = segments_length(nodes, 0.0);
+        }
+    } else {
+        state.length = segments_length(nodes, 0.0);
+    }
+    let mut speed = 0.0;
+    for s in nodes.windows(2) {
+        let r = s[1].pos - s[0].pos;
+        let d = r.length();
+        let v = s[1].vel - s[0].vel;
+        speed += if d < f64::EPSILON {
+            v.length()
+        } else {
+            v.dot(r) / d
+        };
+    }
+    state.speed = speed;
+}
+
+fn segments_length(nodes: &[Node], arc: f64) -> f64 {
+    let mut len = 0.0;
+    for s in nodes.windows(2) {
+        if s[0].wrap.is_some() && s[0].wrap == s[1].wrap {
+            len += arc;
+        } else {
+            len += (s[1].pos - s[0].pos).length();
+        }
+    }
+    len
+}
+
+fn point_node(
+    model: &Model,
+    p: &PathPoint,
+    bodies: &[BodyKin],
+    coord: &dyn Fn(usize) -> CoordValue,
+) -> Node {
+    let kb = &bodies[p.body];
+    match &p.location {
+        PointLocation::Fixed(loc) => {
+            let pos = kb.point(*loc);
+            Node {
+                body: p.body,
+                pos,
+                vel: kb.velocity_of(pos),
+                moving: None,
+                wrap: None,
+            }
+        }
+        PointLocation::Moving {
+            functions,
+            coordinate,
+        } => {
+            let (local, dpdq, ci, speed) = match coordinate {
+                Some(ci) => {
+                    let c = &model.coordinates[*ci];
+                    let cv = coord(*ci);
+                    // Location uses the clamped value; the derivative the raw one (OpenSim).
+                    let qc = cv.q.clamp(c.range[0], c.range[1]);
+                    let local = DVec3::new(
+                        functions[0].value(qc),
+                        functions[1].value(qc),
+                        functions[2].value(qc),
+                    );
+                    let d = DVec3::new(
+                        functions[0].derivative(cv.q),
+                        functions[1].derivative(cv.q),
+                        functions[2].derivative(cv.q),
+                    );
+                    (local, d, Some(*ci), cv.u)
+                }
+                None => (
+                    DVec3::new(
+                        functions[0].value(0.0),
+                        functions[1].value(0.0),
+                        functions[2].value(0.0),
+                    ),
+                    DVec3::ZERO,
+                    None,
+                    0.0,
+                ),
+            };
+            let pos = kb.point(local);
+            let dpdq_g = kb.rotation * dpdq;
+            Node {
+                body: p.body,
+                pos,
+                vel: kb.velocity_of(pos) + dpdq_g * speed,
+                moving: ci.map(|c| (dpdq_g, c)),
+                wrap: None,
+            }
+        }
+    }
+}
+
+/// Applies a path tension `t` (N) the way OpenSim's `GeometryPath` does:
+/// a point force on each end of every segment that joins two bodies, and for
+/// each moving end point the generalised force dP/dq·F on its coordinate.
+pub(crate) fn apply_tension(
+    nodes: &[Node],
+    t: f64,
+    mut point_force: impl FnMut(usize, DVec3, DVec3),
+    mut generalized: impl FnMut(usize, f64),
+) {
+    for s in nodes.windows(2) {
+        let (a, b) = (&s[0], &s[1]);
+        if a.body == b.body {
+            continue;
+        }
+        let r = b.pos - a.pos;
+        let d = r.length();
+        if d < f64::EPSILON.powf(0.875) {
+            continue;
+        }
+        let f = r * (t / d);
+        point_force(a.body, a.pos, f);
+        point_force(b.body, b.pos, -f);
+        if let Some((dpdq, c)) = a.moving {
+            generalized(c, dpdq.dot(f));
+        }
+        if let Some((dpdq, c)) = b.moving {
+            generalized(c, dpdq.dot(-f));
+        }
+    }
+}

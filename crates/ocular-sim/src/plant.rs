@@ -1,0 +1,494 @@
+//! Data, the derivative evaluation and the integrator.
+
+use glam::{DMat3, DVec3};
+use ocular_model::{BodyMotion, Model, MotionType};
+use thiserror::Error;
+
+use crate::muscle::{activation_derivative, effective_activation, rigid_tendon, MuscleState};
+use crate::path::{apply_tension, compute_path, BodyKin, CoordValue, Node, PathState};
+
+/// The paper's control interval, s.
+pub const CONTROL_STEP: f64 = 0.01;
+
+/// Errors of a simulation step. The state is left as it was before the call.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum SimError {
+    /// Wrong number of excitations.
+    #[error("expected {expected} excitations, got {got}")]
+    ExcitationCount {
+        /// Muscles in the model.
+        expected: usize,
+        /// Values given.
+        got: usize,
+    },
+    /// An excitation is NaN or infinite.
+    #[error("excitation of {muscle} is not finite ({value})")]
+    NonFiniteExcitation {
+        /// Muscle name.
+        muscle: String,
+        /// The value.
+        value: f64,
+    },
+    /// An excitation is outside the muscle's control range.
+    #[error("excitation of {muscle} = {value} is outside [{min}, {max}]")]
+    ExcitationOutOfRange {
+        /// Muscle name.
+        muscle: String,
+        /// The value.
+        value: f64,
+        /// Lower bound.
+        min: f64,
+        /// Upper bound.
+        max: f64,
+    },
+    /// The integration produced a non-finite state (e.g. a globe reached the
+    /// Euler-angle singularity at 90° of its second rotation).
+    #[error("state became non-finite at t = {time} s")]
+    NonFiniteState {
+        /// Time at the start of the failed step, s.
+        time: f64,
+    },
+    /// A step length that is not positive and finite.
+    #[error("invalid step length {0} s")]
+    InvalidStep(f64),
+}
+
+/// Fixed-step explicit integrators. Each control interval is split into
+/// `substeps` equal steps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Integrator {
+    /// Classic 4th-order Runge–Kutta (4 evaluations per substep).
+    Rk4 {
+        /// Substeps per control interval.
+        substeps: u32,
+    },
+    /// Kutta's 3rd-order method (3 evaluations per substep).
+    Rk3 {
+        /// Substeps per control interval.
+        substeps: u32,
+    },
+}
+
+impl Default for Integrator {
+    fn default() -> Self {
+        Integrator::Rk4 { substeps: 4 }
+    }
+}
+
+impl Integrator {
+    fn substeps(&self) -> u32 {
+        match *self {
+            Integrator::Rk4 { substeps } | Integrator::Rk3 { substeps } => substeps.max(1),
+        }
+    }
+}
+
+/// Everything that changes during a simulation of one [`Model`].
+///
+/// State layout: `q` (3 per rotating joint, rad), `u` (3 per joint, rad/s,
+/// angular velocity in the parent joint frame), `activation` (one per muscle,
+/// the raw state; force uses it clamped to [a_min, 1]).
+#[derive(Debug, Clone)]
+pub struct Data {
+    /// Time, s.
+    pub time: f64,
+    /// Integrator used by [`step`].
+    pub integrator: Integrator,
+    state: Vec<f64>,
+    excitation: Vec<f64>,
+    n_dof: usize,
+    // Per-evaluation caches (preallocated; the step allocates nothing).
+    bodies: Vec<BodyKin>,
+    paths: Vec<PathState>,
+    muscles: Vec<MuscleState>,
+    nodes: Vec<Node>,
+    torque: Vec<DVec3>,
+    // Integrator scratch.
+    k: [Vec<f64>; 4],
+    tmp: Vec<f64>,
+    start: Vec<f64>,
+    outputs_valid: bool,
+}
+
+impl Data {
+    /// The default state, as OpenSim's `initializeState()` gives it: default
+    /// coordinate values, default speeds, each muscle's `default_activation`;
+    /// excitations start at the default activations.
+    pub fn new(model: &Model) -> Self {
+        let n_dof = model.dof_count();
+        let nm = model.muscles.len();
+        let mut state = vec![0.0; 2 * n_dof + nm];
+        for c in &model.coordinates {
+            if let Some(d) = c.dof {
+                state[d] = c.default_value;
+                state[n_dof + d] = c.default_speed;
+            }
+        }
+        for (i, m) in model.muscles.iter().enumerate() {
+            state[2 * n_dof + i] = m.default_activation;
+        }
+        let n = state.len();
+        let max_nodes = model
+            .muscles
+            .iter()
+            .map(|m| m.path.points.len() + 2)
+            .max()
+            .unwrap_or(2);
+        let mut d = Self {
+            time: 0.0,
+            integrator: Integrator::default(),
+            excitation: model.muscles.iter().map(|m| m.default_activation).collect(),
+            state,
+            n_dof,
+            bodies: vec![BodyKin::FIXED; model.bodies.len()],
+            paths: vec![PathState::default(); nm],
+            muscles: vec![MuscleState::default(); nm],
+            nodes: Vec::with_capacity(max_nodes),
+            torque: vec![DVec3::ZERO; model.joints.len()],
+            k: [vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]],
+            tmp: vec![0.0; n],
+            start: vec![0.0; n],
+            outputs_valid: false,
+        };
+        d.init_fixed_bodies(model);
+        d
+    }
+
+    fn init_fixed_bodies(&mut self, model: &Model) {
+        for (i, b) in model.bodies.iter().enumerate() {
+            if let BodyMotion::Fixed(x) = &b.motion {
+                self.bodies[i] = BodyKin {
+                    rotation: x.rotation,
+                    origin: x.translation,
+                    omega: DVec3::ZERO,
+                    pivot: x.translation,
+                    joint: None,
+                };
+            }
+        }
+    }
+
+    /// The full state vector [q, u, activation].
+    pub fn state(&self) -> &[f64] {
+        &self.state
+    }
+
+    /// Overwrites the full state vector (same layout as [`Data::state`]).
+    pub fn set_state(&mut self, state: &[f64]) -> Result<(), SimError> {
+        if state.len() != self.state.len() || state.iter().any(|v| !v.is_finite()) {
+            return Err(SimError::NonFiniteState { time: self.time });
+        }
+        self.state.copy_from_slice(state);
+        self.outputs_valid = false;
+        Ok(())
+    }
+
+    /// Rotation angles of all joints, rad (3 per joint).
+    pub fn q(&self) -> &[f64] {
+        &self.state[..self.n_dof]
+    }
+
+    /// Angular velocities of all joints in their parent frames, rad/s.
+    pub fn u(&self) -> &[f64] {
+        &self.state[self.n_dof..2 * self.n_dof]
+    }
+
+    /// Raw activation states.
+    pub fn activation_state(&self) -> &[f64] {
+        &self.state[2 * self.n_dof..]
+    }
+
+    /// Current excitations.
+    pub fn excitations(&self) -> &[f64] {
+        &self.excitation
+    }
+
+    /// Sets the excitations held over the next step. Checks the count, that
+    /// each value is finite and inside the muscle's [min_control, max_control];
+    /// on error nothing changes.
+    pub fn set_excitations(&mut self, model: &Model, u: &[f64]) -> Result<(), SimError> {
+        if u.len() != model.muscles.len() {
+            return Err(SimError::ExcitationCount {
+                expected: model.muscles.len(),
+                got: u.len(),
+            });
+        }
+        for (m, &v) in model.muscles.iter().zip(u) {
+            if !v.is_finite() {
+                return Err(SimError::NonFiniteExcitation {
+                    muscle: m.name.clone(),
+                    value: v,
+                });
+            }
+            if v < m.min_control.min(0.0) || v > m.max_control {
+                return Err(SimError::ExcitationOutOfRange {
+                    muscle: m.name.clone(),
+                    value: v,
+                    min: m.min_control.min(0.0),
+                    max: m.max_control,
+                });
+            }
+        }
+        self.excitation.copy_from_slice(u);
+        Ok(())
+    }
+
+    /// Value of coordinate `ci` (rad or m).
+    pub fn coordinate_value(&self, model: &Model, ci: usize) -> f64 {
+        let c = &model.coordinates[ci];
+        c.dof.map_or(c.default_value, |d| self.state[d])
+    }
+
+    /// Speed of coordinate `ci` (rad/s or m/s); for joint rotations this is the
+    /// angular-velocity component, as in OpenSim.
+    pub fn coordinate_speed(&self, model: &Model, ci: usize) -> f64 {
+        model.coordinates[ci]
+            .dof
+            .map_or(0.0, |d| self.state[self.n_dof + d])
+    }
+
+    /// Brings the output caches (paths, muscles, body poses) up to the current state.
+    pub fn refresh(&mut self, model: &Model) {
+        if !self.outputs_valid {
+            let mut s = std::mem::take(&mut self.tmp);
+            s.copy_from_slice(&self.state);
+            let mut deriv = std::mem::take(&mut self.k[0]);
+            evaluate(model, self, &s, &mut deriv);
+            self.tmp = s;
+            self.k[0] = deriv;
+            self.outputs_valid = true;
+        }
+    }
+
+    /// Path state of muscle `i` (call [`Data::refresh`] first).
+    pub fn path(&self, i: usize) -> &PathState {
+        &self.paths[i]
+    }
+
+    /// Muscle state of muscle `i` (call [`Data::refresh`] first).
+    pub fn muscle(&self, i: usize) -> &MuscleState {
+        &self.muscles[i]
+    }
+
+    /// Ground position of marker `i`, m (call [`Data::refresh`] first).
+    pub fn marker_position(&self, model: &Model, i: usize) -> DVec3 {
+        let mk = &model.markers[i];
+        self.bodies[mk.body].point(mk.location)
+    }
+
+    /// Pose of body `i` in ground: (rotation, origin) (call [`Data::refresh`] first).
+    pub fn body_pose(&self, i: usize) -> (DMat3, DVec3) {
+        (self.bodies[i].rotation, self.bodies[i].origin)
+    }
+}
+
+/// Smooth step from y0 at x0 to y1 at x1 (Simbody's quintic `Function::Step`).
+#[inline]
+fn smooth_step(y0: f64, y1: f64, x0: f64, x1: f64, x: f64) -> f64 {
+    if x <= x0 {
+        return y0;
+    }
+    if x >= x1 {
+        return y1;
+    }
+    let t = (x - x0) / (x1 - x0);
+    y0 + (y1 - y0) * t * t * t * (10.0 + t * (6.0 * t - 15.0))
+}
+
+/// Evaluates the state derivative at `s`, filling the caches of `d`.
+fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
+    let nd = d.n_dof;
+    let (q, rest) = s.split_at(nd);
+    let (u, act) = rest.split_at(nd);
+
+    // Stage 1: body kinematics.
+    for (j, joint) in model.joints.iter().enumerate() {
+        let b = 3 * j;
+        let qj = DVec3::new(q[b], q[b + 1], q[b + 2]);
+        let pose = joint.body_pose(qj);
+        let omega = joint.ground_to_f.rotation * DVec3::new(u[b], u[b + 1], u[b + 2]);
+        d.bodies[joint.body] = BodyKin {
+            rotation: pose.rotation,
+            origin: pose.translation,
+            omega,
+            pivot: joint.center(),
+            joint: Some(j),
+        };
+        d.torque[j] = DVec3::ZERO;
+    }
+    let coord = |ci: usize| {
+        let c = &model.coordinates[ci];
+        match c.dof {
+            Some(k) => CoordValue { q: q[k], u: u[k] },
+            None => CoordValue {
+                q: c.default_value,
+                u: 0.0,
+            },
+        }
+    };
+    // Generalised forces on DoFs, accumulated in out[nd..] before the solve.
+    for g in out[nd..2 * nd].iter_mut() {
+        *g = 0.0;
+    }
+
+    // Stages 2–4: paths, muscles, forces.
+    let bodies = &d.bodies;
+    let torque = &mut d.torque;
+    for (i, m) in model.muscles.iter().enumerate() {
+        compute_path(model, i, bodies, &coord, &mut d.nodes, &mut d.paths[i]);
+        let a = effective_activation(m, act[i], d.excitation[i]);
+        let ms = rigid_tendon(m, d.paths[i].length, d.paths[i].speed, a);
+        d.muscles[i] = ms;
+        out[2 * nd + i] = activation_derivative(m, act[i], d.excitation[i]);
+        if ms.tendon_force != 0.0 {
+            let gen = &mut out[nd..2 * nd];
+            apply_tension(
+                &d.nodes,
+                ms.tendon_force,
+                |body, p, f| {
+                    let kb = &bodies[body];
+                    if let Some(j) = kb.joint {
+                        torque[j] += (p - kb.pivot).cross(f);
+                    }
+                },
+                |ci, f| {
+                    if let Some(k) = model.coordinates[ci].dof {
+                        gen[k] += f;
+                    }
+                },
+            );
+        }
+    }
+
+    // Passive tissue (CoordinateLimitForce).
+    for lf in &model.limit_forces {
+        let c = &model.coordinates[lf.coordinate];
+        let Some(k) = c.dof else { continue };
+        let (qv, qd) = (q[k], u[k]);
+        let k_up = smooth_step(
+            0.0,
+            lf.upper_stiffness,
+            lf.upper_limit,
+            lf.upper_limit + lf.transition,
+            qv,
+        );
+        let k_low = smooth_step(
+            lf.lower_stiffness,
+            0.0,
+            lf.lower_limit - lf.transition,
+            lf.lower_limit,
+            qv,
+        );
+        let f_up = -k_up * (qv - lf.upper_limit);
+        let f_low = k_low * (lf.lower_limit - qv);
+        let f_damp = -lf.damping * (k_up / lf.upper_stiffness + k_low / lf.lower_stiffness) * qd;
+        out[nd + k] += f_up + f_low + f_damp;
+        debug_assert_eq!(c.motion_type, MotionType::Rotational);
+    }
+
+    // Stage 5: accelerations and kinematic derivatives.
+    for (j, joint) in model.joints.iter().enumerate() {
+        let b = 3 * j;
+        let kb = &d.bodies[joint.body];
+        let r_gf = joint.ground_to_f.rotation;
+        let mut tau_g = torque[j];
+        if joint.pivot_to_com != DVec3::ZERO {
+            let body = &model.bodies[joint.body];
+            tau_g += (kb.rotation * joint.pivot_to_com).cross(model.gravity * body.mass);
+        }
+        let gen = DVec3::new(out[nd + b], out[nd + b + 1], out[nd + b + 2]);
+        let tau_f = r_gf.transpose() * tau_g + gen;
+        let w = DVec3::new(u[b], u[b + 1], u[b + 2]);
+        let r_fb = r_gf.transpose() * kb.rotation;
+        let i_f = r_fb * joint.pivot_inertia * r_fb.transpose();
+        let wdot = i_f.inverse() * (tau_f - w.cross(i_f * w));
+        out[nd + b] = wdot.x;
+        out[nd + b + 1] = wdot.y;
+        out[nd + b + 2] = wdot.z;
+        // q̇ = N(q)·ω for body-fixed X-Y-Z angles, ω in the parent frame.
+        let (s1, c1) = q[b].sin_cos();
+        let (s2, c2) = q[b + 1].sin_cos();
+        let q3dot = (-s1 * w.y + c1 * w.z) / c2;
+        out[b] = w.x - s2 * q3dot;
+        out[b + 1] = c1 * w.y + s1 * w.z;
+        out[b + 2] = q3dot;
+    }
+}
+
+/// Advances `data` by one control interval ([`CONTROL_STEP`]) with its
+/// current excitations held constant.
+pub fn step(model: &Model, data: &mut Data) -> Result<(), SimError> {
+    step_for(model, data, CONTROL_STEP)
+}
+
+/// Advances `data` by `dt` seconds with its current excitations held constant.
+/// On error the state is unchanged.
+pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError> {
+    if !(dt.is_finite() && dt > 0.0) {
+        return Err(SimError::InvalidStep(dt));
+    }
+    let n = data.state.len();
+    let steps = data.integrator.substeps();
+    let h = dt / steps as f64;
+    let mut start = std::mem::take(&mut data.start);
+    start.copy_from_slice(&data.state);
+    let mut y = std::mem::take(&mut data.tmp);
+    let mut k = std::mem::take(&mut data.k);
+    let mut x = vec_take(&mut data.state);
+    for _ in 0..steps {
+        match data.integrator {
+            Integrator::Rk4 { .. } => {
+                evaluate(model, data, &x, &mut k[0]);
+                for i in 0..n {
+                    y[i] = x[i] + 0.5 * h * k[0][i];
+                }
+                evaluate(model, data, &y, &mut k[1]);
+                for i in 0..n {
+                    y[i] = x[i] + 0.5 * h * k[1][i];
+                }
+                evaluate(model, data, &y, &mut k[2]);
+                for i in 0..n {
+                    y[i] = x[i] + h * k[2][i];
+                }
+                evaluate(model, data, &y, &mut k[3]);
+                for i in 0..n {
+                    x[i] += h / 6.0 * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]);
+                }
+            }
+            Integrator::Rk3 { .. } => {
+                evaluate(model, data, &x, &mut k[0]);
+                for i in 0..n {
+                    y[i] = x[i] + 0.5 * h * k[0][i];
+                }
+                evaluate(model, data, &y, &mut k[1]);
+                for i in 0..n {
+                    y[i] = x[i] - h * k[0][i] + 2.0 * h * k[1][i];
+                }
+                evaluate(model, data, &y, &mut k[2]);
+                for i in 0..n {
+                    x[i] += h / 6.0 * (k[0][i] + 4.0 * k[1][i] + k[2][i]);
+                }
+            }
+        }
+    }
+    let ok = x.iter().all(|v| v.is_finite());
+    data.k = k;
+    data.tmp = y;
+    if ok {
+        data.state = x;
+        data.start = start;
+        data.time += dt;
+        data.outputs_valid = false;
+        Ok(())
+    } else {
+        data.state = start;
+        data.start = x;
+        // Caches describe the failed trial state; rebuild them for the kept one.
+        data.outputs_valid = false;
+        Err(SimError::NonFiniteState { time: data.time })
+    }
+}
+
+fn vec_take(v: &mut Vec<f64>) -> Vec<f64> {
+    std::mem::take(v)
+}

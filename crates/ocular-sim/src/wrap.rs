@@ -1,0 +1,188 @@
+//! Analytic wrapping of a straight path segment over a sphere, with the
+//! semantics of OpenSim's `WrapSphere` (quadrant "all"): a segment wraps only
+//! when the straight line between its end points crosses the sphere; no wrap
+//! when either end point lies inside it; the tangent points are taken in the
+//! plane through both end points and the centre, choosing the shorter arc.
+//! All vectors are in the sphere's frame (centre at the origin), m.
+
+use glam::DVec3;
+
+/// Outcome of wrapping one segment.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum WrapOutcome {
+    /// The segment misses the sphere.
+    NoWrap,
+    /// An end point lies inside the sphere; OpenSim then does not wrap.
+    InsideRadius,
+    /// The path leaves the segment's first point, touches the sphere at `r1`,
+    /// follows a great-circle arc of length `arc` to `r2`, then goes straight
+    /// to the segment's second point.
+    Wrapped {
+        /// First tangent point.
+        r1: DVec3,
+        /// Second tangent point.
+        r2: DVec3,
+        /// Arc length on the sphere, m.
+        arc: f64,
+    },
+}
+
+/// Tangent point from `p` in the plane with unit normal `n`, on the side `sign`.
+#[inline]
+fn tangent_point(p: DVec3, n: DVec3, radius: f64, sign: f64) -> DVec3 {
+    let dist = p.length();
+    let y = -p / dist;
+    let z = n.cross(y);
+    // Angle between the line to the centre and the tangent line: sin a = R/|p|.
+    let sa = radius / dist;
+    let ca = (1.0 - sa * sa).sqrt();
+    p + (dist * ca) * (ca * y - sign * sa * z)
+}
+
+/// Wraps the segment p1→p2 over a sphere of `radius` at the origin.
+/// `previous` supplies the tangent points when the segment passes through the
+/// centre and the wrap plane is undefined (OpenSim reuses the last wrap there).
+pub fn wrap_sphere(
+    p1: DVec3,
+    p2: DVec3,
+    radius: f64,
+    previous: Option<(DVec3, DVec3)>,
+) -> WrapOutcome {
+    let n1 = p1.length();
+    let n2 = p2.length();
+    if n1 < radius || n2 < radius {
+        return WrapOutcome::InsideRadius;
+    }
+    // Intersections of the line p2 + l (p1 − p2) with the sphere; both in (0, 1).
+    let ri = p1 - p2;
+    let mp = -p2;
+    let a = ri.dot(ri);
+    let b = -2.0 * mp.dot(ri);
+    let c = mp.dot(mp) - radius * radius;
+    let disc = b * b - 4.0 * a * c;
+    if disc < 0.0 {
+        return WrapOutcome::NoWrap;
+    }
+    let sq = disc.sqrt();
+    let l1 = (-b + sq) / (2.0 * a);
+    let l2 = (-b - sq) / (2.0 * a);
+    if !(0.0 < l1 && l1 < 1.0) || !(0.0 < l2 && l2 < 1.0) {
+        return WrapOutcome::NoWrap;
+    }
+    let p1p2 = normalize_or_zero(ri);
+    let np2 = normalize_or_zero(p2);
+    let hp2 = p1p2.cross(np2);
+    let (r1, r2) = if hp2.length() < 1e-5 {
+        match previous {
+            Some(prev) => prev,
+            None => return WrapOutcome::NoWrap,
+        }
+    } else {
+        let n = hp2.normalize();
+        let r1a = tangent_point(p1, n, radius, 1.0);
+        let r1b = tangent_point(p1, n, radius, -1.0);
+        let r2a = tangent_point(p2, n, radius, 1.0);
+        let r2b = tangent_point(p2, n, radius, -1.0);
+        let (u1a, u1b, u2a, u2b) = (
+            normalize_or_zero(r1a),
+            normalize_or_zero(r1b),
+            normalize_or_zero(r2a),
+            normalize_or_zero(r2b),
+        );
+        // The pair closest on the sphere gives the shortest wrap.
+        let j1 = u1a.dot(u2a);
+        let j2 = u1a.dot(u2b);
+        let j3 = u1b.dot(u2a);
+        let j4 = u1b.dot(u2b);
+        if j1 > j2 && j1 > j3 && j1 > j4 {
+            (r1a, r2a)
+        } else if j2 > j3 && j2 > j4 {
+            (r1a, r2b)
+        } else if j3 > j4 {
+            (r1b, r2a)
+        } else {
+            (r1b, r2b)
+        }
+    };
+    let cos_angle = normalize_or_zero(r1)
+        .dot(normalize_or_zero(r2))
+        .clamp(-1.0, 1.0);
+    WrapOutcome::Wrapped {
+        r1,
+        r2,
+        arc: radius * cos_angle.acos(),
+    }
+}
+
+#[inline]
+fn normalize_or_zero(v: DVec3) -> DVec3 {
+    let l = v.length();
+    if l > 0.0 {
+        v / l
+    } else {
+        DVec3::ZERO
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn symmetric_wrap_has_the_textbook_length() {
+        // Points at distance d on opposite sides: tangent length sqrt(d²−R²) each,
+        // arc R·(π − 2·acos(R/d)).
+        let r = 0.012;
+        let d = 0.03;
+        let out = wrap_sphere(
+            DVec3::new(-d, 0.001, 0.0),
+            DVec3::new(d, 0.001, 0.0),
+            r,
+            None,
+        );
+        let WrapOutcome::Wrapped { r1, r2, arc } = out else {
+            panic!("{out:?}")
+        };
+        assert!((r1.length() - r).abs() < 1e-12 && (r2.length() - r).abs() < 1e-12);
+        // Tangency: radius ⟂ tangent line.
+        assert!(r1.dot(DVec3::new(-d, 0.001, 0.0) - r1).abs() < 1e-12);
+        let dd = (d * d + 0.001f64.powi(2)).sqrt();
+        let expect = r * (std::f64::consts::PI - 2.0 * (r / dd).acos()) - 0.0;
+        // The offset 1 mm shifts the arc slightly; compare with generous tolerance.
+        assert!((arc - expect).abs() < 1e-3 * r, "{arc} vs {expect}");
+    }
+
+    #[test]
+    fn segment_missing_the_sphere_does_not_wrap() {
+        let out = wrap_sphere(
+            DVec3::new(-0.03, 0.02, 0.0),
+            DVec3::new(0.03, 0.02, 0.0),
+            0.012,
+            None,
+        );
+        assert_eq!(out, WrapOutcome::NoWrap);
+    }
+
+    #[test]
+    fn point_inside_does_not_wrap() {
+        let out = wrap_sphere(
+            DVec3::new(-0.03, 0.0, 0.0),
+            DVec3::new(0.011, 0.0, 0.0),
+            0.012,
+            None,
+        );
+        assert_eq!(out, WrapOutcome::InsideRadius);
+    }
+
+    #[test]
+    fn wrapped_path_is_never_shorter_than_the_chord() {
+        let p1 = DVec3::new(-0.03, 0.004, 0.002);
+        let p2 = DVec3::new(0.02, 0.003, -0.004);
+        if let WrapOutcome::Wrapped { r1, r2, arc } = wrap_sphere(p1, p2, 0.012, None) {
+            let wrapped = (r1 - p1).length() + arc + (p2 - r2).length();
+            assert!(wrapped > (p2 - p1).length());
+        } else {
+            panic!("should wrap");
+        }
+    }
+}

@@ -1,0 +1,217 @@
+#!/usr/bin/env python3
+"""Reference trajectories of the eye plant from OpenSim 4.6.
+
+Runs excitation files (CSV: a header of muscle names, one row per 10 ms control
+step, values held constant over the step) through OpenSim with a
+PrescribedController (one Constant per muscle, updated each step), a fresh
+Manager per step (RungeKuttaMerson, accuracy 1e-8), and writes CSVs in the
+format of `ocular simulate`. Outputs are read from a state whose variables were
+set with setY, and each PoG marker is checked against the coordinates.
+
+    pip install opensim==4.6
+    python3 tools/opensim_golden.py --suite crates/ocular-sim/tests/golden
+    python3 tools/opensim_golden.py --excitations IN.csv --out OUT.csv
+    python3 tools/opensim_golden.py --write-v4   # models/EyeSkullModel_1_v4.osim
+"""
+import argparse
+import csv
+import math
+import os
+import random
+import sys
+
+import opensim as osim
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+DEFAULT_MODEL = os.path.join(ROOT, "models", "EyeSkullModel_1.osim")
+MUSCLES = ["rLR", "rMR", "rSR", "rIR", "rSO", "rIO", "lLR", "lMR", "lSR", "lIR", "lSO", "lIO"]
+DT = 0.01
+
+
+def rot_xyz(a, b, c):
+    ca, sa, cb, sb, cc, sc = math.cos(a), math.sin(a), math.cos(b), math.sin(b), math.cos(c), math.sin(c)
+    rx = [[1, 0, 0], [0, ca, -sa], [0, sa, ca]]
+    ry = [[cb, 0, sb], [0, 1, 0], [-sb, 0, cb]]
+    rz = [[cc, -sc, 0], [sc, cc, 0], [0, 0, 1]]
+    mul = lambda p, q: [[sum(p[i][k] * q[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
+    return mul(mul(rx, ry), rz)
+
+
+def simulate(model_path, rows, names, accuracy=1e-8):
+    model = osim.Model(model_path)
+    ctrl = osim.PrescribedController()
+    muscles = model.getMuscles()
+    for n in names:
+        ctrl.addActuator(muscles.get(n))
+        ctrl.prescribeControlForActuator(n, osim.Constant(0.0))
+    model.addController(ctrl)
+    state = model.initSystem()
+    funcs = [osim.Constant.safeDownCast(ctrl.get_ControlFunctions().get(i)) for i in range(len(names))]
+    coords = [model.getCoordinateSet().get(i) for i in range(model.getCoordinateSet().getSize())]
+    coords = [c for c in coords if not c.getDefaultLocked()]
+    markers = [model.getMarkerSet().get(i) for i in range(model.getMarkerSet().getSize())]
+    mus = [muscles.get(i) for i in range(muscles.getSize())]
+    header = ["time"]
+    header += [c.getName() for c in coords] + [c.getName() + ".speed" for c in coords]
+    for m in mus:
+        header += [m.getName() + s for s in (".activation", ".length", ".fiber_length", ".tendon_force")]
+    for mk in markers:
+        header += [mk.getName() + s for s in (".x", ".y", ".z")]
+
+    report = osim.State(state)
+
+    def record(st, t):
+        report.setTime(t)
+        report.setY(st.getY())
+        model.realizeReport(report)
+        row = [t]
+        row += [c.getValue(report) for c in coords] + [c.getSpeedValue(report) for c in coords]
+        for m in mus:
+            row += [m.getActivation(report), m.getLength(report), m.getFiberLength(report), m.getTendonForce(report)]
+        for mk in markers:
+            p = mk.getLocationInGround(report)
+            row += [p.get(0), p.get(1), p.get(2)]
+        # PoG markers must equal centre + R_xyz(q)·(1,0,0) (cache staleness check).
+        for eye in ("r", "l"):
+            q = [model.getCoordinateSet().get(eye + n).getValue(report)
+                 for n in ("in_ex_cyclotorsion", "ab_ad_duction", "infra_supra_duction")]
+            R = rot_xyz(*q)
+            c = model.getMarkerSet().get(eye.upper() + "Eye").getLocationInGround(report)
+            pog = model.getMarkerSet().get(eye.upper() + "POG").getLocationInGround(report)
+            err = max(abs(c.get(i) + R[i][0] - pog.get(i)) for i in range(3))
+            if err > 1e-9:
+                sys.exit(f"stale marker at t={t}: {err}")
+        return row
+
+    out = [record(state, 0.0)]
+    t = 0.0
+    for r in rows:
+        for f, v in zip(funcs, r):
+            f.setValue(v)
+        state.setY(osim.Vector(state.getY()))  # invalidates cached controls
+        mgr = osim.Manager(model)
+        mgr.setIntegratorAccuracy(accuracy)
+        state.setTime(t)
+        mgr.initialize(state)
+        model.realizeVelocity(state)
+        got = [muscles.get(n).getExcitation(state) for n in names]
+        if max(abs(a - b) for a, b in zip(got, r)) > 1e-12:
+            sys.exit(f"controls not applied at t={t}: {got} vs {r}")
+        state = osim.State(mgr.integrate(t + DT))  # copy: the manager owns its state
+        t = round(t + DT, 10)
+        out.append(record(state, t))
+    return header, out
+
+
+def read_excitations(path):
+    with open(path) as f:
+        rd = csv.reader(f)
+        names = next(rd)
+        rows = [[float(v) for v in r] for r in rd if r]
+    return names, rows
+
+
+def write_csv(path, header, rows):
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        for r in rows:
+            w.writerow([f"{v:.12g}" for v in r])
+
+
+def suite():
+    """Excitation sequences: name -> rows (12 values per 10 ms step)."""
+    base = 0.05
+    seqs = {}
+    for i, m in enumerate(MUSCLES):
+        if m.startswith("l"):
+            continue  # left-eye singles are covered by mirror tests and the mixed sets
+        rows = []
+        for k in range(40):
+            r = [base] * 12
+            r[i] = 1.0 if k < 25 else base
+            rows.append(r)
+        seqs[f"single_{m}"] = rows
+    idx = {m: i for i, m in enumerate(MUSCLES)}
+
+    def pair(a, b, n=60, period=20):
+        rows = []
+        for k in range(n):
+            r = [base] * 12
+            hi = a if (k // period) % 2 == 0 else b
+            for m in hi:
+                r[idx[m]] = 0.8
+            rows.append(r)
+        return rows
+
+    seqs["pair_horizontal_conjugate"] = pair(["rLR", "lMR"], ["rMR", "lLR"])
+    seqs["pair_vertical"] = pair(["rSR", "lSR", "rIO", "lIO"], ["rIR", "lIR", "rSO", "lSO"])
+    seqs["pair_oblique"] = pair(["rSO", "lSO"], ["rIO", "lIO"])
+    seqs["all_half"] = [[0.5] * 12 for _ in range(40)]
+    seqs["all_zero"] = [[0.0] * 12 for _ in range(40)]
+    seqs["all_one"] = [[1.0] * 12 for _ in range(40)]
+    rng = random.Random(20221)
+    seqs["random_iid"] = [[rng.random() for _ in range(12)] for _ in range(50)]
+    walk = [0.2] * 12
+    rows = []
+    for _ in range(60):
+        walk = [min(1.0, max(0.0, w + rng.gauss(0, 0.15))) for w in walk]
+        rows.append(list(walk))
+    seqs["random_walk"] = rows
+    bang = []
+    for k in range(60):
+        on = (k // 6) % 2 == 0
+        r = []
+        for i in range(12):
+            r.append(1.0 if (on ^ (i % 2 == 1)) else 0.0)
+        bang.append(r)
+    seqs["bang_bang"] = bang
+    # Pulse-step saccade: rightward, both eyes.
+    ps = []
+    for k in range(60):
+        r = [base] * 12
+        if k < 4:
+            r[idx["rLR"]] = r[idx["lMR"]] = 1.0
+            r[idx["rMR"]] = r[idx["lLR"]] = 0.0
+        else:
+            r[idx["rLR"]] = r[idx["lMR"]] = 0.3
+            r[idx["rMR"]] = r[idx["lLR"]] = 0.02
+        ps.append(r)
+    seqs["pulse_step"] = ps
+    return seqs
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--model", default=DEFAULT_MODEL)
+    ap.add_argument("--excitations")
+    ap.add_argument("--out")
+    ap.add_argument("--accuracy", type=float, default=1e-8)
+    ap.add_argument("--suite", metavar="DIR", help="write the excitation suite and its OpenSim outputs to DIR")
+    ap.add_argument("--only", help="comma-separated suite entries to run")
+    ap.add_argument("--write-v4", action="store_true", help="write models/EyeSkullModel_1_v4.osim")
+    a = ap.parse_args()
+    if a.write_v4:
+        m = osim.Model(a.model)
+        m.initSystem()
+        m.printToXML(os.path.join(ROOT, "models", "EyeSkullModel_1_v4.osim"))
+    if a.excitations:
+        names, rows = read_excitations(a.excitations)
+        header, out = simulate(a.model, rows, names, a.accuracy)
+        write_csv(a.out, header, out)
+    if a.suite:
+        os.makedirs(a.suite, exist_ok=True)
+        only = set(a.only.split(",")) if a.only else None
+        for name, rows in suite().items():
+            if only and name not in only:
+                continue
+            exc = os.path.join(a.suite, f"{name}.excitations.csv")
+            write_csv(exc, MUSCLES, rows)
+            header, out = simulate(a.model, rows, MUSCLES, a.accuracy)
+            write_csv(os.path.join(a.suite, f"{name}.opensim.csv"), header, out)
+            print(name, len(rows), "steps", flush=True)
+
+
+if __name__ == "__main__":
+    main()
