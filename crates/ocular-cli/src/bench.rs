@@ -19,6 +19,7 @@ pub struct Args {
     json: bool,
 }
 
+/// Runs the subcommand.
 pub fn run(a: &Args) -> Result<()> {
     let model = crate::load_model(None)?;
     let mut d = Data::new(&model);
@@ -27,8 +28,10 @@ pub fn run(a: &Args) -> Result<()> {
     let n = model.muscles.len();
     let mut u = vec![0.05; n];
     let t0 = Instant::now();
+    let mut evals = 0u64;
     for k in 0..a.steps {
         if k % 100 == 0 {
+            evals += d.evaluations;
             d = Data::new(&model);
             d.integrator = crate::parse_integrator(&a.integrator)?;
         }
@@ -39,6 +42,8 @@ pub fn run(a: &Args) -> Result<()> {
         step(&model, &mut d)?;
     }
     let secs = t0.elapsed().as_secs_f64();
+    evals += d.evaluations;
+    let per_step = evals as f64 / a.steps as f64;
     let rate = a.steps as f64 / secs;
     if a.json {
         println!(
@@ -47,7 +52,7 @@ pub fn run(a: &Args) -> Result<()> {
         );
     } else {
         println!(
-            "plant: {rate:.0} control steps/s ({:.2} µs/step, {})",
+            "plant: {rate:.0} control steps/s ({:.2} µs/step, {per_step:.1} evaluations/step, {})",
             1e6 / rate,
             a.integrator
         );

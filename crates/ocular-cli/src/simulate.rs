@@ -167,6 +167,7 @@ pub fn simulate(model: &Model, d: &mut Data, rows: &[Vec<f64>]) -> Result<Vec<Ve
     Ok(out)
 }
 
+/// Runs the subcommand.
 pub fn run(a: &Args) -> Result<()> {
     let model = crate::load_model(a.model.as_deref())?;
     let rows = read_excitations(&model, &a.excitations)?;

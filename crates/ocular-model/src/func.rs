@@ -49,6 +49,17 @@ impl Func1 {
             Func1::Spline(s) => s.derivative(x),
         }
     }
+
+    /// Value at `xv` and derivative at `xd` (OpenSim's moving points take the
+    /// value at the range-clamped coordinate and the slope at the raw one).
+    #[inline]
+    pub fn value_and_derivative(&self, xv: f64, xd: f64) -> (f64, f64) {
+        match self {
+            Func1::Constant(c) => (*c, 0.0),
+            Func1::Linear { slope, intercept } => (slope * xv + intercept, *slope),
+            Func1::Spline(s) => s.value_and_derivative(xv, xd),
+        }
+    }
 }
 
 /// Piecewise cubic y = y_k + b_k·dx + c_k·dx² + d_k·dx³ on [x_k, x_{k+1}].
@@ -175,6 +186,33 @@ impl CubicSpline {
         self.y[k] + dx * (self.b[k] + dx * (self.c[k] + dx * self.d[k]))
     }
 
+    /// Value at `xv` and first derivative at `xd` in one pass; same results
+    /// as [`CubicSpline::value`] and [`CubicSpline::derivative`].
+    #[inline]
+    pub fn value_and_derivative(&self, xv: f64, xd: f64) -> (f64, f64) {
+        let n = self.x.len();
+        let (x0, xn) = (self.x[0], self.x[n - 1]);
+        let interior = |x: f64| x > x0 && x < xn && (x - x0).abs() > ROUNDOFF && (x - xn).abs() > ROUNDOFF;
+        if !(interior(xv) && interior(xd)) {
+            return (self.value(xv), self.derivative(xd));
+        }
+        // Interval search by a short linear scan: moving-point splines have few knots.
+        let find = |x: f64| {
+            let mut k = 0;
+            while k + 2 < n && x >= self.x[k + 1] {
+                k += 1;
+            }
+            k
+        };
+        let kv = find(xv);
+        let kd = if xd == xv { kv } else { find(xd) };
+        let dv = xv - self.x[kv];
+        let value = self.y[kv] + dv * (self.b[kv] + dv * (self.c[kv] + dv * self.d[kv]));
+        let dd = xd - self.x[kd];
+        let slope = self.b[kd] + dd * (2.0 * self.c[kd] + 3.0 * dd * self.d[kd]);
+        (value, slope)
+    }
+
     /// First derivative at `x`; the end slopes outside the knots.
     #[inline]
     pub fn derivative(&self, x: f64) -> f64 {
@@ -225,6 +263,17 @@ mod tests {
             let h = 1e-6;
             let fd = (s.value(x + h) - s.value(x - h)) / (2.0 * h);
             assert!((s.derivative(x) - fd).abs() < 1e-8, "{x}");
+        }
+    }
+
+    #[test]
+    fn combined_evaluation_equals_separate_calls() {
+        let s = CubicSpline::new("t", vec![-1.0, -0.2, 0.5, 2.0], vec![1.0, -1.0, 0.3, 4.0]).unwrap();
+        for i in 0..=400 {
+            let x = -1.5 + 4.0 * i as f64 / 400.0;
+            let (v, d) = s.value_and_derivative(x, x * 0.9);
+            assert_eq!(v, s.value(x), "{x}");
+            assert_eq!(d, s.derivative(x * 0.9), "{x}");
         }
     }
 

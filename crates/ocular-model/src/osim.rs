@@ -12,7 +12,7 @@ use glam::{DMat3, DVec3};
 use roxmltree::{Document, Node};
 
 use crate::curves::{
-    active_force_length, fiber_force_length, force_velocity, tendon_force_length,
+    SmoothCurve, active_force_length, fiber_force_length, force_velocity, tendon_force_length,
     ActiveForceLengthParams, FiberForceLengthParams, ForceVelocityParams, TendonForceLengthParams,
 };
 use crate::func::{CubicSpline, Func1};
@@ -59,6 +59,7 @@ pub fn parse_osim(text: &str) -> Result<Model> {
         doc: &doc,
         v4: version >= 40000,
         warnings: Vec::new(),
+        curves: HashMap::new(),
     }
     .import(model)
 }
@@ -121,6 +122,9 @@ struct Importer<'d, 'i> {
     doc: &'d Document<'i>,
     v4: bool,
     warnings: Vec<String>,
+    /// Curves already built, by their parameters: muscles with equal curve
+    /// parameters share one set of tables.
+    curves: HashMap<String, SmoothCurve>,
 }
 
 const IGNORED_MODEL_CHILDREN: &[&str] = &[
@@ -323,7 +327,7 @@ impl<'d, 'i> Importer<'d, 'i> {
         for (body_name, w) in wrap_nodes {
             let body = *body_idx
                 .get(body_name.as_str())
-                .ok_or(ModelError::UnknownReference {
+                .ok_or_else(|| ModelError::UnknownReference {
                     kind: "body",
                     name: body_name.clone(),
                     at: self.at(w),
@@ -427,7 +431,7 @@ impl<'d, 'i> Importer<'d, 'i> {
             .unwrap_or_default();
             let body = *body_idx
                 .get(body_name.as_str())
-                .ok_or(ModelError::UnknownReference {
+                .ok_or_else(|| ModelError::UnknownReference {
                     kind: "body",
                     name: body_name.clone(),
                     at: self.at(m),
@@ -643,7 +647,7 @@ impl<'d, 'i> Importer<'d, 'i> {
                 let parent =
                     *index
                         .get(rj.parent_body.as_str())
-                        .ok_or(ModelError::UnknownReference {
+                        .ok_or_else(|| ModelError::UnknownReference {
                             kind: "body",
                             name: rj.parent_body.clone(),
                             at: self.at(rj.node),
@@ -651,7 +655,7 @@ impl<'d, 'i> Importer<'d, 'i> {
                 let childb =
                     *index
                         .get(rj.child_body.as_str())
-                        .ok_or(ModelError::UnknownReference {
+                        .ok_or_else(|| ModelError::UnknownReference {
                             kind: "body",
                             name: rj.child_body.clone(),
                             at: self.at(rj.node),
@@ -842,7 +846,7 @@ impl<'d, 'i> Importer<'d, 'i> {
             .unwrap_or_default();
             let body = *body_idx
                 .get(body_name.as_str())
-                .ok_or(ModelError::UnknownReference {
+                .ok_or_else(|| ModelError::UnknownReference {
                     kind: "body",
                     name: body_name.clone(),
                     at: self.at(p),
@@ -1145,10 +1149,18 @@ impl<'d, 'i> Importer<'d, 'i> {
             }
             None => TendonForceLengthParams::default(),
         };
-        let fal = active_force_length(&format!("{name}.ActiveForceLengthCurve"), &fal)?;
-        let fv = force_velocity(&format!("{name}.ForceVelocityCurve"), &fv)?;
-        let fpe = fiber_force_length(&format!("{name}.FiberForceLengthCurve"), &fpe)?;
-        let fse = tendon_force_length(&format!("{name}.TendonForceLengthCurve"), &fse)?;
+        let fal = self.curve(format!("{name}.ActiveForceLengthCurve"), format!("fal{fal:?}"), |n| {
+            active_force_length(n, &fal)
+        })?;
+        let fv = self.curve(format!("{name}.ForceVelocityCurve"), format!("fv{fv:?}"), |n| {
+            force_velocity(n, &fv)
+        })?;
+        let fpe = self.curve(format!("{name}.FiberForceLengthCurve"), format!("fpe{fpe:?}"), |n| {
+            fiber_force_length(n, &fpe)
+        })?;
+        let fse = self.curve(format!("{name}.TendonForceLengthCurve"), format!("fse{fse:?}"), |n| {
+            tendon_force_length(n, &fse)
+        })?;
 
         // Minimum fibre length: the larger of the active curve's floor and the
         // fixed-width pennation model's limit (OpenSim's rule).
@@ -1189,6 +1201,20 @@ impl<'d, 'i> Importer<'d, 'i> {
         })
     }
 
+    fn curve(
+        &mut self,
+        name: String,
+        key: String,
+        build: impl FnOnce(&str) -> Result<SmoothCurve>,
+    ) -> Result<SmoothCurve> {
+        if let Some(c) = self.curves.get(&key) {
+            return Ok(c.renamed(&name));
+        }
+        let c = build(&name)?;
+        self.curves.insert(key, c.clone());
+        Ok(c)
+    }
+
     fn limit_force(
         &self,
         f: Node,
@@ -1198,7 +1224,7 @@ impl<'d, 'i> Importer<'d, 'i> {
         let cname = self.text_of(f, "coordinate").unwrap_or_default();
         let ci = *coord_idx
             .get(cname.as_str())
-            .ok_or(ModelError::UnknownReference {
+            .ok_or_else(|| ModelError::UnknownReference {
                 kind: "coordinate",
                 name: cname.clone(),
                 at: self.at(f),

@@ -145,3 +145,19 @@ fn negative_force_is_invalid() {
         })
     ));
 }
+
+#[test]
+fn operating_range_of_the_curves_is_tabulated() {
+    // The fast path must serve where this plant works: fibres 0.7–1.3 l_opt,
+    // normalised fibre speeds within ±0.01 (v_max = 1000 l_opt/s).
+    let m = default_model().unwrap();
+    let mu = &m.muscles[0];
+    let mut misses = 0;
+    for i in 0..=600 {
+        let x = 0.7 + 0.6 * i as f64 / 600.0;
+        misses += !mu.active_force_length.is_tabulated_at(x) as usize;
+        let v = -0.01 + 0.02 * i as f64 / 600.0;
+        misses += !mu.force_velocity.is_tabulated_at(v) as usize;
+    }
+    assert!(misses < 12, "{misses} of 1202 samples fall back to Newton");
+}

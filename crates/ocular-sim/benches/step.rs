@@ -1,1 +1,65 @@
-fn main() {}
+//! Criterion benches: one 10 ms control step, the muscle curves, and sphere wrapping.
+
+use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use glam::DVec3;
+use ocular_model::default_model;
+use ocular_sim::wrap::wrap_sphere;
+use ocular_sim::{step, Data, Integrator};
+
+fn bench_step(c: &mut Criterion) {
+    let model = default_model().expect("embedded model");
+    for (name, integ) in [
+        ("step_10ms_rk4x4", Integrator::Rk4 { substeps: 4 }),
+        ("step_10ms_default", Integrator::default()),
+    ] {
+        let mut d = Data::new(&model);
+        d.integrator = integ;
+        let mut k = 0u64;
+        c.bench_function(name, |b| {
+            b.iter(|| {
+                k += 1;
+                if k % 100 == 0 {
+                    d = Data::new(&model);
+                    d.integrator = integ;
+                }
+                let u: Vec<f64> = (0..12)
+                    .map(|i| 0.5 + 0.45 * ((k as f64) * 0.07 + i as f64).sin())
+                    .collect();
+                d.set_excitations(&model, &u).expect("valid");
+                step(&model, black_box(&mut d)).expect("finite");
+            })
+        });
+    }
+}
+
+fn bench_curves(c: &mut Criterion) {
+    let model = default_model().expect("embedded model");
+    let m = &model.muscles[0];
+    c.bench_function("muscle_curves_fal_fpe_fv", |b| {
+        let mut x = 0.8;
+        b.iter(|| {
+            x = if x > 1.3 { 0.8 } else { x + 0.001 };
+            black_box(m.active_force_length.eval(black_box(x)).value)
+                + black_box(m.fiber_force_length.eval(black_box(x)).value)
+                + black_box(m.force_velocity.value(black_box(x - 1.0) * 0.01))
+        })
+    });
+}
+
+fn bench_wrap(c: &mut Criterion) {
+    c.bench_function("wrap_sphere", |b| {
+        let mut z = -0.01;
+        b.iter(|| {
+            z = if z > 0.01 { -0.01 } else { z + 1e-5 };
+            wrap_sphere(
+                black_box(DVec3::new(-0.0102, 0.0003, 0.012 + z)),
+                black_box(DVec3::new(0.0065, 0.0, 0.01008)),
+                0.012,
+                None,
+            )
+        })
+    });
+}
+
+criterion_group!(benches, bench_step, bench_curves, bench_wrap);
+criterion_main!(benches);

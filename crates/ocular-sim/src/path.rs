@@ -49,6 +49,9 @@ pub(crate) struct Node {
     pub moving: Option<(DVec3, usize)>,
     /// Index of the wrap sphere for tangent points.
     pub wrap: Option<usize>,
+    /// Unit vector and length of the straight segment to the next node.
+    pub dir: DVec3,
+    pub len: f64,
 }
 
 /// Geometry of one path at the current state.
@@ -121,42 +124,43 @@ pub(crate) fn compute_path(
                         vel: kb.velocity_of(pos),
                         moving: None,
                         wrap: Some(w.sphere),
+                        dir: DVec3::ZERO,
+                        len: 0.0,
                     },
                 );
             }
             let arc = best.map_or(0.0, |b| b.3);
-            state.length = segments_length(nodes, arc);
+            segments(nodes, arc, state);
         } else {
             state.previous = None;
-            state.length = segments_length(nodes, 0.0);
+            segments(nodes, 0.0, state);
         }
     } else {
-        state.length = segments_length(nodes, 0.0);
+        segments(nodes, 0.0, state);
     }
-    let mut speed = 0.0;
-    for s in nodes.windows(2) {
-        let r = s[1].pos - s[0].pos;
-        let d = r.length();
-        let v = s[1].vel - s[0].vel;
-        speed += if d < f64::EPSILON {
-            v.length()
-        } else {
-            v.dot(r) / d
-        };
-    }
-    state.speed = speed;
 }
 
-fn segments_length(nodes: &[Node], arc: f64) -> f64 {
-    let mut len = 0.0;
-    for s in nodes.windows(2) {
-        if s[0].wrap.is_some() && s[0].wrap == s[1].wrap {
-            len += arc;
+/// Segment directions and lengths, then path length and lengthening speed
+/// (the speed treats the wrapped arc as its chord, as OpenSim does: both ends
+/// ride on the same body, so the chord does not stretch).
+fn segments(nodes: &mut [Node], arc: f64, state: &mut PathState) {
+    let (mut length, mut speed) = (0.0, 0.0);
+    for i in 0..nodes.len() - 1 {
+        let r = nodes[i + 1].pos - nodes[i].pos;
+        let d = r.length();
+        let v = nodes[i + 1].vel - nodes[i].vel;
+        let dir = if d > 0.0 { r / d } else { DVec3::ZERO };
+        nodes[i].dir = dir;
+        nodes[i].len = d;
+        speed += if d < f64::EPSILON { v.length() } else { v.dot(dir) };
+        length += if nodes[i].wrap.is_some() && nodes[i].wrap == nodes[i + 1].wrap {
+            arc
         } else {
-            len += (s[1].pos - s[0].pos).length();
-        }
+            d
+        };
     }
-    len
+    state.length = length;
+    state.speed = speed;
 }
 
 fn point_node(
@@ -175,6 +179,8 @@ fn point_node(
                 vel: kb.velocity_of(pos),
                 moving: None,
                 wrap: None,
+                dir: DVec3::ZERO,
+                len: 0.0,
             }
         }
         PointLocation::Moving {
@@ -187,16 +193,11 @@ fn point_node(
                     let cv = coord(*ci);
                     // Location uses the clamped value; the derivative the raw one (OpenSim).
                     let qc = cv.q.clamp(c.range[0], c.range[1]);
-                    let local = DVec3::new(
-                        functions[0].value(qc),
-                        functions[1].value(qc),
-                        functions[2].value(qc),
-                    );
-                    let d = DVec3::new(
-                        functions[0].derivative(cv.q),
-                        functions[1].derivative(cv.q),
-                        functions[2].derivative(cv.q),
-                    );
+                    let (x, dx) = functions[0].value_and_derivative(qc, cv.q);
+                    let (y, dy) = functions[1].value_and_derivative(qc, cv.q);
+                    let (z, dz) = functions[2].value_and_derivative(qc, cv.q);
+                    let local = DVec3::new(x, y, z);
+                    let d = DVec3::new(dx, dy, dz);
                     (local, d, Some(*ci), cv.u)
                 }
                 None => (
@@ -218,10 +219,15 @@ fn point_node(
                 vel: kb.velocity_of(pos) + dpdq_g * speed,
                 moving: ci.map(|c| (dpdq_g, c)),
                 wrap: None,
+                dir: DVec3::ZERO,
+                len: 0.0,
             }
         }
     }
 }
+
+/// Coincident path points (≈ Simbody's SignificantReal), m: no force direction.
+const SIGNIFICANT_LENGTH: f64 = 1.8e-14;
 
 /// Applies a path tension `t` (N) the way OpenSim's `GeometryPath` does:
 /// a point force on each end of every segment that joins two bodies, and for
@@ -237,12 +243,10 @@ pub(crate) fn apply_tension(
         if a.body == b.body {
             continue;
         }
-        let r = b.pos - a.pos;
-        let d = r.length();
-        if d < f64::EPSILON.powf(0.875) {
+        if a.len < SIGNIFICANT_LENGTH {
             continue;
         }
-        let f = r * (t / d);
+        let f = a.dir * t;
         point_force(a.body, a.pos, f);
         point_force(b.body, b.pos, -f);
         if let Some((dpdq, c)) = a.moving {

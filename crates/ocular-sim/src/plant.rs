@@ -51,11 +51,19 @@ pub enum SimError {
     /// A step length that is not positive and finite.
     #[error("invalid step length {0} s")]
     InvalidStep(f64),
+    /// The adaptive integrator could not meet its tolerance.
+    #[error("integrator step size fell below {h} s at t = {time} s")]
+    StepTooSmall {
+        /// Time at the start of the failed control step, s.
+        time: f64,
+        /// Step size reached, s.
+        h: f64,
+    },
 }
 
-/// Fixed-step explicit integrators. Each control interval is split into
-/// `substeps` equal steps.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// Explicit integrators. Fixed-step ones split each control interval into
+/// `substeps` equal steps; the adaptive one controls its local error.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Integrator {
     /// Classic 4th-order Runge–Kutta (4 evaluations per substep).
     Rk4 {
@@ -66,6 +74,12 @@ pub enum Integrator {
     Rk3 {
         /// Substeps per control interval.
         substeps: u32,
+    },
+    /// Dormand–Prince 5(4) with error control: each state component's local
+    /// error is kept below `tolerance`·(1 + |y|), like OpenSim's accuracy setting.
+    Dp5 {
+        /// Relative (and, for small values, absolute) local error tolerance.
+        tolerance: f64,
     },
 }
 
@@ -79,6 +93,7 @@ impl Integrator {
     fn substeps(&self) -> u32 {
         match *self {
             Integrator::Rk4 { substeps } | Integrator::Rk3 { substeps } => substeps.max(1),
+            Integrator::Dp5 { .. } => 1,
         }
     }
 }
@@ -94,6 +109,8 @@ pub struct Data {
     pub time: f64,
     /// Integrator used by [`step`].
     pub integrator: Integrator,
+    /// Derivative evaluations so far (for cost accounting).
+    pub evaluations: u64,
     state: Vec<f64>,
     excitation: Vec<f64>,
     n_dof: usize,
@@ -104,7 +121,9 @@ pub struct Data {
     nodes: Vec<Node>,
     torque: Vec<DVec3>,
     // Integrator scratch.
-    k: [Vec<f64>; 4],
+    k: [Vec<f64>; 7],
+    /// Last accepted adaptive step size, s (first guess for the next interval).
+    h_last: f64,
     tmp: Vec<f64>,
     start: Vec<f64>,
     outputs_valid: bool,
@@ -137,6 +156,7 @@ impl Data {
         let mut d = Self {
             time: 0.0,
             integrator: Integrator::default(),
+            evaluations: 0,
             excitation: model.muscles.iter().map(|m| m.default_activation).collect(),
             state,
             n_dof,
@@ -145,7 +165,8 @@ impl Data {
             muscles: vec![MuscleState::default(); nm],
             nodes: Vec::with_capacity(max_nodes),
             torque: vec![DVec3::ZERO; model.joints.len()],
-            k: [vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]],
+            k: std::array::from_fn(|_| vec![0.0; n]),
+            h_last: 0.0,
             tmp: vec![0.0; n],
             start: vec![0.0; n],
             outputs_valid: false,
@@ -297,6 +318,7 @@ fn smooth_step(y0: f64, y1: f64, x0: f64, x1: f64, x: f64) -> f64 {
 
 /// Evaluates the state derivative at `s`, filling the caches of `d`.
 fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
+    d.evaluations += 1;
     let nd = d.n_dof;
     let (q, rest) = s.split_at(nd);
     let (u, act) = rest.split_at(nd);
@@ -427,6 +449,12 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
     if !(dt.is_finite() && dt > 0.0) {
         return Err(SimError::InvalidStep(dt));
     }
+    if let Integrator::Dp5 { tolerance } = data.integrator {
+        return step_dp5(model, data, dt, tolerance);
+    }
+    if near_singular(data) {
+        return step_dp5(model, data, dt, SINGULAR_TOLERANCE);
+    }
     let n = data.state.len();
     let steps = data.integrator.substeps();
     let h = dt / steps as f64;
@@ -455,6 +483,7 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
                     x[i] += h / 6.0 * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]);
                 }
             }
+            Integrator::Dp5 { .. } => unreachable!("handled above"),
             Integrator::Rk3 { .. } => {
                 evaluate(model, data, &x, &mut k[0]);
                 for i in 0..n {
@@ -474,6 +503,13 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
     let ok = x.iter().all(|v| v.is_finite());
     data.k = k;
     data.tmp = y;
+    if !ok || near_singular_state(&x, data.n_dof) {
+        // Fixed steps cannot follow q̇ ~ 1/cos q₂ near the Euler-angle
+        // singularity: redo this interval with error control.
+        data.state = start;
+        data.start = x;
+        return step_dp5(model, data, dt, SINGULAR_TOLERANCE);
+    }
     if ok {
         data.state = x;
         data.start = start;
@@ -491,4 +527,124 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
 
 fn vec_take(v: &mut Vec<f64>) -> Vec<f64> {
     std::mem::take(v)
+}
+
+/// |cos q₂| below which fixed-step integration hands over to DP5 (q₂ ≈ 70°).
+const SINGULAR_COS: f64 = 0.342;
+/// DP5 tolerance used near the singularity.
+const SINGULAR_TOLERANCE: f64 = 1e-6;
+
+fn near_singular_state(x: &[f64], n_dof: usize) -> bool {
+    (0..n_dof / 3).any(|j| x[3 * j + 1].cos().abs() < SINGULAR_COS)
+}
+
+fn near_singular(data: &Data) -> bool {
+    near_singular_state(&data.state, data.n_dof)
+}
+
+// Dormand–Prince 5(4) tableau (Dormand & Prince 1980).
+const A: [[f64; 6]; 6] = [
+    [1.0 / 5.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    [3.0 / 40.0, 9.0 / 40.0, 0.0, 0.0, 0.0, 0.0],
+    [44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0, 0.0, 0.0, 0.0],
+    [19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0, 0.0, 0.0],
+    [9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0, -5103.0 / 18656.0, 0.0],
+    [35.0 / 384.0, 0.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0],
+];
+const E: [f64; 7] = [
+    71.0 / 57600.0,
+    0.0,
+    -71.0 / 16695.0,
+    71.0 / 1920.0,
+    -17253.0 / 339200.0,
+    22.0 / 525.0,
+    -1.0 / 40.0,
+];
+const MAX_ADAPTIVE_STEPS: usize = 100_000;
+
+fn step_dp5(model: &Model, data: &mut Data, dt: f64, tol: f64) -> Result<(), SimError> {
+    let n = data.state.len();
+    let nd = data.n_dof;
+    let u_scale = 1.0;
+    let mut k = std::mem::take(&mut data.k);
+    let mut y = std::mem::take(&mut data.tmp);
+    let mut x = vec_take(&mut data.state);
+    let mut start = std::mem::take(&mut data.start);
+    start.copy_from_slice(&x);
+    let mut t = 0.0;
+    let mut h = if data.h_last > 0.0 { data.h_last.min(dt) } else { dt / 4.0 };
+    let h_min = dt * 1e-9;
+    // k[0] holds f(x) at the current point (first-same-as-last afterwards).
+    evaluate(model, data, &x, &mut k[0]);
+    let mut result = Ok(());
+    let mut count = 0;
+    while t < dt {
+        count += 1;
+        if count > MAX_ADAPTIVE_STEPS || h < h_min {
+            result = Err(SimError::StepTooSmall { time: data.time, h });
+            break;
+        }
+        let last = t + h >= dt * (1.0 - 1e-12);
+        if last {
+            h = dt - t;
+        }
+        for s in 0..6 {
+            for i in 0..n {
+                let mut acc = 0.0;
+                for (j, kj) in k.iter().enumerate().take(s + 1) {
+                    acc += A[s][j] * kj[i];
+                }
+                y[i] = x[i] + h * acc;
+            }
+            let (done, rest) = k.split_at_mut(s + 1);
+            let _ = done;
+            evaluate(model, data, &y, &mut rest[0]);
+        }
+        // y is now the 5th-order solution; estimate the error.
+        let mut err = 0.0;
+        let mut finite = true;
+        for i in 0..n {
+            let mut e = 0.0;
+            for (j, kj) in k.iter().enumerate() {
+                e += E[j] * kj[i];
+            }
+            let floor = if i >= nd && i < 2 * nd { u_scale } else { 1.0 };
+            let sc = tol * (floor + x[i].abs().max(y[i].abs()));
+            let r = h * e / sc;
+            if !r.is_finite() || !y[i].is_finite() {
+                finite = false;
+            }
+            err += r * r;
+        }
+        let err = (err / n as f64).sqrt();
+        if finite && err <= 1.0 {
+            t = if last { dt } else { t + h };
+            x.copy_from_slice(&y);
+            k.swap(0, 6);
+            let grow = if err == 0.0 { 5.0 } else { (0.9 * err.powf(-0.2)).clamp(0.2, 5.0) };
+            if !last {
+                h *= grow;
+            }
+            data.h_last = if last { (h * grow).min(dt) } else { h };
+        } else {
+            let shrink = if finite { (0.9 * err.powf(-0.2)).clamp(0.1, 0.9) } else { 0.25 };
+            h *= shrink;
+        }
+    }
+    data.k = k;
+    data.tmp = y;
+    data.outputs_valid = false;
+    match result {
+        Ok(()) => {
+            data.state = x;
+            data.start = start;
+            data.time += dt;
+            Ok(())
+        }
+        Err(e) => {
+            data.state = start;
+            data.start = x;
+            Err(e)
+        }
+    }
 }

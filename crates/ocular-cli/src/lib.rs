@@ -1,0 +1,49 @@
+//! Library side of the `ocular` command: each subcommand is a module with its
+//! `Args` and `run`, so tests can drive them directly.
+
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use ocular_model::{default_model, load_osim, Model};
+use ocular_sim::Integrator;
+
+pub mod bench;
+pub mod simulate;
+pub mod validate;
+
+/// Loads `path`, or the embedded default model, printing import warnings.
+pub fn load_model(path: Option<&Path>) -> Result<Model> {
+    let model = match path {
+        Some(p) => load_osim(p).with_context(|| format!("loading model {}", p.display()))?,
+        None => default_model().context("loading the embedded default model")?,
+    };
+    for w in &model.warnings {
+        eprintln!("warning: {w}");
+    }
+    Ok(model)
+}
+
+/// Parses an integrator spec: `rk4:N`, `rk3:N` (N substeps per 10 ms) or
+/// `dp5:TOL` (adaptive Dormand–Prince with relative tolerance TOL).
+pub fn parse_integrator(s: &str) -> Result<Integrator> {
+    let (name, n) = s.split_once(':').unwrap_or((s, ""));
+    let substeps = || -> Result<u32> {
+        let v: u32 = if n.is_empty() { 4 } else { n.parse().with_context(|| format!("bad substep count in '{s}'"))? };
+        if v == 0 {
+            bail!("substeps must be at least 1");
+        }
+        Ok(v)
+    };
+    Ok(match name {
+        "rk4" => Integrator::Rk4 { substeps: substeps()? },
+        "rk3" => Integrator::Rk3 { substeps: substeps()? },
+        "dp5" => {
+            let tolerance: f64 = if n.is_empty() { 1e-6 } else { n.parse().with_context(|| format!("bad tolerance in '{s}'"))? };
+            if !(tolerance > 0.0 && tolerance < 1.0) {
+                bail!("tolerance must be in (0, 1)");
+            }
+            Integrator::Dp5 { tolerance }
+        }
+        _ => bail!("unknown integrator '{name}' (rk4:N, rk3:N or dp5:TOL)"),
+    })
+}

@@ -1,0 +1,156 @@
+//! `ocular validate`: ocular against OpenSim 4.6 reference trajectories.
+//!
+//! For every `NAME.excitations.csv` beside a `NAME.opensim.csv` (written by
+//! `tools/opensim_golden.py`), runs the excitations from the default state and
+//! compares gaze direction (PoG marker − eye-centre marker) and tendon forces.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use ocular_model::Model;
+use ocular_sim::{Data, Integrator};
+
+use crate::simulate::{header, read_excitations, simulate};
+
+/// Arguments of `ocular validate`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Directory of golden pairs.
+    #[arg(long, default_value = "crates/ocular-sim/tests/golden")]
+    golden: PathBuf,
+    /// Integrator spec (see `simulate --help`).
+    #[arg(long, default_value = "default")]
+    integrator: String,
+}
+
+/// Agreement of one sequence.
+#[derive(Debug, Clone)]
+pub struct Agreement {
+    /// Sequence name.
+    pub name: String,
+    /// Control steps.
+    pub steps: usize,
+    /// RMS gaze-direction error over both eyes and all rows, degrees.
+    pub gaze_rms_deg: f64,
+    /// Largest gaze-direction error, degrees.
+    pub gaze_max_deg: f64,
+    /// Largest tendon-force error as a fraction of F_max.
+    pub tendon_max_frac: f64,
+    /// Wall time of ocular's run, s.
+    pub seconds: f64,
+}
+
+fn read_table(path: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>)> {
+    let mut rd = csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
+    let h: Vec<String> = rd.headers()?.iter().map(str::to_owned).collect();
+    let mut rows = Vec::new();
+    for r in rd.records() {
+        let r = r?;
+        rows.push(r.iter().map(|v| v.parse::<f64>()).collect::<Result<Vec<_>, _>>()?);
+    }
+    Ok((h, rows))
+}
+
+fn gaze(h: &[String], row: &[f64], eye: &str) -> Result<glam::DVec3> {
+    let get = |n: String| -> Result<f64> {
+        h.iter().position(|x| *x == n).map(|i| row[i]).with_context(|| format!("no column {n}"))
+    };
+    let c = glam::DVec3::new(get(format!("{eye}Eye.x"))?, get(format!("{eye}Eye.y"))?, get(format!("{eye}Eye.z"))?);
+    let p = glam::DVec3::new(get(format!("{eye}POG.x"))?, get(format!("{eye}POG.y"))?, get(format!("{eye}POG.z"))?);
+    Ok((p - c).normalize())
+}
+
+/// Runs one golden pair.
+pub fn compare(model: &Model, integrator: Integrator, exc: &Path, reference: &Path) -> Result<Agreement> {
+    let rows = read_excitations(model, exc)?;
+    let (rh, rr) = read_table(reference)?;
+    let h = header(model);
+    if rh != h {
+        bail!("{}: columns differ from ocular's", reference.display());
+    }
+    let mut d = Data::new(model);
+    d.integrator = integrator;
+    let t0 = Instant::now();
+    let ours = simulate(model, &mut d, &rows)?;
+    let seconds = t0.elapsed().as_secs_f64();
+    if ours.len() != rr.len() {
+        bail!("{}: {} rows, ocular gave {}", reference.display(), rr.len(), ours.len());
+    }
+    let (mut sq, mut n, mut max) = (0.0, 0usize, 0.0f64);
+    let mut tmax = 0.0f64;
+    for (a, b) in ours.iter().zip(&rr) {
+        for eye in ["R", "L"] {
+            let ga = gaze(&h, a, eye)?;
+            let gb = gaze(&h, b, eye)?;
+            let e = ga.dot(gb).clamp(-1.0, 1.0).acos().to_degrees();
+            sq += e * e;
+            n += 1;
+            max = max.max(e);
+        }
+        for (mi, m) in model.muscles.iter().enumerate() {
+            let col = h
+                .iter()
+                .position(|x| *x == format!("{}.tendon_force", m.name))
+                .unwrap_or(0);
+            let _ = mi;
+            tmax = tmax.max((a[col] - b[col]).abs() / m.max_isometric_force);
+        }
+    }
+    Ok(Agreement {
+        name: exc
+            .file_name()
+            .and_then(|f| f.to_str())
+            .unwrap_or("")
+            .trim_end_matches(".excitations.csv")
+            .to_owned(),
+        steps: rows.len(),
+        gaze_rms_deg: (sq / n as f64).sqrt(),
+        gaze_max_deg: max,
+        tendon_max_frac: tmax,
+        seconds,
+    })
+}
+
+/// Every golden pair in `dir`, sorted by name.
+pub fn golden_pairs(dir: &Path) -> Result<Vec<(PathBuf, PathBuf)>> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).with_context(|| format!("listing {}", dir.display()))? {
+        let p = e?.path();
+        let Some(name) = p.file_name().and_then(|f| f.to_str()) else { continue };
+        if let Some(stem) = name.strip_suffix(".excitations.csv") {
+            let r = dir.join(format!("{stem}.opensim.csv"));
+            if r.exists() {
+                out.push((p.clone(), r));
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// Runs the subcommand.
+pub fn run(a: &Args) -> Result<()> {
+    let model = crate::load_model(None)?;
+    let integ = if a.integrator == "default" { Integrator::default() } else { crate::parse_integrator(&a.integrator)? };
+    println!("{:<28} {:>5} {:>10} {:>10} {:>12}", "sequence", "steps", "gaze RMS°", "gaze max°", "F_T max %Fmax");
+    let (mut worst_rms, mut worst_max, mut worst_t, mut secs, mut steps) = (0.0f64, 0.0f64, 0.0f64, 0.0, 0);
+    for (e, r) in golden_pairs(&a.golden)? {
+        let g = compare(&model, integ, &e, &r)?;
+        println!(
+            "{:<28} {:>5} {:>10.5} {:>10.5} {:>12.4}",
+            g.name, g.steps, g.gaze_rms_deg, g.gaze_max_deg, 100.0 * g.tendon_max_frac
+        );
+        worst_rms = worst_rms.max(g.gaze_rms_deg);
+        worst_max = worst_max.max(g.gaze_max_deg);
+        worst_t = worst_t.max(g.tendon_max_frac);
+        secs += g.seconds;
+        steps += g.steps;
+    }
+    println!(
+        "worst: gaze RMS {worst_rms:.5}°, gaze max {worst_max:.5}°, tendon {:.4} % Fmax; {:.0} steps/s incl. outputs ({integ:?})",
+        100.0 * worst_t,
+        steps as f64 / secs
+    );
+    Ok(())
+}
