@@ -28,17 +28,31 @@ pub fn load_model(path: Option<&Path>) -> Result<Model> {
 pub fn parse_integrator(s: &str) -> Result<Integrator> {
     let (name, n) = s.split_once(':').unwrap_or((s, ""));
     let substeps = || -> Result<u32> {
-        let v: u32 = if n.is_empty() { 4 } else { n.parse().with_context(|| format!("bad substep count in '{s}'"))? };
+        let v: u32 = if n.is_empty() {
+            4
+        } else {
+            n.parse()
+                .with_context(|| format!("bad substep count in '{s}'"))?
+        };
         if v == 0 {
             bail!("substeps must be at least 1");
         }
         Ok(v)
     };
     Ok(match name {
-        "rk4" => Integrator::Rk4 { substeps: substeps()? },
-        "rk3" => Integrator::Rk3 { substeps: substeps()? },
+        "rk4" => Integrator::Rk4 {
+            substeps: substeps()?,
+        },
+        "rk3" => Integrator::Rk3 {
+            substeps: substeps()?,
+        },
         "dp5" => {
-            let tolerance: f64 = if n.is_empty() { 1e-6 } else { n.parse().with_context(|| format!("bad tolerance in '{s}'"))? };
+            let tolerance: f64 = if n.is_empty() {
+                1e-6
+            } else {
+                n.parse()
+                    .with_context(|| format!("bad tolerance in '{s}'"))?
+            };
             if !(tolerance > 0.0 && tolerance < 1.0) {
                 bail!("tolerance must be in (0, 1)");
             }

@@ -42,27 +42,48 @@ pub struct Agreement {
 }
 
 fn read_table(path: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>)> {
-    let mut rd = csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut rd =
+        csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
     let h: Vec<String> = rd.headers()?.iter().map(str::to_owned).collect();
     let mut rows = Vec::new();
     for r in rd.records() {
         let r = r?;
-        rows.push(r.iter().map(|v| v.parse::<f64>()).collect::<Result<Vec<_>, _>>()?);
+        rows.push(
+            r.iter()
+                .map(|v| v.parse::<f64>())
+                .collect::<Result<Vec<_>, _>>()?,
+        );
     }
     Ok((h, rows))
 }
 
 fn gaze(h: &[String], row: &[f64], eye: &str) -> Result<glam::DVec3> {
     let get = |n: String| -> Result<f64> {
-        h.iter().position(|x| *x == n).map(|i| row[i]).with_context(|| format!("no column {n}"))
+        h.iter()
+            .position(|x| *x == n)
+            .map(|i| row[i])
+            .with_context(|| format!("no column {n}"))
     };
-    let c = glam::DVec3::new(get(format!("{eye}Eye.x"))?, get(format!("{eye}Eye.y"))?, get(format!("{eye}Eye.z"))?);
-    let p = glam::DVec3::new(get(format!("{eye}POG.x"))?, get(format!("{eye}POG.y"))?, get(format!("{eye}POG.z"))?);
+    let c = glam::DVec3::new(
+        get(format!("{eye}Eye.x"))?,
+        get(format!("{eye}Eye.y"))?,
+        get(format!("{eye}Eye.z"))?,
+    );
+    let p = glam::DVec3::new(
+        get(format!("{eye}POG.x"))?,
+        get(format!("{eye}POG.y"))?,
+        get(format!("{eye}POG.z"))?,
+    );
     Ok((p - c).normalize())
 }
 
 /// Runs one golden pair.
-pub fn compare(model: &Model, integrator: Integrator, exc: &Path, reference: &Path) -> Result<Agreement> {
+pub fn compare(
+    model: &Model,
+    integrator: Integrator,
+    exc: &Path,
+    reference: &Path,
+) -> Result<Agreement> {
     let rows = read_excitations(model, exc)?;
     let (rh, rr) = read_table(reference)?;
     let h = header(model);
@@ -75,7 +96,12 @@ pub fn compare(model: &Model, integrator: Integrator, exc: &Path, reference: &Pa
     let ours = simulate(model, &mut d, &rows)?;
     let seconds = t0.elapsed().as_secs_f64();
     if ours.len() != rr.len() {
-        bail!("{}: {} rows, ocular gave {}", reference.display(), rr.len(), ours.len());
+        bail!(
+            "{}: {} rows, ocular gave {}",
+            reference.display(),
+            rr.len(),
+            ours.len()
+        );
     }
     let (mut sq, mut n, mut max) = (0.0, 0usize, 0.0f64);
     let mut tmax = 0.0f64;
@@ -117,7 +143,9 @@ pub fn golden_pairs(dir: &Path) -> Result<Vec<(PathBuf, PathBuf)>> {
     let mut out = Vec::new();
     for e in std::fs::read_dir(dir).with_context(|| format!("listing {}", dir.display()))? {
         let p = e?.path();
-        let Some(name) = p.file_name().and_then(|f| f.to_str()) else { continue };
+        let Some(name) = p.file_name().and_then(|f| f.to_str()) else {
+            continue;
+        };
         if let Some(stem) = name.strip_suffix(".excitations.csv") {
             let r = dir.join(format!("{stem}.opensim.csv"));
             if r.exists() {
@@ -132,14 +160,26 @@ pub fn golden_pairs(dir: &Path) -> Result<Vec<(PathBuf, PathBuf)>> {
 /// Runs the subcommand.
 pub fn run(a: &Args) -> Result<()> {
     let model = crate::load_model(None)?;
-    let integ = if a.integrator == "default" { Integrator::default() } else { crate::parse_integrator(&a.integrator)? };
-    println!("{:<28} {:>5} {:>10} {:>10} {:>12}", "sequence", "steps", "gaze RMS°", "gaze max°", "F_T max %Fmax");
-    let (mut worst_rms, mut worst_max, mut worst_t, mut secs, mut steps) = (0.0f64, 0.0f64, 0.0f64, 0.0, 0);
+    let integ = if a.integrator == "default" {
+        Integrator::default()
+    } else {
+        crate::parse_integrator(&a.integrator)?
+    };
+    println!(
+        "{:<28} {:>5} {:>10} {:>10} {:>12}",
+        "sequence", "steps", "gaze RMS°", "gaze max°", "F_T max %Fmax"
+    );
+    let (mut worst_rms, mut worst_max, mut worst_t, mut secs, mut steps) =
+        (0.0f64, 0.0f64, 0.0f64, 0.0, 0);
     for (e, r) in golden_pairs(&a.golden)? {
         let g = compare(&model, integ, &e, &r)?;
         println!(
             "{:<28} {:>5} {:>10.5} {:>10.5} {:>12.4}",
-            g.name, g.steps, g.gaze_rms_deg, g.gaze_max_deg, 100.0 * g.tendon_max_frac
+            g.name,
+            g.steps,
+            g.gaze_rms_deg,
+            g.gaze_max_deg,
+            100.0 * g.tendon_max_frac
         );
         worst_rms = worst_rms.max(g.gaze_rms_deg);
         worst_max = worst_max.max(g.gaze_max_deg);

@@ -175,7 +175,11 @@ impl SmoothCurve {
             let h = (s.x_end - s.x_start) / TABLE_INTERVALS as f64;
             // Exact y, h·y', h²·y'' at the nodes of this section.
             let node = |i: usize| -> [f64; 3] {
-                let x = if i == TABLE_INTERVALS { s.x_end } else { s.x_start + h * i as f64 };
+                let x = if i == TABLE_INTERVALS {
+                    s.x_end
+                } else {
+                    s.x_start + h * i as f64
+                };
                 let t = s.solve_t(x);
                 let (xt, xtt) = (dpoly(&s.ax, t), ddpoly(&s.ax, t));
                 let (yt, ytt) = (dpoly(&s.ay, t), ddpoly(&s.ay, t));
@@ -251,7 +255,8 @@ impl SmoothCurve {
             .position(|s| x < s.x_end)
             .unwrap_or(self.sections.len() - 1);
         let sec = &self.sections[k];
-        let s = ((x - sec.x_start) * TABLE_INTERVALS as f64 * sec.inv_width / GUESS_SAMPLES as f64).max(0.0);
+        let s = ((x - sec.x_start) * TABLE_INTERVALS as f64 * sec.inv_width / GUESS_SAMPLES as f64)
+            .max(0.0);
         let i = (s as usize).min(TABLE_INTERVALS - 1);
         self.table_ok[k * (TABLE_INTERVALS + 1) + i]
     }

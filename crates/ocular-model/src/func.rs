@@ -192,7 +192,8 @@ impl CubicSpline {
     pub fn value_and_derivative(&self, xv: f64, xd: f64) -> (f64, f64) {
         let n = self.x.len();
         let (x0, xn) = (self.x[0], self.x[n - 1]);
-        let interior = |x: f64| x > x0 && x < xn && (x - x0).abs() > ROUNDOFF && (x - xn).abs() > ROUNDOFF;
+        let interior =
+            |x: f64| x > x0 && x < xn && (x - x0).abs() > ROUNDOFF && (x - xn).abs() > ROUNDOFF;
         if !(interior(xv) && interior(xd)) {
             return (self.value(xv), self.derivative(xd));
         }
@@ -268,7 +269,8 @@ mod tests {
 
     #[test]
     fn combined_evaluation_equals_separate_calls() {
-        let s = CubicSpline::new("t", vec![-1.0, -0.2, 0.5, 2.0], vec![1.0, -1.0, 0.3, 4.0]).unwrap();
+        let s =
+            CubicSpline::new("t", vec![-1.0, -0.2, 0.5, 2.0], vec![1.0, -1.0, 0.3, 4.0]).unwrap();
         for i in 0..=400 {
             let x = -1.5 + 4.0 * i as f64 / 400.0;
             let (v, d) = s.value_and_derivative(x, x * 0.9);

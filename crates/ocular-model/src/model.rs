@@ -171,6 +171,7 @@ impl RotatingJoint {
 
 /// Where a path point sits on its body.
 #[derive(Debug, Clone, PartialEq)]
+#[allow(clippy::large_enum_variant)] // few points per path; boxing would add an indirection in the hot loop
 pub enum PointLocation {
     /// Fixed in the body frame, m.
     Fixed(DVec3),

@@ -12,8 +12,9 @@ use glam::{DMat3, DVec3};
 use roxmltree::{Document, Node};
 
 use crate::curves::{
-    SmoothCurve, active_force_length, fiber_force_length, force_velocity, tendon_force_length,
-    ActiveForceLengthParams, FiberForceLengthParams, ForceVelocityParams, TendonForceLengthParams,
+    active_force_length, fiber_force_length, force_velocity, tendon_force_length,
+    ActiveForceLengthParams, FiberForceLengthParams, ForceVelocityParams, SmoothCurve,
+    TendonForceLengthParams,
 };
 use crate::func::{CubicSpline, Func1};
 use crate::model::*;
@@ -325,13 +326,14 @@ impl<'d, 'i> Importer<'d, 'i> {
         let mut wrap_spheres = Vec::new();
         let mut other_wraps: HashMap<String, Node> = HashMap::new();
         for (body_name, w) in wrap_nodes {
-            let body = *body_idx
-                .get(body_name.as_str())
-                .ok_or_else(|| ModelError::UnknownReference {
-                    kind: "body",
-                    name: body_name.clone(),
-                    at: self.at(w),
-                })?;
+            let body =
+                *body_idx
+                    .get(body_name.as_str())
+                    .ok_or_else(|| ModelError::UnknownReference {
+                        kind: "body",
+                        name: body_name.clone(),
+                        at: self.at(w),
+                    })?;
             if w.tag_name().name() != "WrapSphere" {
                 other_wraps.insert(name_of(w), w);
                 continue;
@@ -429,13 +431,14 @@ impl<'d, 'i> Importer<'d, 'i> {
                 self.text_of(m, "body")
             }
             .unwrap_or_default();
-            let body = *body_idx
-                .get(body_name.as_str())
-                .ok_or_else(|| ModelError::UnknownReference {
-                    kind: "body",
-                    name: body_name.clone(),
-                    at: self.at(m),
-                })?;
+            let body =
+                *body_idx
+                    .get(body_name.as_str())
+                    .ok_or_else(|| ModelError::UnknownReference {
+                        kind: "body",
+                        name: body_name.clone(),
+                        at: self.at(m),
+                    })?;
             markers.push(Marker {
                 name: name_of(m),
                 body,
@@ -644,22 +647,20 @@ impl<'d, 'i> Importer<'d, 'i> {
             let before = pending.len();
             let mut rest = Vec::new();
             for rj in pending {
-                let parent =
-                    *index
-                        .get(rj.parent_body.as_str())
-                        .ok_or_else(|| ModelError::UnknownReference {
-                            kind: "body",
-                            name: rj.parent_body.clone(),
-                            at: self.at(rj.node),
-                        })?;
-                let childb =
-                    *index
-                        .get(rj.child_body.as_str())
-                        .ok_or_else(|| ModelError::UnknownReference {
-                            kind: "body",
-                            name: rj.child_body.clone(),
-                            at: self.at(rj.node),
-                        })?;
+                let parent = *index.get(rj.parent_body.as_str()).ok_or_else(|| {
+                    ModelError::UnknownReference {
+                        kind: "body",
+                        name: rj.parent_body.clone(),
+                        at: self.at(rj.node),
+                    }
+                })?;
+                let childb = *index.get(rj.child_body.as_str()).ok_or_else(|| {
+                    ModelError::UnknownReference {
+                        kind: "body",
+                        name: rj.child_body.clone(),
+                        at: self.at(rj.node),
+                    }
+                })?;
                 let parent_pose = match &motion[parent] {
                     None => {
                         rest.push(rj);
@@ -844,13 +845,14 @@ impl<'d, 'i> Importer<'d, 'i> {
                 self.text_of(p, "body")
             }
             .unwrap_or_default();
-            let body = *body_idx
-                .get(body_name.as_str())
-                .ok_or_else(|| ModelError::UnknownReference {
-                    kind: "body",
-                    name: body_name.clone(),
-                    at: self.at(p),
-                })?;
+            let body =
+                *body_idx
+                    .get(body_name.as_str())
+                    .ok_or_else(|| ModelError::UnknownReference {
+                        kind: "body",
+                        name: body_name.clone(),
+                        at: self.at(p),
+                    })?;
             let location = match p.tag_name().name() {
                 "PathPoint" => PointLocation::Fixed(self.vec3_or(p, "location", DVec3::ZERO)?),
                 "MovingPathPoint" => {
@@ -1149,18 +1151,26 @@ impl<'d, 'i> Importer<'d, 'i> {
             }
             None => TendonForceLengthParams::default(),
         };
-        let fal = self.curve(format!("{name}.ActiveForceLengthCurve"), format!("fal{fal:?}"), |n| {
-            active_force_length(n, &fal)
-        })?;
-        let fv = self.curve(format!("{name}.ForceVelocityCurve"), format!("fv{fv:?}"), |n| {
-            force_velocity(n, &fv)
-        })?;
-        let fpe = self.curve(format!("{name}.FiberForceLengthCurve"), format!("fpe{fpe:?}"), |n| {
-            fiber_force_length(n, &fpe)
-        })?;
-        let fse = self.curve(format!("{name}.TendonForceLengthCurve"), format!("fse{fse:?}"), |n| {
-            tendon_force_length(n, &fse)
-        })?;
+        let fal = self.curve(
+            format!("{name}.ActiveForceLengthCurve"),
+            format!("fal{fal:?}"),
+            |n| active_force_length(n, &fal),
+        )?;
+        let fv = self.curve(
+            format!("{name}.ForceVelocityCurve"),
+            format!("fv{fv:?}"),
+            |n| force_velocity(n, &fv),
+        )?;
+        let fpe = self.curve(
+            format!("{name}.FiberForceLengthCurve"),
+            format!("fpe{fpe:?}"),
+            |n| fiber_force_length(n, &fpe),
+        )?;
+        let fse = self.curve(
+            format!("{name}.TendonForceLengthCurve"),
+            format!("fse{fse:?}"),
+            |n| tendon_force_length(n, &fse),
+        )?;
 
         // Minimum fibre length: the larger of the active curve's floor and the
         // fixed-width pennation model's limit (OpenSim's rule).

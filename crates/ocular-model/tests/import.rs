@@ -1,3 +1,7 @@
+//! Import of the paper's model in both OpenSim formats, and import errors.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
+
 use ocular_model::{default_model, parse_osim, BodyMotion, ModelError, PointLocation};
 
 const V4: &str = include_str!("../../../models/EyeSkullModel_1_v4.osim");

@@ -1,5 +1,7 @@
 //! Criterion benches: one 10 ms control step, the muscle curves, and sphere wrapping.
 
+#![allow(clippy::expect_used, missing_docs)] // a bench binary; criterion_main! generates undocumented items
+
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use glam::DVec3;
 use ocular_model::default_model;

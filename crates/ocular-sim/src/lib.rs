@@ -15,6 +15,7 @@
 //! point forces where the path crosses between bodies, plus a generalised
 //! force on the coordinate that drives each moving path point.
 
+pub mod actions;
 mod muscle;
 mod path;
 mod plant;

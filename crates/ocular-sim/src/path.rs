@@ -152,7 +152,11 @@ fn segments(nodes: &mut [Node], arc: f64, state: &mut PathState) {
         let dir = if d > 0.0 { r / d } else { DVec3::ZERO };
         nodes[i].dir = dir;
         nodes[i].len = d;
-        speed += if d < f64::EPSILON { v.length() } else { v.dot(dir) };
+        speed += if d < f64::EPSILON {
+            v.length()
+        } else {
+            v.dot(dir)
+        };
         length += if nodes[i].wrap.is_some() && nodes[i].wrap == nodes[i + 1].wrap {
             arc
         } else {

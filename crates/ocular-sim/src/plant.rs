@@ -84,8 +84,10 @@ pub enum Integrator {
 }
 
 impl Default for Integrator {
+    /// Dormand–Prince 5(4) at tolerance 5e-5: the cheapest setting measured to
+    /// stay within 0.05° RMS / 0.2° max of OpenSim on every golden sequence.
     fn default() -> Self {
-        Integrator::Rk4 { substeps: 4 }
+        Integrator::Dp5 { tolerance: 5e-5 }
     }
 }
 
@@ -300,6 +302,55 @@ impl Data {
     /// Pose of body `i` in ground: (rotation, origin) (call [`Data::refresh`] first).
     pub fn body_pose(&self, i: usize) -> (DMat3, DVec3) {
         (self.bodies[i].rotation, self.bodies[i].origin)
+    }
+
+    /// Generalised force on every DoF per newton of tension in muscle `i`'s
+    /// path, as the plant applies it (m, i.e. N·m/N): the moment arms. Entry
+    /// `3j + k` is about axis k of joint j's parent frame.
+    pub fn moment_arms(&mut self, model: &Model, i: usize) -> Vec<f64> {
+        self.refresh(model);
+        let nd = self.n_dof;
+        let q = self.state[..nd].to_vec();
+        let u = self.state[nd..2 * nd].to_vec();
+        let coord = |ci: usize| {
+            let c = &model.coordinates[ci];
+            match c.dof {
+                Some(k) => CoordValue { q: q[k], u: u[k] },
+                None => CoordValue {
+                    q: c.default_value,
+                    u: 0.0,
+                },
+            }
+        };
+        let mut nodes = Vec::new();
+        let mut path = self.paths[i].clone();
+        compute_path(model, i, &self.bodies, &coord, &mut nodes, &mut path);
+        let mut out = vec![0.0; nd];
+        let bodies = &self.bodies;
+        let mut torque = vec![DVec3::ZERO; model.joints.len()];
+        let mut gen = vec![0.0; nd];
+        apply_tension(
+            &nodes,
+            1.0,
+            |body, p, f| {
+                let kb = &bodies[body];
+                if let Some(j) = kb.joint {
+                    torque[j] += (p - kb.pivot).cross(f);
+                }
+            },
+            |ci, f| {
+                if let Some(k) = model.coordinates[ci].dof {
+                    gen[k] += f;
+                }
+            },
+        );
+        for (j, joint) in model.joints.iter().enumerate() {
+            let t = joint.ground_to_f.rotation.transpose() * torque[j];
+            for k in 0..3 {
+                out[3 * j + k] = t[k] + gen[3 * j + k];
+            }
+        }
+        out
     }
 }
 
@@ -547,9 +598,30 @@ const A: [[f64; 6]; 6] = [
     [1.0 / 5.0, 0.0, 0.0, 0.0, 0.0, 0.0],
     [3.0 / 40.0, 9.0 / 40.0, 0.0, 0.0, 0.0, 0.0],
     [44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0, 0.0, 0.0, 0.0],
-    [19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0, 0.0, 0.0],
-    [9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0, -5103.0 / 18656.0, 0.0],
-    [35.0 / 384.0, 0.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0],
+    [
+        19372.0 / 6561.0,
+        -25360.0 / 2187.0,
+        64448.0 / 6561.0,
+        -212.0 / 729.0,
+        0.0,
+        0.0,
+    ],
+    [
+        9017.0 / 3168.0,
+        -355.0 / 33.0,
+        46732.0 / 5247.0,
+        49.0 / 176.0,
+        -5103.0 / 18656.0,
+        0.0,
+    ],
+    [
+        35.0 / 384.0,
+        0.0,
+        500.0 / 1113.0,
+        125.0 / 192.0,
+        -2187.0 / 6784.0,
+        11.0 / 84.0,
+    ],
 ];
 const E: [f64; 7] = [
     71.0 / 57600.0,
@@ -572,7 +644,11 @@ fn step_dp5(model: &Model, data: &mut Data, dt: f64, tol: f64) -> Result<(), Sim
     let mut start = std::mem::take(&mut data.start);
     start.copy_from_slice(&x);
     let mut t = 0.0;
-    let mut h = if data.h_last > 0.0 { data.h_last.min(dt) } else { dt / 4.0 };
+    let mut h = if data.h_last > 0.0 {
+        data.h_last.min(dt)
+    } else {
+        dt / 4.0
+    };
     let h_min = dt * 1e-9;
     // k[0] holds f(x) at the current point (first-same-as-last afterwards).
     evaluate(model, data, &x, &mut k[0]);
@@ -588,17 +664,15 @@ fn step_dp5(model: &Model, data: &mut Data, dt: f64, tol: f64) -> Result<(), Sim
         if last {
             h = dt - t;
         }
-        for s in 0..6 {
+        for (s, a) in A.iter().enumerate() {
             for i in 0..n {
                 let mut acc = 0.0;
-                for (j, kj) in k.iter().enumerate().take(s + 1) {
-                    acc += A[s][j] * kj[i];
+                for (aj, kj) in a.iter().zip(k.iter()).take(s + 1) {
+                    acc += aj * kj[i];
                 }
                 y[i] = x[i] + h * acc;
             }
-            let (done, rest) = k.split_at_mut(s + 1);
-            let _ = done;
-            evaluate(model, data, &y, &mut rest[0]);
+            evaluate(model, data, &y, &mut k[s + 1]);
         }
         // y is now the 5th-order solution; estimate the error.
         let mut err = 0.0;
@@ -621,13 +695,21 @@ fn step_dp5(model: &Model, data: &mut Data, dt: f64, tol: f64) -> Result<(), Sim
             t = if last { dt } else { t + h };
             x.copy_from_slice(&y);
             k.swap(0, 6);
-            let grow = if err == 0.0 { 5.0 } else { (0.9 * err.powf(-0.2)).clamp(0.2, 5.0) };
+            let grow = if err == 0.0 {
+                5.0
+            } else {
+                (0.9 * err.powf(-0.2)).clamp(0.2, 5.0)
+            };
             if !last {
                 h *= grow;
             }
             data.h_last = if last { (h * grow).min(dt) } else { h };
         } else {
-            let shrink = if finite { (0.9 * err.powf(-0.2)).clamp(0.1, 0.9) } else { 0.25 };
+            let shrink = if finite {
+                (0.9 * err.powf(-0.2)).clamp(0.1, 0.9)
+            } else {
+                0.25
+            };
             h *= shrink;
         }
     }

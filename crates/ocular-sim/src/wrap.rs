@@ -66,7 +66,7 @@ pub fn wrap_sphere(
     let sq = disc.sqrt();
     let l1 = (-b + sq) / (2.0 * a);
     let l2 = (-b - sq) / (2.0 * a);
-    if !(0.0 < l1 && l1 < 1.0) || !(0.0 < l2 && l2 < 1.0) {
+    if !(0.0 < l1 && l1 < 1.0 && 0.0 < l2 && l2 < 1.0) {
         return WrapOutcome::NoWrap;
     }
     let p1p2 = normalize_or_zero(ri);
@@ -129,27 +129,21 @@ mod tests {
     use super::*;
 
     #[test]
-    fn symmetric_wrap_has_the_textbook_length() {
-        // Points at distance d on opposite sides: tangent length sqrt(d²−R²) each,
-        // arc R·(π − 2·acos(R/d)).
+    fn planar_wrap_has_the_textbook_length() {
+        // In the plane through both points and the centre: tangent lengths
+        // sqrt(|p|² − R²), arc R·(∠(p1, p2) − acos(R/|p1|) − acos(R/|p2|)).
         let r = 0.012;
-        let d = 0.03;
-        let out = wrap_sphere(
-            DVec3::new(-d, 0.001, 0.0),
-            DVec3::new(d, 0.001, 0.0),
-            r,
-            None,
-        );
-        let WrapOutcome::Wrapped { r1, r2, arc } = out else {
-            panic!("{out:?}")
+        let (p1, p2) = (DVec3::new(-0.03, 0.001, 0.0), DVec3::new(0.025, 0.002, 0.0));
+        let WrapOutcome::Wrapped { r1, r2, arc } = wrap_sphere(p1, p2, r, None) else {
+            panic!("should wrap")
         };
-        assert!((r1.length() - r).abs() < 1e-12 && (r2.length() - r).abs() < 1e-12);
-        // Tangency: radius ⟂ tangent line.
-        assert!(r1.dot(DVec3::new(-d, 0.001, 0.0) - r1).abs() < 1e-12);
-        let dd = (d * d + 0.001f64.powi(2)).sqrt();
-        let expect = r * (std::f64::consts::PI - 2.0 * (r / dd).acos()) - 0.0;
-        // The offset 1 mm shifts the arc slightly; compare with generous tolerance.
-        assert!((arc - expect).abs() < 1e-3 * r, "{arc} vs {expect}");
+        assert!((r1.length() - r).abs() < 1e-15 && (r2.length() - r).abs() < 1e-15);
+        assert!(r1.dot(p1 - r1).abs() < 1e-15, "tangent at r1");
+        assert!(r2.dot(p2 - r2).abs() < 1e-15, "tangent at r2");
+        let angle = p1.angle_between(p2);
+        let expect = r * (angle - (r / p1.length()).acos() - (r / p2.length()).acos());
+        assert!((arc - expect).abs() < 1e-14, "{arc} vs {expect}");
+        assert!(r1.y > 0.0 && r2.y > 0.0, "wraps the short way, over +y");
     }
 
     #[test]

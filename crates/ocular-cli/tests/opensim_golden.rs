@@ -1,0 +1,56 @@
+//! ocular against OpenSim 4.6 on every committed reference sequence
+//! (crates/ocular-sim/tests/golden, made by tools/opensim_golden.py).
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
+
+use std::path::PathBuf;
+
+use ocular_cli::validate::{compare, golden_pairs};
+use ocular_model::default_model;
+use ocular_sim::Integrator;
+
+fn golden_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../ocular-sim/tests/golden")
+}
+
+#[test]
+fn every_sequence_matches_opensim_within_the_required_accuracy() {
+    let model = default_model().unwrap();
+    let pairs = golden_pairs(&golden_dir()).unwrap();
+    assert!(pairs.len() >= 15, "golden files missing: {}", pairs.len());
+    for (exc, reference) in pairs {
+        let g = compare(&model, Integrator::default(), &exc, &reference).unwrap();
+        assert!(
+            g.gaze_rms_deg <= 0.05,
+            "{}: gaze RMS {:.4}°",
+            g.name,
+            g.gaze_rms_deg
+        );
+        assert!(
+            g.gaze_max_deg <= 0.2,
+            "{}: gaze max {:.4}°",
+            g.name,
+            g.gaze_max_deg
+        );
+        assert!(
+            g.tendon_max_frac <= 0.01,
+            "{}: tendon force error {:.3} % Fmax",
+            g.name,
+            100.0 * g.tendon_max_frac
+        );
+    }
+}
+
+#[test]
+fn opensim_agreement_converges_with_tighter_tolerance() {
+    // The remaining difference is integration error, not modelling error.
+    let model = default_model().unwrap();
+    let dir = golden_dir();
+    let e = dir.join("single_rLR.excitations.csv");
+    let r = dir.join("single_rLR.opensim.csv");
+    let loose = compare(&model, Integrator::Dp5 { tolerance: 1e-4 }, &e, &r).unwrap();
+    let tight = compare(&model, Integrator::Rk4 { substeps: 32 }, &e, &r).unwrap();
+    assert!(tight.gaze_max_deg < 0.001, "{}", tight.gaze_max_deg);
+    assert!(tight.gaze_max_deg < loose.gaze_max_deg);
+    assert!(tight.tendon_max_frac < 1e-4);
+}

@@ -1,0 +1,131 @@
+//! The `ocular simulate` command end to end: good files and bad files.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn ocular() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_ocular"))
+}
+
+const HEADER: &str = "rLR,rMR,rSR,rIR,rSO,rIO,lLR,lMR,lSR,lIR,lSO,lIO";
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("ocular-cli-test-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+fn write(path: &Path, text: &str) {
+    std::fs::write(path, text).unwrap();
+}
+
+fn simulate(input: &Path, out: &Path) -> std::process::Output {
+    ocular()
+        .args(["simulate", "--excitations"])
+        .arg(input)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn simulate_writes_one_row_per_step_plus_the_start() {
+    let input = tmp("ok.csv");
+    let out = tmp("ok.out.csv");
+    let row = "0.05,".repeat(11) + "0.05";
+    write(&input, &format!("{HEADER}\n{row}\n{row}\n{row}\n"));
+    let o = simulate(&input, &out);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(&out).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 5);
+    let header: Vec<&str> = lines[0].split(',').collect();
+    assert_eq!(header[0], "time");
+    assert!(header.contains(&"rab_ad_duction") && header.contains(&"rab_ad_duction.speed"));
+    assert!(header.contains(&"lIO.tendon_force") && header.contains(&"RPOG.z"));
+    assert!(
+        !header.contains(&"ball_tx"),
+        "locked coordinates are not outputs"
+    );
+    let t: f64 = lines[4].split(',').next().unwrap().parse().unwrap();
+    assert!((t - 0.03).abs() < 1e-12);
+}
+
+#[test]
+fn columns_may_come_in_any_order() {
+    let names: Vec<&str> = HEADER.split(',').rev().collect();
+    let input = tmp("rev.csv");
+    let out = tmp("rev.out.csv");
+    let mut vals = ["0.05"; 12];
+    vals[0] = "0.9"; // lIO in reversed order
+    write(
+        &input,
+        &format!("{}\n{}\n", names.join(","), vals.join(",")),
+    );
+    assert!(simulate(&input, &out).status.success());
+}
+
+fn expect_error(name: &str, body: &str, needle: &str) {
+    let input = tmp(&format!("{name}.csv"));
+    let out = tmp(&format!("{name}.out.csv"));
+    let _ = std::fs::remove_file(&out);
+    write(&input, body);
+    let o = simulate(&input, &out);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{name} should fail");
+    assert!(err.contains(needle), "{name}: '{needle}' not in: {err}");
+    assert!(!out.exists(), "{name}: nothing may be written");
+}
+
+#[test]
+fn bad_files_are_clear_errors_with_the_line_and_write_nothing() {
+    let ok = "0.05,".repeat(11) + "0.05";
+    expect_error(
+        "unknown",
+        &format!("{},rXX\n{ok},0.1\n", HEADER),
+        "unknown muscle 'rXX'",
+    );
+    expect_error("missing", "rLR,rMR\n0.1,0.1\n", "no column for muscle");
+    expect_error(
+        "count",
+        &format!("{HEADER}\n{ok}\n0.1,0.2\n"),
+        ":3: 2 values, expected 12",
+    );
+    expect_error(
+        "text",
+        &format!(
+            "{HEADER}\n{}\n",
+            "abc,".to_owned() + &"0.05,".repeat(10) + "0.05"
+        ),
+        ":2: 'abc'",
+    );
+    expect_error(
+        "nan",
+        &format!(
+            "{HEADER}\n{ok}\n{}\n",
+            "NaN,".to_owned() + &"0.05,".repeat(10) + "0.05"
+        ),
+        ":3: rLR is NaN",
+    );
+    expect_error(
+        "range",
+        &format!(
+            "{HEADER}\n{}\n",
+            "1.5,".to_owned() + &"0.05,".repeat(10) + "0.05"
+        ),
+        ":2: rLR = 1.5 is outside [0, 1]",
+    );
+    expect_error("empty", &format!("{HEADER}\n"), "no excitation rows");
+}
+
+#[test]
+fn help_lists_the_commands() {
+    let o = ocular().arg("--help").output().unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    for c in ["simulate", "validate", "bench"] {
+        assert!(text.contains(c), "{c} missing from --help");
+    }
+}

@@ -1,0 +1,333 @@
+//! Physics and contract tests of the plant on the paper's model.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
+
+use glam::{DMat3, DVec3};
+use ocular_model::func::{CubicSpline, Func1};
+use ocular_model::{default_model, Model, PointLocation};
+use ocular_sim::actions::{is_right, single_muscle_action};
+use ocular_sim::{step, Data, SimError};
+use proptest::prelude::*;
+
+fn run(model: &Model, rows: &[Vec<f64>]) -> Data {
+    let mut d = Data::new(model);
+    for r in rows {
+        d.set_excitations(model, r).unwrap();
+        step(model, &mut d).unwrap();
+    }
+    d
+}
+
+fn pattern(n: usize) -> Vec<Vec<f64>> {
+    (0..n)
+        .map(|k| {
+            (0..12)
+                .map(|i| 0.5 + 0.45 * ((k * 7 + i * 13) as f64 * 0.37).sin())
+                .collect()
+        })
+        .collect()
+}
+
+#[test]
+fn each_muscle_moves_its_eye_in_its_primary_direction() {
+    let model = default_model().unwrap();
+    for (i, m) in model.muscles.iter().enumerate() {
+        let (r, l) = single_muscle_action(&model, i, 1.0, 30).unwrap().unwrap();
+        let a = if is_right(&m.name) { r } else { l };
+        let primary = match &m.name[1..] {
+            "LR" => a.abduction_deg,
+            "MR" => -a.abduction_deg,
+            "SR" => a.elevation_deg,
+            "IR" => -a.elevation_deg,
+            "SO" => a.intorsion_deg,
+            "IO" => -a.intorsion_deg,
+            other => panic!("unexpected muscle {other}"),
+        };
+        assert!(
+            primary > 5.0,
+            "{}: primary action only {primary:.2}° ({a:?})",
+            m.name
+        );
+        // The other eye is not driven.
+        let other = if is_right(&m.name) { l } else { r };
+        assert!(other.abduction_deg.abs() < 1e-9 && other.elevation_deg.abs() < 1e-9);
+    }
+}
+
+fn mirror_func(f: &Func1, flip_value: bool, flip_arg: bool) -> Func1 {
+    let sv = if flip_value { -1.0 } else { 1.0 };
+    match f {
+        Func1::Constant(c) => Func1::Constant(sv * c),
+        Func1::Linear { slope, intercept } => Func1::Linear {
+            slope: sv * slope * if flip_arg { -1.0 } else { 1.0 },
+            intercept: sv * intercept,
+        },
+        Func1::Spline(s) => {
+            let n = s.knots().len();
+            let (mut x, mut y) = (Vec::new(), Vec::new());
+            for i in 0..n {
+                let j = if flip_arg { n - 1 - i } else { i };
+                let xj = s.knots()[j];
+                x.push(if flip_arg { -xj } else { xj });
+                y.push(sv * s.value(xj));
+            }
+            Func1::Spline(CubicSpline::new("mirror", x, y).unwrap())
+        }
+    }
+}
+
+/// The paper's model with the left eye rebuilt as the exact mirror (z → −z)
+/// of the right: the paper's own left pulleys differ from the mirror by up to 0.4 mm.
+fn mirrored_model() -> Model {
+    let mut model = default_model().unwrap();
+    for k in 0..6 {
+        let right = model.muscles[k].clone();
+        let left = &mut model.muscles[k + 6];
+        for (lp, rp) in left.path.points.iter_mut().zip(&right.path.points) {
+            lp.location = match &rp.location {
+                PointLocation::Fixed(p) => PointLocation::Fixed(DVec3::new(p.x, p.y, -p.z)),
+                PointLocation::Moving {
+                    functions,
+                    coordinate,
+                } => {
+                    let cname = &model.coordinates[coordinate.unwrap()].name;
+                    let lname = format!("l{}", &cname[1..]);
+                    let lc = model
+                        .coordinates
+                        .iter()
+                        .position(|c| c.name == lname)
+                        .unwrap();
+                    // Rotations about x and y change sign under the mirror; about z they do not.
+                    let flip_arg = !cname.ends_with("infra_supra_duction");
+                    PointLocation::Moving {
+                        functions: [
+                            mirror_func(&functions[0], false, flip_arg),
+                            mirror_func(&functions[1], false, flip_arg),
+                            mirror_func(&functions[2], true, flip_arg),
+                        ],
+                        coordinate: Some(lc),
+                    }
+                }
+            };
+        }
+    }
+    model
+}
+
+#[test]
+fn left_eye_mirrors_the_right_in_a_mirrored_model() {
+    let model = mirrored_model();
+    let rows = pattern(40);
+    let mirrored: Vec<Vec<f64>> = rows.iter().map(|r| [&r[6..], &r[..6]].concat()).collect();
+    let a = run(&model, &rows);
+    let b = run(&model, &mirrored);
+    let (ra, la) = ocular_sim::actions::eye_angles(&model, &a).unwrap();
+    let (rb, lb) = ocular_sim::actions::eye_angles(&model, &b).unwrap();
+    for (x, y) in [(ra, lb), (la, rb)] {
+        assert!(
+            (x.abduction_deg - y.abduction_deg).abs() < 1e-7,
+            "{x:?} vs {y:?}"
+        );
+        assert!(
+            (x.elevation_deg - y.elevation_deg).abs() < 1e-7,
+            "{x:?} vs {y:?}"
+        );
+        assert!(
+            (x.intorsion_deg - y.intorsion_deg).abs() < 1e-7,
+            "{x:?} vs {y:?}"
+        );
+    }
+}
+
+/// Path length of muscle `m` with joint `j` turned by `phi` about axis `k` of its
+/// parent frame, pulleys held where they are.
+fn rotated_length(model: &Model, d: &Data, m: usize, j: usize, k: usize, phi: f64) -> f64 {
+    let mut s = d.state().to_vec();
+    let q = DVec3::new(s[3 * j], s[3 * j + 1], s[3 * j + 2]);
+    let axis = [DVec3::X, DVec3::Y, DVec3::Z][k];
+    let r = DMat3::from_axis_angle(axis, phi) * ocular_model::rotation_xyz_body_fixed(q);
+    // Body-fixed X-Y-Z angles of r.
+    // glam is column-major: r.z_axis.x is R[0][2].
+    let qy = r.z_axis.x.clamp(-1.0, 1.0).asin();
+    let qx = (-r.z_axis.y).atan2(r.z_axis.z);
+    let qz = (-r.y_axis.x).atan2(r.x_axis.x);
+    s[3 * j] = qx;
+    s[3 * j + 1] = qy;
+    s[3 * j + 2] = qz;
+    let mut e = d.clone();
+    e.set_state(&s).unwrap();
+    e.refresh(model);
+    e.path(m).length
+}
+
+#[test]
+fn moment_arms_equal_minus_length_derivative_for_fixed_point_paths() {
+    let model = default_model().unwrap();
+    let mut d = run(&model, &pattern(15));
+    for (m, mu) in model.muscles.iter().enumerate() {
+        let fixed = mu
+            .path
+            .points
+            .iter()
+            .all(|p| matches!(p.location, PointLocation::Fixed(_)));
+        if !fixed {
+            continue;
+        }
+        let arms = d.moment_arms(&model, m);
+        for j in 0..model.joints.len() {
+            for k in 0..3 {
+                let h = 1e-6;
+                let fd = -(rotated_length(&model, &d, m, j, k, h)
+                    - rotated_length(&model, &d, m, j, k, -h))
+                    / (2.0 * h);
+                let a = arms[3 * j + k];
+                assert!(
+                    (a - fd).abs() < 1e-8,
+                    "{} joint {j} axis {k}: {a} vs {fd}",
+                    mu.name
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn lengthening_speed_equals_the_time_derivative_of_length() {
+    // OpenSim moves a moving path point with dP/dq times the coordinate's
+    // *speed* u (an angular-velocity component), not q̇. With no torsion and no
+    // horizontal rotation u = q̇ for both pulley coordinates, so there the path
+    // speed must be the exact time derivative of the length.
+    let model = default_model().unwrap();
+    let mut d = run(&model, &pattern(12));
+    let nd = model.dof_count();
+    let mut s0 = d.state().to_vec();
+    for j in 0..nd / 3 {
+        s0[3 * j] = 0.0;
+        s0[3 * j + 1] = 0.0;
+        s0[3 * j + 2] = 0.15 - 0.3 * j as f64;
+        s0[nd + 3 * j] = 0.7;
+        s0[nd + 3 * j + 1] = -1.3 + 2.0 * j as f64;
+        s0[nd + 3 * j + 2] = 0.9;
+    }
+    d.set_state(&s0).unwrap();
+    d.refresh(&model);
+    let speeds: Vec<f64> = (0..12).map(|m| d.path(m).speed).collect();
+    // Move the state along q̇ = N(q)u for ±h.
+    let s = d.state().to_vec();
+    let qdot = |s: &[f64]| -> Vec<f64> {
+        let mut out = vec![0.0; nd];
+        for j in 0..nd / 3 {
+            let (q1, q2) = (s[3 * j], s[3 * j + 1]);
+            let w = [s[nd + 3 * j], s[nd + 3 * j + 1], s[nd + 3 * j + 2]];
+            let q3d = (-q1.sin() * w[1] + q1.cos() * w[2]) / q2.cos();
+            out[3 * j] = w[0] - q2.sin() * q3d;
+            out[3 * j + 1] = q1.cos() * w[1] + q1.sin() * w[2];
+            out[3 * j + 2] = q3d;
+        }
+        out
+    };
+    let v = qdot(&s);
+    let h = 1e-7;
+    let len_at = |sign: f64| -> Vec<f64> {
+        let mut t = s.clone();
+        for i in 0..nd {
+            t[i] += sign * h * v[i];
+        }
+        let mut e = d.clone();
+        e.set_state(&t).unwrap();
+        e.refresh(&model);
+        (0..12).map(|m| e.path(m).length).collect()
+    };
+    let (p, n) = (len_at(1.0), len_at(-1.0));
+    for m in 0..12 {
+        let fd = (p[m] - n[m]) / (2.0 * h);
+        assert!(
+            (speeds[m] - fd).abs() < 1e-7 * (1.0 + fd.abs()),
+            "{}: speed {} vs d/dt {}",
+            model.muscles[m].name,
+            speeds[m],
+            fd
+        );
+    }
+}
+
+#[test]
+fn same_inputs_give_bit_identical_outputs() {
+    let model = default_model().unwrap();
+    let rows = pattern(50);
+    let a = run(&model, &rows);
+    let b = run(&model, &rows);
+    assert_eq!(a.state(), b.state());
+    assert_eq!(a.time, b.time);
+}
+
+#[test]
+fn bad_excitations_are_typed_errors_and_leave_the_state_untouched() {
+    let model = default_model().unwrap();
+    let mut d = run(&model, &pattern(5));
+    let before = d.state().to_vec();
+    let exc_before = d.excitations().to_vec();
+    let mut bad = vec![0.5; 12];
+    bad[3] = f64::NAN;
+    assert!(matches!(
+        d.set_excitations(&model, &bad),
+        Err(SimError::NonFiniteExcitation { .. })
+    ));
+    bad[3] = f64::INFINITY;
+    assert!(matches!(
+        d.set_excitations(&model, &bad),
+        Err(SimError::NonFiniteExcitation { .. })
+    ));
+    bad[3] = 1.5;
+    assert!(matches!(
+        d.set_excitations(&model, &bad),
+        Err(SimError::ExcitationOutOfRange { .. })
+    ));
+    bad[3] = -0.1;
+    assert!(matches!(
+        d.set_excitations(&model, &bad),
+        Err(SimError::ExcitationOutOfRange { .. })
+    ));
+    assert!(matches!(
+        d.set_excitations(&model, &[0.5; 11]),
+        Err(SimError::ExcitationCount { .. })
+    ));
+    assert_eq!(d.state(), &before[..]);
+    assert_eq!(d.excitations(), &exc_before[..]);
+    assert!(matches!(
+        ocular_sim::step_for(&model, &mut d, f64::NAN),
+        Err(SimError::InvalidStep(_))
+    ));
+    assert_eq!(d.state(), &before[..]);
+}
+
+#[test]
+fn default_state_is_opensims_initial_state() {
+    let model = default_model().unwrap();
+    let mut d = Data::new(&model);
+    assert!(d.q().iter().all(|&q| q == 0.0));
+    assert!(d.u().iter().all(|&u| u == 0.0));
+    assert!(d.activation_state().iter().all(|&a| a == 0.05));
+    d.refresh(&model);
+    let pog = d.marker_position(&model, model.marker_index("RPOG").unwrap());
+    assert!((pog - DVec3::new(1.08, 1.05, 0.03)).length() < 1e-12);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, .. ProptestConfig::default() })]
+    #[test]
+    fn any_excitations_in_range_keep_the_state_finite(
+        rows in prop::collection::vec(prop::collection::vec(0.0f64..=1.0, 12), 1..40),
+        extremes in prop::collection::vec(prop::bool::ANY, 12),
+    ) {
+        let model = default_model().unwrap();
+        let mut d = Data::new(&model);
+        for (k, r) in rows.iter().enumerate() {
+            // Mix in exact 0/1 rails on some muscles.
+            let u: Vec<f64> = r.iter().zip(&extremes).map(|(&x, &e)| if e && k % 2 == 0 { x.round() } else { x }).collect();
+            d.set_excitations(&model, &u).unwrap();
+            step(&model, &mut d).unwrap();
+            prop_assert!(d.state().iter().all(|v| v.is_finite()));
+        }
+    }
+}
