@@ -6,6 +6,8 @@
 //! end slopes. Written here because moving-pulley geometry must match OpenSim
 //! to round-off, including its end conditions and extrapolation.
 
+use glam::DVec3;
+
 use crate::ModelError;
 
 /// Knot spacing below which OpenSim treats two abscissae as coincident.
@@ -230,6 +232,81 @@ impl CubicSpline {
     }
 }
 
+/// Three splines with common knots evaluated together: the x, y, z of a
+/// moving path point. Same results as evaluating each [`CubicSpline`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Spline3 {
+    x: Vec<f64>,
+    y: Vec<DVec3>,
+    b: Vec<DVec3>,
+    c: Vec<DVec3>,
+    d: Vec<DVec3>,
+}
+
+impl Spline3 {
+    /// Packs three functions if all are splines over the same knots.
+    pub fn pack(f: &[Func1; 3]) -> Option<Self> {
+        let [Func1::Spline(a), Func1::Spline(b), Func1::Spline(c)] = f else {
+            return None;
+        };
+        if a.x != b.x || a.x != c.x {
+            return None;
+        }
+        let v = |get: fn(&CubicSpline) -> &Vec<f64>| -> Vec<DVec3> {
+            (0..a.x.len())
+                .map(|i| DVec3::new(get(a)[i], get(b)[i], get(c)[i]))
+                .collect()
+        };
+        Some(Self {
+            x: a.x.clone(),
+            y: v(|s| &s.y),
+            b: v(|s| &s.b),
+            c: v(|s| &s.c),
+            d: v(|s| &s.d),
+        })
+    }
+
+    /// Values at `xv` and derivatives at `xd`.
+    #[inline]
+    pub fn eval(&self, xv: f64, xd: f64) -> (DVec3, DVec3) {
+        let n = self.x.len();
+        let (x0, xn) = (self.x[0], self.x[n - 1]);
+        let value = if xv < x0 {
+            self.y[0] + self.b[0] * (xv - x0)
+        } else if xv > xn {
+            self.y[n - 1] + self.b[n - 1] * (xv - xn)
+        } else if (xv - x0).abs() <= ROUNDOFF {
+            self.y[0]
+        } else if (xv - xn).abs() <= ROUNDOFF {
+            self.y[n - 1]
+        } else {
+            let k = self.find(xv);
+            let dx = xv - self.x[k];
+            self.y[k] + (self.b[k] + (self.c[k] + self.d[k] * dx) * dx) * dx
+        };
+        let slope = if xd < x0 || (xd - x0).abs() <= ROUNDOFF {
+            self.b[0]
+        } else if xd > xn || (xd - xn).abs() <= ROUNDOFF {
+            self.b[n - 1]
+        } else {
+            let k = self.find(xd);
+            let dx = xd - self.x[k];
+            self.b[k] + (2.0 * self.c[k] + 3.0 * dx * self.d[k]) * dx
+        };
+        (value, slope)
+    }
+
+    #[inline]
+    fn find(&self, x: f64) -> usize {
+        let n = self.x.len();
+        let mut k = 0;
+        while k + 2 < n && x >= self.x[k + 1] {
+            k += 1;
+        }
+        k
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -276,6 +353,26 @@ mod tests {
             let (v, d) = s.value_and_derivative(x, x * 0.9);
             assert_eq!(v, s.value(x), "{x}");
             assert_eq!(d, s.derivative(x * 0.9), "{x}");
+        }
+    }
+
+    #[test]
+    fn packed_splines_equal_separate_ones() {
+        let xs = vec![-0.698132, 0.0, 0.698132];
+        let f = [
+            Func1::Spline(CubicSpline::new("x", xs.clone(), vec![0.0668, 0.0698, 0.0718]).unwrap()),
+            Func1::Spline(CubicSpline::new("y", xs.clone(), vec![0.0521, 0.0503, 0.0493]).unwrap()),
+            Func1::Spline(CubicSpline::new("z", xs, vec![0.0416, 0.042, 0.0428]).unwrap()),
+        ];
+        let p = Spline3::pack(&f).unwrap();
+        for i in 0..=300 {
+            let q = -1.0 + 2.0 * i as f64 / 300.0;
+            let qc = q.clamp(-0.698132, 0.698132);
+            let (v, d) = p.eval(qc, q);
+            for (k, fk) in f.iter().enumerate() {
+                assert!((v[k] - fk.value(qc)).abs() < 1e-16, "{q}");
+                assert!((d[k] - fk.derivative(q)).abs() < 1e-15, "{q}");
+            }
         }
     }
 

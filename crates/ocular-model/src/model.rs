@@ -5,7 +5,7 @@
 use glam::{DMat3, DVec3};
 
 use crate::curves::SmoothCurve;
-use crate::func::Func1;
+use crate::func::{Func1, Spline3};
 
 /// A rigid transform: a point p in the child frame is `rotation·p + translation`
 /// in the parent frame.
@@ -181,6 +181,8 @@ pub enum PointLocation {
         functions: [Func1; 3],
         /// The coordinate all three depend on; `None` when all are constants.
         coordinate: Option<usize>,
+        /// The three as one packed spline when they share knots (fast path).
+        packed: Option<Spline3>,
     },
 }
 

@@ -16,7 +16,7 @@ use crate::curves::{
     ActiveForceLengthParams, FiberForceLengthParams, ForceVelocityParams, SmoothCurve,
     TendonForceLengthParams,
 };
-use crate::func::{CubicSpline, Func1};
+use crate::func::{CubicSpline, Func1, Spline3};
 use crate::model::*;
 use crate::{Location, ModelError};
 
@@ -898,8 +898,10 @@ impl<'d, 'i> Importer<'d, 'i> {
                         (Some(a), Some(b), Some(c)) => (a, b, c),
                         _ => return Err(self.unsupported(p, "incomplete moving point")),
                     };
+                    let functions = [fx, fy, fz];
                     PointLocation::Moving {
-                        functions: [fx, fy, fz],
+                        packed: Spline3::pack(&functions),
+                        functions,
                         coordinate: coord,
                     }
                 }

@@ -34,6 +34,23 @@ fn bench_step(c: &mut Criterion) {
     }
 }
 
+fn bench_evaluation(c: &mut Criterion) {
+    let model = default_model().expect("embedded model");
+    let mut d = Data::new(&model);
+    let u: Vec<f64> = (0..12).map(|i| 0.2 + 0.05 * i as f64).collect();
+    d.set_excitations(&model, &u).expect("valid");
+    for _ in 0..10 {
+        step(&model, &mut d).expect("finite");
+    }
+    let s = d.state().to_vec();
+    c.bench_function("one_evaluation_all_muscles", |b| {
+        b.iter(|| {
+            d.set_state(black_box(&s)).expect("finite");
+            d.refresh(&model);
+        })
+    });
+}
+
 fn bench_curves(c: &mut Criterion) {
     let model = default_model().expect("embedded model");
     let m = &model.muscles[0];
@@ -63,5 +80,5 @@ fn bench_wrap(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench_step, bench_curves, bench_wrap);
+criterion_group!(benches, bench_step, bench_evaluation, bench_curves, bench_wrap);
 criterion_main!(benches);

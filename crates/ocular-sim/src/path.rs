@@ -79,7 +79,7 @@ pub(crate) fn compute_path(
     model: &Model,
     muscle: usize,
     bodies: &[BodyKin],
-    coord: &dyn Fn(usize) -> CoordValue,
+    coord: &impl Fn(usize) -> CoordValue,
     nodes: &mut Vec<Node>,
     state: &mut PathState,
 ) {
@@ -171,7 +171,7 @@ fn point_node(
     model: &Model,
     p: &PathPoint,
     bodies: &[BodyKin],
-    coord: &dyn Fn(usize) -> CoordValue,
+    coord: &impl Fn(usize) -> CoordValue,
 ) -> Node {
     let kb = &bodies[p.body];
     match &p.location {
@@ -190,6 +190,7 @@ fn point_node(
         PointLocation::Moving {
             functions,
             coordinate,
+            packed,
         } => {
             let (local, dpdq, ci, speed) = match coordinate {
                 Some(ci) => {
@@ -197,6 +198,20 @@ fn point_node(
                     let cv = coord(*ci);
                     // Location uses the clamped value; the derivative the raw one (OpenSim).
                     let qc = cv.q.clamp(c.range[0], c.range[1]);
+                    if let Some(p3) = packed {
+                        let (local, d) = p3.eval(qc, cv.q);
+                        let pos = kb.point(local);
+                        let dpdq_g = kb.rotation * d;
+                        return Node {
+                            body: p.body,
+                            pos,
+                            vel: kb.velocity_of(pos) + dpdq_g * cv.u,
+                            moving: Some((dpdq_g, *ci)),
+                            wrap: None,
+                            dir: DVec3::ZERO,
+                            len: 0.0,
+                        };
+                    }
                     let (x, dx) = functions[0].value_and_derivative(qc, cv.q);
                     let (y, dy) = functions[1].value_and_derivative(qc, cv.q);
                     let (z, dz) = functions[2].value_and_derivative(qc, cv.q);

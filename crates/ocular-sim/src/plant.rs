@@ -636,8 +636,7 @@ const MAX_ADAPTIVE_STEPS: usize = 100_000;
 
 fn step_dp5(model: &Model, data: &mut Data, dt: f64, tol: f64) -> Result<(), SimError> {
     let n = data.state.len();
-    let nd = data.n_dof;
-    let u_scale = 1.0;
+
     let mut k = std::mem::take(&mut data.k);
     let mut y = std::mem::take(&mut data.tmp);
     let mut x = vec_take(&mut data.state);
@@ -682,8 +681,7 @@ fn step_dp5(model: &Model, data: &mut Data, dt: f64, tol: f64) -> Result<(), Sim
             for (j, kj) in k.iter().enumerate() {
                 e += E[j] * kj[i];
             }
-            let floor = if i >= nd && i < 2 * nd { u_scale } else { 1.0 };
-            let sc = tol * (floor + x[i].abs().max(y[i].abs()));
+            let sc = tol * (1.0 + x[i].abs().max(y[i].abs()));
             let r = h * e / sc;
             if !r.is_finite() || !y[i].is_finite() {
                 finite = false;

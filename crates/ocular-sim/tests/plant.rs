@@ -89,6 +89,7 @@ fn mirrored_model() -> Model {
                 PointLocation::Moving {
                     functions,
                     coordinate,
+                    ..
                 } => {
                     let cname = &model.coordinates[coordinate.unwrap()].name;
                     let lname = format!("l{}", &cname[1..]);
@@ -99,12 +100,14 @@ fn mirrored_model() -> Model {
                         .unwrap();
                     // Rotations about x and y change sign under the mirror; about z they do not.
                     let flip_arg = !cname.ends_with("infra_supra_duction");
+                    let functions = [
+                        mirror_func(&functions[0], false, flip_arg),
+                        mirror_func(&functions[1], false, flip_arg),
+                        mirror_func(&functions[2], true, flip_arg),
+                    ];
                     PointLocation::Moving {
-                        functions: [
-                            mirror_func(&functions[0], false, flip_arg),
-                            mirror_func(&functions[1], false, flip_arg),
-                            mirror_func(&functions[2], true, flip_arg),
-                        ],
+                        packed: ocular_model::func::Spline3::pack(&functions),
+                        functions,
                         coordinate: Some(lc),
                     }
                 }

@@ -1,0 +1,25 @@
+//! Repeated single evaluations, for profiling the step pipeline.
+//!
+//!     cargo run --release -p ocular-sim --example profile_eval [-- N]
+
+use ocular_model::default_model;
+use ocular_sim::{step, Data};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let n: usize = std::env::args().nth(1).map(|s| s.parse()).transpose()?.unwrap_or(100_000);
+    let model = default_model()?;
+    let mut d = Data::new(&model);
+    let u: Vec<f64> = (0..12).map(|i| 0.2 + 0.05 * i as f64).collect();
+    d.set_excitations(&model, &u)?;
+    for _ in 0..10 {
+        step(&model, &mut d)?;
+    }
+    let s = d.state().to_vec();
+    let t0 = std::time::Instant::now();
+    for _ in 0..n {
+        d.set_state(&s)?;
+        d.refresh(&model);
+    }
+    println!("{:.3} µs per evaluation", t0.elapsed().as_secs_f64() * 1e6 / n as f64);
+    Ok(())
+}
