@@ -27,38 +27,40 @@ pub enum WrapOutcome {
     },
 }
 
-/// Tangent point from `p` in the plane with unit normal `n`, on the side `sign`.
+/// The two tangent points from `p` in the plane with unit normal `n`
+/// (OpenSim's candidates "a" and "b").
 #[inline]
-fn tangent_point(p: DVec3, n: DVec3, radius: f64, sign: f64) -> DVec3 {
-    let dist = p.length();
+fn tangent_points(p: DVec3, dist: f64, n: DVec3, radius: f64) -> (DVec3, DVec3) {
     let y = -p / dist;
     let z = n.cross(y);
     // Angle between the line to the centre and the tangent line: sin a = R/|p|.
     let sa = radius / dist;
     let ca = (1.0 - sa * sa).sqrt();
-    p + (dist * ca) * (ca * y - sign * sa * z)
+    let base = p + (dist * ca * ca) * y;
+    let off = (dist * ca * sa) * z;
+    (base - off, base + off)
 }
 
 /// Wraps the segment p1→p2 over a sphere of `radius` at the origin.
 /// `previous` supplies the tangent points when the segment passes through the
 /// centre and the wrap plane is undefined (OpenSim reuses the last wrap there).
+#[inline]
 pub fn wrap_sphere(
     p1: DVec3,
     p2: DVec3,
     radius: f64,
     previous: Option<(DVec3, DVec3)>,
 ) -> WrapOutcome {
-    let n1 = p1.length();
-    let n2 = p2.length();
-    if n1 < radius || n2 < radius {
+    let r2 = radius * radius;
+    let (s1, s2) = (p1.length_squared(), p2.length_squared());
+    if s1 < r2 || s2 < r2 {
         return WrapOutcome::InsideRadius;
     }
     // Intersections of the line p2 + l (p1 − p2) with the sphere; both in (0, 1).
     let ri = p1 - p2;
-    let mp = -p2;
     let a = ri.dot(ri);
-    let b = -2.0 * mp.dot(ri);
-    let c = mp.dot(mp) - radius * radius;
+    let b = 2.0 * p2.dot(ri);
+    let c = s2 - r2;
     let disc = b * b - 4.0 * a * c;
     if disc < 0.0 {
         return WrapOutcome::NoWrap;
@@ -69,31 +71,24 @@ pub fn wrap_sphere(
     if !(0.0 < l1 && l1 < 1.0 && 0.0 < l2 && l2 < 1.0) {
         return WrapOutcome::NoWrap;
     }
-    let p1p2 = normalize_or_zero(ri);
-    let np2 = normalize_or_zero(p2);
-    let hp2 = p1p2.cross(np2);
-    let (r1, r2) = if hp2.length() < 1e-5 {
+    let (n1, n2) = (s1.sqrt(), s2.sqrt());
+    let hp2 = (ri / a.sqrt()).cross(p2 / n2);
+    let hl = hp2.length();
+    let (r1, r2) = if hl < 1e-5 {
         match previous {
             Some(prev) => prev,
             None => return WrapOutcome::NoWrap,
         }
     } else {
-        let n = hp2.normalize();
-        let r1a = tangent_point(p1, n, radius, 1.0);
-        let r1b = tangent_point(p1, n, radius, -1.0);
-        let r2a = tangent_point(p2, n, radius, 1.0);
-        let r2b = tangent_point(p2, n, radius, -1.0);
-        let (u1a, u1b, u2a, u2b) = (
-            normalize_or_zero(r1a),
-            normalize_or_zero(r1b),
-            normalize_or_zero(r2a),
-            normalize_or_zero(r2b),
-        );
-        // The pair closest on the sphere gives the shortest wrap.
-        let j1 = u1a.dot(u2a);
-        let j2 = u1a.dot(u2b);
-        let j3 = u1b.dot(u2a);
-        let j4 = u1b.dot(u2b);
+        let n = hp2 / hl;
+        let (r1a, r1b) = tangent_points(p1, n1, n, radius);
+        let (r2a, r2b) = tangent_points(p2, n2, n, radius);
+        // Tangent points lie on the sphere: their dot products over R² are the
+        // cosines between them. The closest pair gives the shortest wrap.
+        let j1 = r1a.dot(r2a);
+        let j2 = r1a.dot(r2b);
+        let j3 = r1b.dot(r2a);
+        let j4 = r1b.dot(r2b);
         if j1 > j2 && j1 > j3 && j1 > j4 {
             (r1a, r2a)
         } else if j2 > j3 && j2 > j4 {
