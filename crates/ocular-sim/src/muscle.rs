@@ -77,8 +77,12 @@ pub fn rigid_tendon(m: &Muscle, lmt: f64, vmt: f64, a: f64) -> MuscleState {
         0.0
     };
     let lf = raw.max(m.minimum_fiber_length);
-    let sin_phi = (h / lf).min(m.maximum_pennation_angle.sin());
-    let cos_phi = (1.0 - sin_phi * sin_phi).sqrt();
+    let cos_phi = if h == 0.0 {
+        1.0
+    } else {
+        let sin_phi = (h / lf).min(m.maximum_pennation_angle.sin());
+        (1.0 - sin_phi * sin_phi).sqrt()
+    };
     let tendon_length = lmt - lf * cos_phi;
     let (dlce, fv) = if tendon_length < m.tendon_slack_length - SIGNIFICANT_REAL {
         (0.0, 1.0)
