@@ -11,22 +11,31 @@ use ocular_sim::{step, Data, Integrator};
 fn bench_step(c: &mut Criterion) {
     let model = default_model().expect("embedded model");
     for (name, integ) in [
-        ("step_10ms_rk4x4", Integrator::Rk4 { substeps: 4 }),
-        ("step_10ms_default", Integrator::default()),
+        ("step_10ms_default_dp5", Integrator::default()),
+        ("step_10ms_rk4x6", Integrator::Rk4 { substeps: 6 }),
     ] {
+        // RL-like load: 100-step episodes from rest, uniform random
+        // excitations held for 5 steps (fixed xorshift stream).
         let mut d = Data::new(&model);
         d.integrator = integ;
         let mut k = 0u64;
+        let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+        let mut u = vec![0.05; 12];
         c.bench_function(name, |b| {
             b.iter(|| {
-                k += 1;
                 if k % 100 == 0 {
                     d = Data::new(&model);
                     d.integrator = integ;
                 }
-                let u: Vec<f64> = (0..12)
-                    .map(|i| 0.5 + 0.45 * ((k as f64) * 0.07 + i as f64).sin())
-                    .collect();
+                if k % 5 == 0 {
+                    for v in u.iter_mut() {
+                        x ^= x << 13;
+                        x ^= x >> 7;
+                        x ^= x << 17;
+                        *v = (x >> 11) as f64 / (1u64 << 53) as f64;
+                    }
+                }
+                k += 1;
                 d.set_excitations(&model, &u).expect("valid");
                 step(&model, black_box(&mut d)).expect("finite");
             })
@@ -72,7 +81,7 @@ fn bench_wrap(c: &mut Criterion) {
             z = if z > 0.01 { -0.01 } else { z + 1e-5 };
             wrap_sphere(
                 black_box(DVec3::new(-0.0102, 0.0003, 0.012 + z)),
-                black_box(DVec3::new(0.0065, 0.0, 0.01008)),
+                black_box(DVec3::new(0.008, 0.0, 0.0105)),
                 0.012,
                 None,
             )
@@ -80,5 +89,11 @@ fn bench_wrap(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench_step, bench_evaluation, bench_curves, bench_wrap);
+criterion_group!(
+    benches,
+    bench_step,
+    bench_evaluation,
+    bench_curves,
+    bench_wrap
+);
 criterion_main!(benches);

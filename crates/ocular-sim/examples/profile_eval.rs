@@ -6,7 +6,11 @@ use ocular_model::default_model;
 use ocular_sim::{step, Data};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let n: usize = std::env::args().nth(1).map(|s| s.parse()).transpose()?.unwrap_or(100_000);
+    let n: usize = std::env::args()
+        .nth(1)
+        .map(|s| s.parse())
+        .transpose()?
+        .unwrap_or(100_000);
     let model = default_model()?;
     let mut d = Data::new(&model);
     let u: Vec<f64> = (0..12).map(|i| 0.2 + 0.05 * i as f64).collect();
@@ -20,6 +24,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         d.set_state(&s)?;
         d.refresh(&model);
     }
-    println!("{:.3} µs per evaluation", t0.elapsed().as_secs_f64() * 1e6 / n as f64);
+    println!(
+        "{:.3} µs per evaluation",
+        t0.elapsed().as_secs_f64() * 1e6 / n as f64
+    );
     Ok(())
 }
