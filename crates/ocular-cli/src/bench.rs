@@ -1,75 +1,149 @@
-//! `ocular bench`: plant speed.
+//! `ocular bench`: plant, environment and vector-environment speed.
+//!
+//! All three run the same RL-like load: 100-step episodes from rest, uniform
+//! random excitations in [0, 1] held for 5 steps (a fixed xorshift stream).
 
+use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::Result;
+use ocular_env::{Env, EyeEnv, FixationConfig, VecEnv};
 use ocular_sim::{step, Data, Integrator};
 
 /// Arguments of `ocular bench`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Control steps to time.
-    #[arg(long, default_value_t = 20_000)]
+    /// Control steps to time (per measurement; the vector env runs this many per env).
+    #[arg(long, default_value_t = 4000)]
     steps: usize,
     /// Integrator spec (dp5:TOL, rk4:N, rk3:N) or "default".
     #[arg(long, default_value = "default")]
     integrator: String,
+    /// Threads for the vector env (0: all cores).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// Environments in the vector env (0: twice the threads).
+    #[arg(long, default_value_t = 0)]
+    envs: usize,
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
 }
 
+/// The benchmark's action stream.
+struct Actions {
+    x: u64,
+    current: Vec<f32>,
+    k: usize,
+}
+
+impl Actions {
+    fn new(seed: u64, n: usize) -> Self {
+        Self {
+            x: 0x9E37_79B9_7F4A_7C15 ^ seed.wrapping_mul(0x2545_F491_4F6C_DD1D),
+            current: vec![0.05; n],
+            k: 0,
+        }
+    }
+
+    fn next(&mut self) -> &[f32] {
+        if self.k % 5 == 0 {
+            for v in self.current.iter_mut() {
+                self.x ^= self.x << 13;
+                self.x ^= self.x >> 7;
+                self.x ^= self.x << 17;
+                *v = ((self.x >> 11) as f64 / (1u64 << 53) as f64) as f32;
+            }
+        }
+        self.k += 1;
+        &self.current
+    }
+}
+
 /// Runs the subcommand.
 pub fn run(a: &Args) -> Result<()> {
-    let model = crate::load_model(None)?;
+    let model = Arc::new(crate::load_model(None)?);
     let integrator = if a.integrator == "default" {
         Integrator::default()
     } else {
         crate::parse_integrator(&a.integrator)?
     };
-    let mut d = Data::new(&model);
-    d.integrator = integrator;
-    // RL-like load: episodes of 100 steps from rest, uniform random
-    // excitations in [0, 1] held for 5 steps (a fixed xorshift stream).
     let n = model.muscles.len();
-    let mut u = vec![0.05; n];
-    let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
-    let mut next = || {
-        x ^= x << 13;
-        x ^= x >> 7;
-        x ^= x << 17;
-        (x >> 11) as f64 / (1u64 << 53) as f64
-    };
-    let t0 = Instant::now();
+
+    // Bare plant.
+    let mut d = Data::new(&model);
+    let mut acts = Actions::new(0, n);
     let mut evals = 0u64;
+    let mut u = vec![0.0; n];
+    let t0 = Instant::now();
     for k in 0..a.steps {
         if k % 100 == 0 {
             evals += d.evaluations;
             d = Data::new(&model);
             d.integrator = integrator;
         }
-        if k % 5 == 0 {
-            for v in u.iter_mut() {
-                *v = next();
-            }
+        for (x, y) in u.iter_mut().zip(acts.next()) {
+            *x = *y as f64;
         }
         d.set_excitations(&model, &u)?;
         step(&model, &mut d)?;
     }
-    let secs = t0.elapsed().as_secs_f64();
+    let plant = a.steps as f64 / t0.elapsed().as_secs_f64();
     evals += d.evaluations;
     let per_step = evals as f64 / a.steps as f64;
-    let rate = a.steps as f64 / secs;
+
+    // One environment.
+    let cfg = FixationConfig {
+        integrator,
+        ..Default::default()
+    };
+    let mut env = EyeEnv::new(model.clone(), cfg.clone())?;
+    let mut acts = Actions::new(0, n);
+    env.reset(Some(0), None)?;
+    let t0 = Instant::now();
+    for _ in 0..a.steps {
+        let s = env.step(acts.next())?;
+        if s.truncated || s.terminated {
+            env.reset(None, None)?;
+        }
+    }
+    let env_rate = a.steps as f64 / t0.elapsed().as_secs_f64();
+
+    // Vector environment on all threads.
+    let probe = VecEnv::new(model.clone(), cfg.clone(), 1, a.threads)?;
+    let threads = probe.threads();
+    let envs = if a.envs == 0 { 2 * threads } else { a.envs };
+    let mut venv = VecEnv::new(model.clone(), cfg, envs, a.threads)?;
+    let mut streams: Vec<Actions> = (0..envs).map(|i| Actions::new(i as u64, n)).collect();
+    venv.reset(Some(0))?;
+    let mut batch = vec![0.0f32; envs * n];
+    let t0 = Instant::now();
+    for _ in 0..a.steps {
+        for (row, s) in batch.chunks_mut(n).zip(streams.iter_mut()) {
+            row.copy_from_slice(s.next());
+        }
+        venv.step(&batch)?;
+    }
+    let vec_rate = (a.steps * envs) as f64 / t0.elapsed().as_secs_f64();
+
     if a.json {
         println!(
-            "{{\"plant_steps_per_s\": {rate:.1}, \"integrator\": \"{}\", \"threads\": 1}}",
+            "{{\"plant_steps_per_s\": {plant:.1}, \"env_steps_per_s\": {env_rate:.1}, \"vec_env_steps_per_s\": {vec_rate:.1}, \"threads\": {threads}, \"vec_envs\": {envs}, \"evaluations_per_step\": {per_step:.2}, \"integrator\": \"{}\"}}",
             a.integrator
         );
     } else {
         println!(
-            "plant: {rate:.0} control steps/s ({:.2} µs/step, {per_step:.1} evaluations/step, {})",
-            1e6 / rate,
+            "integrator {} ({per_step:.1} plant evaluations per 10 ms step)",
             a.integrator
+        );
+        println!("plant:      {plant:>9.0} control steps/s (one thread)");
+        println!(
+            "env:        {env_rate:>9.0} env steps/s (one thread; {:.1} % of the plant)",
+            100.0 * env_rate / plant
+        );
+        println!(
+            "vector env: {vec_rate:>9.0} env steps/s ({envs} envs on {threads} threads; {:.2}× one env)",
+            vec_rate / env_rate
         );
     }
     Ok(())

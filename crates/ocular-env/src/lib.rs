@@ -1,0 +1,82 @@
+//! Environments over the ocular eye plant with Gymnasium's semantics.
+//!
+//! * [`Env`] — `reset(seed, options) → (obs, info)` and
+//!   `step(action) → (obs, reward, terminated, truncated, info)`; the time
+//!   limit gives `truncated`, never `terminated`.
+//! * [`EyeEnv`] with the paper's task [`Fixation`]: fixate a target 1 m ahead,
+//!   moved at reset; 27 observations, 12 excitations, 10 ms steps, 100 steps.
+//! * [`VecEnv`] — N environments over one shared `Model`, stepped in parallel
+//!   with same-step autoreset.
+//!
+//! Layers: simulator (`ocular-sim`) → environment ([`EyeEnv`]: spaces,
+//! actions, episode bookkeeping) → task ([`Fixation`]: target sampling,
+//! observation layout, reward terms).
+
+mod fixation;
+mod spaces;
+mod vec_env;
+
+pub use fixation::{
+    EnvSnapshot, EyeEnv, Fixation, FixationConfig, Info, ObsLayout, ResetOptions, RewardKind,
+    RewardTerms, RewardWeights, Step,
+};
+pub use spaces::BoxSpace;
+pub use vec_env::{VecEnv, VecStep};
+
+use thiserror::Error;
+
+/// Errors of the environment API. On error the environment state is unchanged.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum EnvError {
+    /// The action has the wrong number of elements.
+    #[error("action has {got} elements, expected {expected}")]
+    ActionLength {
+        /// Expected length.
+        expected: usize,
+        /// Given length.
+        got: usize,
+    },
+    /// An action element is NaN or infinite.
+    #[error("action element {index} ({name}) is not finite: {value}")]
+    NonFiniteAction {
+        /// Element index.
+        index: usize,
+        /// Element name.
+        name: String,
+        /// The value.
+        value: f32,
+    },
+    /// `step` was called before `reset` or after the episode ended.
+    #[error("the episode has ended (or never started): call reset()")]
+    NeedsReset,
+    /// A configuration or reset option is invalid.
+    #[error("invalid {field}: {why}")]
+    InvalidConfig {
+        /// The field.
+        field: &'static str,
+        /// What is wrong.
+        why: String,
+    },
+    /// The model lacks something the task needs.
+    #[error("model lacks {0}")]
+    Model(String),
+    /// The plant failed (non-finite state, integrator failure).
+    #[error("simulation failed: {0}")]
+    Sim(#[from] ocular_sim::SimError),
+}
+
+/// Gymnasium's environment contract.
+pub trait Env {
+    /// Starts an episode; `seed` reseeds the environment's random stream.
+    fn reset(
+        &mut self,
+        seed: Option<u64>,
+        options: Option<&ResetOptions>,
+    ) -> Result<(Vec<f32>, Info), EnvError>;
+    /// Applies one action for one control step.
+    fn step(&mut self, action: &[f32]) -> Result<Step, EnvError>;
+    /// The observation space.
+    fn observation_space(&self) -> &BoxSpace;
+    /// The action space.
+    fn action_space(&self) -> &BoxSpace;
+}

@@ -1,0 +1,340 @@
+//! Contract tests of the fixation environment and the vector environment.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use ocular_env::{
+    Env, EnvError, EyeEnv, FixationConfig, ObsLayout, ResetOptions, RewardKind, VecEnv,
+};
+use ocular_model::default_model;
+
+fn env(config: FixationConfig) -> EyeEnv {
+    EyeEnv::new(Arc::new(default_model().unwrap()), config).unwrap()
+}
+
+fn close(a: f32, b: f64, tol: f64) -> bool {
+    (a as f64 - b).abs() <= tol
+}
+
+#[test]
+fn reset_observation_and_reward_equal_hand_computed_values() {
+    let mut e = env(FixationConfig::default());
+    let (obs, info) = e
+        .reset(
+            Some(1),
+            Some(&ResetOptions {
+                offset: Some([0.1, -0.2]),
+                ..Default::default()
+            }),
+        )
+        .unwrap();
+    let expect = [
+        1.08, 1.15, -0.2, // target = ball origin (0.08, 1.05, 0) + (1, 0.1, −0.2)
+        1.08, 1.05, 0.03, // RPOG: right eye centre + 1 m forward
+        1.08, 1.05, -0.03, // LPOG
+        0.0, 0.0, 0.0, 0.0, 0.0, 0.0, // coordinates at rest
+    ];
+    for (i, v) in expect.iter().enumerate() {
+        assert!(
+            close(obs[i], *v, 1e-6),
+            "{}: {} vs {v}",
+            e.observation_space().names[i],
+            obs[i]
+        );
+    }
+    assert!(
+        obs[15..].iter().all(|&a| (a - 0.05).abs() < 1e-7),
+        "default activations"
+    );
+    assert_eq!(obs.len(), 27);
+    assert!((info.distance_m[0] - (0.01f64 + 0.23 * 0.23).sqrt()).abs() < 1e-9);
+    let t = e.reward_terms();
+    assert!((t.right_target - 0.0629).abs() < 1e-12);
+    assert!((t.left_target - 0.0389).abs() < 1e-12);
+    assert!((t.pog_pog - 0.06).abs() < 1e-12);
+    assert!(t.vertical.abs() < 1e-24 && t.crossed == 0.0);
+    assert!((t.total + (16.0 * 0.0629 + 16.0 * 0.0389 + 32.0 * 0.06)).abs() < 1e-10);
+
+    let mut j = env(FixationConfig {
+        reward: RewardKind::JEyeRL,
+        ..Default::default()
+    });
+    j.reset(
+        Some(1),
+        Some(&ResetOptions {
+            offset: Some([0.1, -0.2]),
+            ..Default::default()
+        }),
+    )
+    .unwrap();
+    let t = j.reward_terms();
+    // Squared PoG–PoG distance, and the jEyeRL "crossing" test fires for uncrossed eyes.
+    assert!((t.pog_pog - 0.0036).abs() < 1e-12 && t.crossed == 1.0);
+    assert!((t.total + (16.0 * 0.0629 + 16.0 * 0.0389 + 32.0 * 0.0036 + 64.0)).abs() < 1e-10);
+}
+
+#[test]
+fn observation_names_follow_the_layouts() {
+    let p = env(FixationConfig::default());
+    let j = env(FixationConfig {
+        layout: ObsLayout::JEyeRL,
+        ..Default::default()
+    });
+    let (pn, jn) = (&p.observation_space().names, &j.observation_space().names);
+    assert_eq!(pn[0], "target.x");
+    assert_eq!(pn[3], "RPOG.x");
+    assert_eq!(pn[6], "LPOG.x");
+    assert_eq!(pn[9], "rin_ex_cyclotorsion");
+    assert_eq!(pn[12], "lin_ex_cyclotorsion");
+    assert_eq!(pn[15], "rLR.activation");
+    assert_eq!(pn[21], "lLR.activation");
+    assert_eq!(jn[15], "lLR.activation");
+    assert_eq!(jn[21], "rLR.activation");
+    assert_eq!(p.action_space().names[6], "lLR.excitation");
+    assert_eq!(p.observation_space().index("RPOG.z"), Some(5));
+}
+
+fn golden(name: &str) -> (Vec<String>, Vec<Vec<f64>>) {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join(format!("../ocular-sim/tests/golden/{name}"));
+    let mut rd = csv::Reader::from_path(p).unwrap();
+    let h = rd.headers().unwrap().iter().map(str::to_owned).collect();
+    let rows = rd
+        .records()
+        .map(|r| r.unwrap().iter().map(|v| v.parse().unwrap()).collect())
+        .collect();
+    (h, rows)
+}
+
+#[test]
+fn jeyerl_observation_equals_opensims_for_the_same_excitations() {
+    let (eh, exc) = golden("pulse_step.excitations.csv");
+    let (h, reference) = golden("pulse_step.opensim.csv");
+    let mut e = env(FixationConfig {
+        layout: ObsLayout::JEyeRL,
+        ..Default::default()
+    });
+    let (mut obs, _) = e
+        .reset(
+            Some(0),
+            Some(&ResetOptions {
+                target: Some([1.0, 0.0, 0.0]),
+                ..Default::default()
+            }),
+        )
+        .unwrap();
+    let names = e.observation_space().names.clone();
+    assert_eq!(eh.len(), 12);
+    for (k, row) in reference.iter().enumerate() {
+        for (i, n) in names.iter().enumerate().skip(3) {
+            let col = if let Some(c) = n.strip_suffix(".activation") {
+                format!("{c}.activation")
+            } else {
+                n.clone()
+            };
+            let c = h
+                .iter()
+                .position(|x| *x == col)
+                .unwrap_or_else(|| panic!("no column {col}"));
+            let tol = if n.contains("POG") {
+                3e-4
+            } else if n.ends_with("activation") {
+                2e-4
+            } else {
+                3e-4
+            };
+            assert!(
+                close(obs[i], row[c], tol),
+                "row {k} {n}: ocular {} OpenSim {}",
+                obs[i],
+                row[c]
+            );
+        }
+        if k < exc.len() {
+            let a: Vec<f32> = exc[k].iter().map(|&v| v as f32).collect();
+            obs = e.step(&a).unwrap().obs;
+        }
+    }
+}
+
+#[test]
+fn episodes_truncate_at_the_time_limit_and_never_terminate() {
+    let mut e = env(FixationConfig::default());
+    e.reset(Some(3), None).unwrap();
+    let a = vec![0.1f32; 12];
+    for k in 1..=100 {
+        let s = e.step(&a).unwrap();
+        assert!(!s.terminated);
+        assert_eq!(s.truncated, k == 100, "step {k}");
+        assert_eq!(s.info.step, k);
+    }
+    assert_eq!(e.step(&a), Err(EnvError::NeedsReset));
+    let mut fresh = env(FixationConfig::default());
+    assert_eq!(fresh.step(&a), Err(EnvError::NeedsReset));
+}
+
+#[test]
+fn bad_actions_are_typed_errors_and_leave_the_state_untouched() {
+    let mut e = env(FixationConfig::default());
+    e.reset(Some(4), None).unwrap();
+    e.step(&[0.3; 12]).unwrap();
+    let before = e.data().state().to_vec();
+    let mut a = [0.3f32; 12];
+    a[5] = f32::NAN;
+    assert!(matches!(
+        e.step(&a),
+        Err(EnvError::NonFiniteAction { index: 5, .. })
+    ));
+    a[5] = f32::NEG_INFINITY;
+    assert!(matches!(e.step(&a), Err(EnvError::NonFiniteAction { .. })));
+    assert!(matches!(
+        e.step(&[0.3; 11]),
+        Err(EnvError::ActionLength {
+            expected: 12,
+            got: 11
+        })
+    ));
+    assert_eq!(e.data().state(), &before[..]);
+    a[5] = 1.7;
+    a[0] = -0.2;
+    let s = e.step(&a).unwrap();
+    assert_eq!(s.info.clipped, 2);
+    assert_eq!(s.info.clipped_total, 2);
+}
+
+#[test]
+fn normalized_actions_map_minus_one_to_zero_excitation() {
+    let mut a = env(FixationConfig {
+        normalized_actions: true,
+        ..Default::default()
+    });
+    let mut b = env(FixationConfig::default());
+    a.reset(Some(5), None).unwrap();
+    b.reset(Some(5), None).unwrap();
+    let sa = a.step(&[-1.0; 12]).unwrap();
+    let sb = b.step(&[0.0; 12]).unwrap();
+    assert_eq!(sa.obs, sb.obs);
+    assert_eq!(a.action_space().low[0], -1.0);
+}
+
+#[test]
+fn same_seed_gives_the_same_episode_and_other_seeds_other_targets() {
+    let run = |seed| {
+        let mut e = env(FixationConfig::default());
+        let (o, _) = e.reset(Some(seed), None).unwrap();
+        let mut out = vec![o];
+        for k in 0..20 {
+            let a: Vec<f32> = (0..12)
+                .map(|i| ((k * 5 + i * 3) % 10) as f32 / 10.0)
+                .collect();
+            let s = e.step(&a).unwrap();
+            out.push(s.obs);
+        }
+        out
+    };
+    assert_eq!(run(11), run(11));
+    assert_ne!(run(11)[0][..3], run(12)[0][..3]);
+}
+
+#[test]
+fn targets_stay_in_the_configured_ranges_and_observations_in_the_space() {
+    let mut e = env(FixationConfig::default());
+    let space = e.observation_space().clone();
+    for seed in 0..40 {
+        let (o, info) = e.reset(Some(seed), None).unwrap();
+        assert!(space.contains(&o));
+        let dy = info.target[1] - 1.05;
+        let dz = info.target[2];
+        assert!(dy.abs() <= 0.16 + 1e-12 && dz.abs() <= 0.32 + 1e-12);
+        for k in 0..10 {
+            let a: Vec<f32> = (0..12)
+                .map(|i| {
+                    if (i + k + seed as usize) % 3 == 0 {
+                        1.0
+                    } else {
+                        0.0
+                    }
+                })
+                .collect();
+            let s = e.step(&a).unwrap();
+            assert!(space.contains(&s.obs), "seed {seed} step {k}");
+        }
+    }
+}
+
+#[test]
+fn snapshot_restore_then_continue_equals_an_uninterrupted_run() {
+    let mut e = env(FixationConfig::default());
+    e.reset(Some(9), None).unwrap();
+    let act = |k: usize| -> Vec<f32> { (0..12).map(|i| ((k + i) % 7) as f32 / 7.0).collect() };
+    for k in 0..30 {
+        e.step(&act(k)).unwrap();
+    }
+    let snap = e.snapshot();
+    let first: Vec<_> = (30..60).map(|k| e.step(&act(k)).unwrap()).collect();
+    e.restore(&snap);
+    let second: Vec<_> = (30..60).map(|k| e.step(&act(k)).unwrap()).collect();
+    assert_eq!(first, second);
+    // The random stream is part of the snapshot too.
+    let mut a = e.clone();
+    a.restore(&snap);
+    let mut b = e.clone();
+    b.restore(&snap);
+    assert_eq!(a.reset(None, None).unwrap(), b.reset(None, None).unwrap());
+}
+
+#[test]
+fn vector_env_results_do_not_depend_on_the_thread_count() {
+    let model = Arc::new(default_model().unwrap());
+    let cfg = FixationConfig {
+        max_steps: 7,
+        ..Default::default()
+    };
+    let run = |threads| {
+        let mut v = VecEnv::new(model.clone(), cfg.clone(), 3, threads).unwrap();
+        let (o, _) = v.reset(Some(100)).unwrap();
+        let mut out = vec![o];
+        let mut finals = 0;
+        for k in 0..16 {
+            let a: Vec<f32> = (0..36).map(|i| ((k * 7 + i) % 11) as f32 / 10.0).collect();
+            let s = v.step(&a).unwrap();
+            finals += s.final_obs.iter().filter(|f| f.is_some()).count();
+            out.push(s.obs);
+            out.push(s.rewards.iter().map(|&r| r as f32).collect());
+        }
+        (out, finals)
+    };
+    let (a, fa) = run(1);
+    let (b, fb) = run(2);
+    assert_eq!(a, b);
+    assert_eq!(
+        fa, 6,
+        "two autoresets per env in 16 steps of 7-step episodes"
+    );
+    assert_eq!(fb, 6);
+}
+
+#[test]
+fn vector_env_autoresets_in_the_same_step() {
+    let model = Arc::new(default_model().unwrap());
+    let cfg = FixationConfig {
+        max_steps: 2,
+        ..Default::default()
+    };
+    let mut v = VecEnv::new(model, cfg, 2, 1).unwrap();
+    v.reset(Some(1)).unwrap();
+    let a = vec![0.2f32; 24];
+    let s1 = v.step(&a).unwrap();
+    assert!(s1.final_obs.iter().all(Option::is_none));
+    let s2 = v.step(&a).unwrap();
+    assert!(s2.truncated.iter().all(|&t| t));
+    let fin = s2.final_obs[0].as_ref().unwrap();
+    // The returned observation is the new episode's first one: eyes at rest.
+    assert!(s2.obs[9..15].iter().all(|&q| q == 0.0));
+    assert!(fin[9..15].iter().any(|&q| q != 0.0));
+    assert_eq!(s2.infos[0].step, 0);
+    assert_eq!(s2.final_info[0].as_ref().unwrap().step, 2);
+    assert!(v.step(&a[..10]).is_err());
+}
