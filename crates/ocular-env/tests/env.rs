@@ -338,3 +338,32 @@ fn vector_env_autoresets_in_the_same_step() {
     assert_eq!(s2.final_info[0].as_ref().unwrap().step, 2);
     assert!(v.step(&a[..10]).is_err());
 }
+
+#[test]
+fn a_model_without_a_ball_gets_the_target_in_the_head_frame() {
+    let xml = ocular_model::DEFAULT_MODEL_XML;
+    let start = xml.find("<Body name=\"ball\">").unwrap();
+    let end = start + xml[start..].find("</Body>").unwrap() + "</Body>".len();
+    let text = format!("{}{}", &xml[..start], &xml[end..]);
+    let model = ocular_model::parse_osim(&text).unwrap();
+    assert!(model.body_index("ball").is_none());
+    let mut e = EyeEnv::new(Arc::new(model), FixationConfig::default()).unwrap();
+    let (obs, _) = e
+        .reset(Some(0), Some(&ResetOptions { offset: Some([0.05, 0.1]), ..Default::default() }))
+        .unwrap();
+    // Midway between the eye centres (0.08, 1.05, 0), then 1 m ahead plus the offset.
+    assert!(close(obs[0], 1.08, 1e-6) && close(obs[1], 1.10, 1e-6) && close(obs[2], 0.1, 1e-6));
+    assert!(e.step(&[0.2; 12]).is_ok());
+}
+
+#[test]
+fn invalid_configurations_and_targets_are_rejected() {
+    let model = Arc::new(default_model().unwrap());
+    let bad = FixationConfig { max_steps: 0, ..Default::default() };
+    assert!(matches!(EyeEnv::new(model.clone(), bad), Err(EnvError::InvalidConfig { .. })));
+    let bad = FixationConfig { control_step: f64::NAN, ..Default::default() };
+    assert!(matches!(EyeEnv::new(model.clone(), bad), Err(EnvError::InvalidConfig { .. })));
+    let mut e = EyeEnv::new(model, FixationConfig::default()).unwrap();
+    let far = ResetOptions { target: Some([1.0, 5.0, 0.0]), ..Default::default() };
+    assert!(matches!(e.reset(Some(0), Some(&far)), Err(EnvError::InvalidConfig { .. })));
+}
