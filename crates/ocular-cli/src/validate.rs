@@ -103,6 +103,16 @@ pub fn compare(
             ours.len()
         );
     }
+    let force_cols = model
+        .muscles
+        .iter()
+        .map(|m| {
+            let name = format!("{}.tendon_force", m.name);
+            h.iter()
+                .position(|x| *x == name)
+                .with_context(|| format!("no column {name}"))
+        })
+        .collect::<Result<Vec<_>>>()?;
     let (mut sq, mut n, mut max) = (0.0, 0usize, 0.0f64);
     let mut tmax = 0.0f64;
     for (a, b) in ours.iter().zip(&rr) {
@@ -114,12 +124,7 @@ pub fn compare(
             n += 1;
             max = max.max(e);
         }
-        for (mi, m) in model.muscles.iter().enumerate() {
-            let col = h
-                .iter()
-                .position(|x| *x == format!("{}.tendon_force", m.name))
-                .unwrap_or(0);
-            let _ = mi;
+        for (m, &col) in model.muscles.iter().zip(&force_cols) {
             tmax = tmax.max((a[col] - b[col]).abs() / m.max_isometric_force);
         }
     }

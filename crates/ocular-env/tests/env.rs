@@ -349,7 +349,13 @@ fn a_model_without_a_ball_gets_the_target_in_the_head_frame() {
     assert!(model.body_index("ball").is_none());
     let mut e = EyeEnv::new(Arc::new(model), FixationConfig::default()).unwrap();
     let (obs, _) = e
-        .reset(Some(0), Some(&ResetOptions { offset: Some([0.05, 0.1]), ..Default::default() }))
+        .reset(
+            Some(0),
+            Some(&ResetOptions {
+                offset: Some([0.05, 0.1]),
+                ..Default::default()
+            }),
+        )
         .unwrap();
     // Midway between the eye centres (0.08, 1.05, 0), then 1 m ahead plus the offset.
     assert!(close(obs[0], 1.08, 1e-6) && close(obs[1], 1.10, 1e-6) && close(obs[2], 0.1, 1e-6));
@@ -359,11 +365,29 @@ fn a_model_without_a_ball_gets_the_target_in_the_head_frame() {
 #[test]
 fn invalid_configurations_and_targets_are_rejected() {
     let model = Arc::new(default_model().unwrap());
-    let bad = FixationConfig { max_steps: 0, ..Default::default() };
-    assert!(matches!(EyeEnv::new(model.clone(), bad), Err(EnvError::InvalidConfig { .. })));
-    let bad = FixationConfig { control_step: f64::NAN, ..Default::default() };
-    assert!(matches!(EyeEnv::new(model.clone(), bad), Err(EnvError::InvalidConfig { .. })));
+    let bad = FixationConfig {
+        max_steps: 0,
+        ..Default::default()
+    };
+    assert!(matches!(
+        EyeEnv::new(model.clone(), bad),
+        Err(EnvError::InvalidConfig { .. })
+    ));
+    let bad = FixationConfig {
+        control_step: f64::NAN,
+        ..Default::default()
+    };
+    assert!(matches!(
+        EyeEnv::new(model.clone(), bad),
+        Err(EnvError::InvalidConfig { .. })
+    ));
     let mut e = EyeEnv::new(model, FixationConfig::default()).unwrap();
-    let far = ResetOptions { target: Some([1.0, 5.0, 0.0]), ..Default::default() };
-    assert!(matches!(e.reset(Some(0), Some(&far)), Err(EnvError::InvalidConfig { .. })));
+    let far = ResetOptions {
+        target: Some([1.0, 5.0, 0.0]),
+        ..Default::default()
+    };
+    assert!(matches!(
+        e.reset(Some(0), Some(&far)),
+        Err(EnvError::InvalidConfig { .. })
+    ));
 }

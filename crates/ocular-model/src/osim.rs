@@ -383,7 +383,6 @@ impl<'d, 'i> Importer<'d, 'i> {
                     f,
                     &body_idx,
                     &coord_idx,
-                    &coordinates,
                     &wrap_spheres,
                     &other_wraps,
                 )?),
@@ -823,13 +822,11 @@ impl<'d, 'i> Importer<'d, 'i> {
         }
     }
 
-    #[allow(clippy::too_many_arguments)]
     fn muscle(
         &mut self,
         m: Node,
         body_idx: &HashMap<&str, usize>,
         coord_idx: &HashMap<&str, usize>,
-        coordinates: &[Coordinate],
         spheres: &[WrapSphere],
         other_wraps: &HashMap<String, Node>,
     ) -> Result<Muscle> {
@@ -962,7 +959,6 @@ impl<'d, 'i> Importer<'d, 'i> {
             }
             wraps.push(PathWrap { sphere, start, end });
         }
-        let _ = coordinates;
 
         let lopt = self.f64_or(m, "optimal_fiber_length", 0.1)?;
         let fmax = self.f64_or(m, "max_isometric_force", 1000.0)?;
@@ -1241,9 +1237,7 @@ impl<'d, 'i> Importer<'d, 'i> {
                 name: cname.clone(),
                 at: self.at(f),
             })?;
-        if self.bool_or(f, "compute_dissipation_energy", false)? {
-            self.warnings_note();
-        }
+        // `compute_dissipation_energy` only adds a reporting state: no effect on motion.
         // OpenSim's file units: limits and transition in degrees, stiffness
         // per degree and damping per degree/s for rotational coordinates.
         let w = match coordinates[ci].motion_type {
@@ -1284,9 +1278,6 @@ impl<'d, 'i> Importer<'d, 'i> {
         }
         Ok(out)
     }
-
-    /// Dissipated energy is a reporting quantity only: it does not change the motion.
-    fn warnings_note(&self) {}
 }
 
 fn outer(a: DVec3, b: DVec3) -> DMat3 {

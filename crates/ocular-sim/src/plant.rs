@@ -513,7 +513,7 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
     start.copy_from_slice(&data.state);
     let mut y = std::mem::take(&mut data.tmp);
     let mut k = std::mem::take(&mut data.k);
-    let mut x = vec_take(&mut data.state);
+    let mut x = std::mem::take(&mut data.state);
     for _ in 0..steps {
         match data.integrator {
             Integrator::Rk4 { .. } => {
@@ -576,10 +576,6 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
     }
 }
 
-fn vec_take(v: &mut Vec<f64>) -> Vec<f64> {
-    std::mem::take(v)
-}
-
 /// |cos q₂| below which fixed-step integration hands over to DP5 (q₂ ≈ 70°).
 const SINGULAR_COS: f64 = 0.342;
 /// DP5 tolerance used near the singularity.
@@ -639,7 +635,7 @@ fn step_dp5(model: &Model, data: &mut Data, dt: f64, tol: f64) -> Result<(), Sim
 
     let mut k = std::mem::take(&mut data.k);
     let mut y = std::mem::take(&mut data.tmp);
-    let mut x = vec_take(&mut data.state);
+    let mut x = std::mem::take(&mut data.state);
     let mut start = std::mem::take(&mut data.start);
     start.copy_from_slice(&x);
     let mut t = 0.0;
