@@ -423,21 +423,7 @@ impl<'d, 'i> Importer<'d, 'i> {
 
         let mut markers = Vec::new();
         for m in marker_nodes {
-            let body_name = if self.v4 {
-                self.text_of(m, "socket_parent_frame")
-                    .map(|s| Self::socket_target(&s).to_owned())
-            } else {
-                self.text_of(m, "body")
-            }
-            .unwrap_or_default();
-            let body =
-                *body_idx
-                    .get(body_name.as_str())
-                    .ok_or_else(|| ModelError::UnknownReference {
-                        kind: "body",
-                        name: body_name.clone(),
-                        at: self.at(m),
-                    })?;
+            let body = self.body_ref(m, &body_idx)?;
             markers.push(Marker {
                 name: name_of(m),
                 body,
@@ -458,6 +444,25 @@ impl<'d, 'i> Importer<'d, 'i> {
             markers,
             warnings: self.warnings,
         })
+    }
+
+    /// The body a marker or path point is attached to (4.x: `socket_parent_frame`; 3.x: `body`).
+    fn body_ref(&self, n: Node, body_idx: &HashMap<&str, usize>) -> Result<usize> {
+        let name = if self.v4 {
+            self.text_of(n, "socket_parent_frame")
+                .map(|s| Self::socket_target(&s).to_owned())
+        } else {
+            self.text_of(n, "body")
+        }
+        .unwrap_or_default();
+        body_idx
+            .get(name.as_str())
+            .copied()
+            .ok_or_else(|| ModelError::UnknownReference {
+                kind: "body",
+                name,
+                at: self.at(n),
+            })
     }
 
     fn ground_body(&self, n: Node<'d, 'i>) -> RawBody<'d, 'i> {
@@ -835,21 +840,7 @@ impl<'d, 'i> Importer<'d, 'i> {
             .ok_or_else(|| self.unsupported(m, "muscle without a GeometryPath"))?;
         let mut points = Vec::new();
         for p in set_objects(child(gp, "PathPointSet")) {
-            let body_name = if self.v4 {
-                self.text_of(p, "socket_parent_frame")
-                    .map(|s| Self::socket_target(&s).to_owned())
-            } else {
-                self.text_of(p, "body")
-            }
-            .unwrap_or_default();
-            let body =
-                *body_idx
-                    .get(body_name.as_str())
-                    .ok_or_else(|| ModelError::UnknownReference {
-                        kind: "body",
-                        name: body_name.clone(),
-                        at: self.at(p),
-                    })?;
+            let body = self.body_ref(p, body_idx)?;
             let location = match p.tag_name().name() {
                 "PathPoint" => PointLocation::Fixed(self.vec3_or(p, "location", DVec3::ZERO)?),
                 "MovingPathPoint" => {

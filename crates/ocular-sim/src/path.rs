@@ -245,6 +245,33 @@ fn point_node(
     }
 }
 
+/// Adds tension `t` of the path in `nodes` to the joint torques (about each
+/// rotation centre, ground axes) and to the generalised forces on DoFs.
+pub(crate) fn accumulate_tension(
+    model: &Model,
+    bodies: &[BodyKin],
+    nodes: &[Node],
+    t: f64,
+    torque: &mut [DVec3],
+    gen: &mut [f64],
+) {
+    apply_tension(
+        nodes,
+        t,
+        |body, p, f| {
+            let kb = &bodies[body];
+            if let Some(j) = kb.joint {
+                torque[j] += (p - kb.pivot).cross(f);
+            }
+        },
+        |ci, f| {
+            if let Some(k) = model.coordinates[ci].dof {
+                gen[k] += f;
+            }
+        },
+    );
+}
+
 /// Coincident path points (≈ Simbody's SignificantReal), m: no force direction.
 const SIGNIFICANT_LENGTH: f64 = 1.8e-14;
 

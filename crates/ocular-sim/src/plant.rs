@@ -5,7 +5,7 @@ use ocular_model::{BodyMotion, Model, MotionType};
 use thiserror::Error;
 
 use crate::muscle::{activation_derivative, effective_activation, rigid_tendon, MuscleState};
-use crate::path::{apply_tension, compute_path, BodyKin, CoordValue, Node, PathState};
+use crate::path::{accumulate_tension, compute_path, BodyKin, CoordValue, Node, PathState};
 
 /// The paper's control interval, s.
 pub const CONTROL_STEP: f64 = 0.01;
@@ -326,24 +326,9 @@ impl Data {
         let mut path = self.paths[i].clone();
         compute_path(model, i, &self.bodies, &coord, &mut nodes, &mut path);
         let mut out = vec![0.0; nd];
-        let bodies = &self.bodies;
         let mut torque = vec![DVec3::ZERO; model.joints.len()];
         let mut gen = vec![0.0; nd];
-        apply_tension(
-            &nodes,
-            1.0,
-            |body, p, f| {
-                let kb = &bodies[body];
-                if let Some(j) = kb.joint {
-                    torque[j] += (p - kb.pivot).cross(f);
-                }
-            },
-            |ci, f| {
-                if let Some(k) = model.coordinates[ci].dof {
-                    gen[k] += f;
-                }
-            },
-        );
+        accumulate_tension(model, &self.bodies, &nodes, 1.0, &mut torque, &mut gen);
         for (j, joint) in model.joints.iter().enumerate() {
             let t = joint.ground_to_f.rotation.transpose() * torque[j];
             for k in 0..3 {
@@ -414,21 +399,13 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
         d.muscles[i] = ms;
         out[2 * nd + i] = activation_derivative(m, act[i], d.excitation[i]);
         if ms.tendon_force != 0.0 {
-            let gen = &mut out[nd..2 * nd];
-            apply_tension(
+            accumulate_tension(
+                model,
+                bodies,
                 &d.nodes,
                 ms.tendon_force,
-                |body, p, f| {
-                    let kb = &bodies[body];
-                    if let Some(j) = kb.joint {
-                        torque[j] += (p - kb.pivot).cross(f);
-                    }
-                },
-                |ci, f| {
-                    if let Some(k) = model.coordinates[ci].dof {
-                        gen[k] += f;
-                    }
-                },
+                torque,
+                &mut out[nd..2 * nd],
             );
         }
     }
