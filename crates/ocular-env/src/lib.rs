@@ -68,6 +68,8 @@ pub enum EnvError {
 /// Gymnasium's environment contract.
 pub trait Env {
     /// Starts an episode; `seed` reseeds the environment's random stream.
+    /// Without a seed the stream continues; an environment never seeded
+    /// starts from a time-based seed, as Gymnasium does.
     fn reset(
         &mut self,
         seed: Option<u64>,
