@@ -48,6 +48,14 @@ pub enum SimError {
         /// Time at the start of the failed step, s.
         time: f64,
     },
+    /// A state vector of the wrong length.
+    #[error("state has {got} values, expected {expected}")]
+    StateLength {
+        /// Length of this model's state.
+        expected: usize,
+        /// Length given.
+        got: usize,
+    },
     /// A step length that is not positive and finite.
     #[error("invalid step length {0} s")]
     InvalidStep(f64),
@@ -198,7 +206,13 @@ impl Data {
 
     /// Overwrites the full state vector (same layout as [`Data::state`]).
     pub fn set_state(&mut self, state: &[f64]) -> Result<(), SimError> {
-        if state.len() != self.state.len() || state.iter().any(|v| !v.is_finite()) {
+        if state.len() != self.state.len() {
+            return Err(SimError::StateLength {
+                expected: self.state.len(),
+                got: state.len(),
+            });
+        }
+        if state.iter().any(|v| !v.is_finite()) {
             return Err(SimError::NonFiniteState { time: self.time });
         }
         self.state.copy_from_slice(state);
