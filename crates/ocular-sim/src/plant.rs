@@ -121,6 +121,10 @@ pub struct Data {
     pub integrator: Integrator,
     /// Derivative evaluations so far (for cost accounting).
     pub evaluations: u64,
+    /// Adaptive steps accepted so far.
+    pub steps_accepted: u64,
+    /// Adaptive steps rejected so far.
+    pub steps_rejected: u64,
     state: Vec<f64>,
     excitation: Vec<f64>,
     n_dof: usize,
@@ -167,6 +171,8 @@ impl Data {
             time: 0.0,
             integrator: Integrator::default(),
             evaluations: 0,
+            steps_accepted: 0,
+            steps_rejected: 0,
             excitation: model.muscles.iter().map(|m| m.default_activation).collect(),
             state,
             n_dof,
@@ -677,6 +683,7 @@ fn step_dp5(model: &Model, data: &mut Data, dt: f64, tol: f64) -> Result<(), Sim
         }
         let err = (err / n as f64).sqrt();
         if finite && err <= 1.0 {
+            data.steps_accepted += 1;
             t = if last { dt } else { t + h };
             x.copy_from_slice(&y);
             k.swap(0, 6);
@@ -690,6 +697,7 @@ fn step_dp5(model: &Model, data: &mut Data, dt: f64, tol: f64) -> Result<(), Sim
             }
             data.h_last = if last { (h * grow).min(dt) } else { h };
         } else {
+            data.steps_rejected += 1;
             let shrink = if finite {
                 (0.9 * err.powf(-0.2)).clamp(0.1, 0.9)
             } else {
