@@ -311,6 +311,27 @@ impl Fixation {
     }
 }
 
+/// A serialisable environment state (for pickling and checkpoints).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvState {
+    /// The plant.
+    pub data: ocular_sim::DataState,
+    /// Steps taken this episode.
+    pub steps: usize,
+    /// Whether an episode is running.
+    pub running: bool,
+    /// Target coordinates (ball_tx, ball_ty, ball_tz), m.
+    pub target: [f64; 3],
+    /// Clipped action elements this episode.
+    pub clipped_total: usize,
+    /// Random stream: ChaCha8 seed, stream and word position.
+    pub rng_seed: [u8; 32],
+    /// ChaCha8 stream id.
+    pub rng_stream: u64,
+    /// ChaCha8 word position.
+    pub rng_word_pos: u128,
+}
+
 /// A saved environment state: plant, task and random stream.
 #[derive(Debug, Clone)]
 pub struct EnvSnapshot {
@@ -448,6 +469,36 @@ impl EyeEnv {
             target: self.target,
             clipped_total: self.clipped_total,
         }
+    }
+
+    /// The full state in serialisable form.
+    pub fn export_state(&self) -> EnvState {
+        EnvState {
+            data: self.data.save(),
+            steps: self.steps,
+            running: self.running,
+            target: self.target,
+            clipped_total: self.clipped_total,
+            rng_seed: self.rng.get_seed(),
+            rng_stream: self.rng.get_stream(),
+            rng_word_pos: self.rng.get_word_pos(),
+        }
+    }
+
+    /// Restores a state from [`EyeEnv::export_state`]; on error nothing changes.
+    pub fn import_state(&mut self, s: &EnvState) -> Result<(), EnvError> {
+        let mut data = self.data.clone();
+        data.load(&self.model, &s.data)?;
+        let mut rng = ChaCha8Rng::from_seed(s.rng_seed);
+        rng.set_stream(s.rng_stream);
+        rng.set_word_pos(s.rng_word_pos);
+        self.data = data;
+        self.rng = rng;
+        self.steps = s.steps;
+        self.running = s.running;
+        self.target = s.target;
+        self.clipped_total = s.clipped_total;
+        Ok(())
     }
 
     /// Restores a state saved by [`EyeEnv::snapshot`] of an environment with the same model.

@@ -17,8 +17,8 @@ mod spaces;
 mod vec_env;
 
 pub use fixation::{
-    EnvSnapshot, EyeEnv, Fixation, FixationConfig, Info, ObsLayout, ResetOptions, RewardKind,
-    RewardTerms, RewardWeights, Step,
+    EnvSnapshot, EnvState, EyeEnv, Fixation, FixationConfig, Info, ObsLayout, ResetOptions,
+    RewardKind, RewardTerms, RewardWeights, Step,
 };
 pub use spaces::BoxSpace;
 pub use vec_env::{VecEnv, VecStep};

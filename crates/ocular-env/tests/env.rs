@@ -391,3 +391,23 @@ fn invalid_configurations_and_targets_are_rejected() {
         Err(EnvError::InvalidConfig { .. })
     ));
 }
+
+#[test]
+fn exported_state_continues_exactly_in_a_new_environment() {
+    let mut e = env(FixationConfig::default());
+    e.reset(Some(21), None).unwrap();
+    let act = |k: usize| -> Vec<f32> { (0..12).map(|i| ((k * 3 + i) % 9) as f32 / 9.0).collect() };
+    for k in 0..25 {
+        e.step(&act(k)).unwrap();
+    }
+    let state = e.export_state();
+    let mut f = env(FixationConfig::default());
+    f.import_state(&state).unwrap();
+    for k in 25..60 {
+        let (a, b) = (e.step(&act(k)).unwrap(), f.step(&act(k)).unwrap());
+        assert_eq!(a, b);
+        if a.truncated {
+            assert_eq!(e.reset(None, None).unwrap(), f.reset(None, None).unwrap());
+        }
+    }
+}

@@ -6,7 +6,11 @@ use ocular_model::default_model;
 use ocular_sim::{step, Data, Integrator};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let tol: f64 = std::env::args().nth(1).map(|s| s.parse()).transpose()?.unwrap_or(5e-5);
+    let tol: f64 = std::env::args()
+        .nth(1)
+        .map(|s| s.parse())
+        .transpose()?
+        .unwrap_or(5e-5);
     let model = default_model()?;
     let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
     let mut u = vec![0.05; 12];

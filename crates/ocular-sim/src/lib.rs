@@ -24,6 +24,6 @@ pub mod wrap;
 pub use muscle::MuscleState;
 pub use path::PathState;
 pub use plant::{step, step_for};
-pub use plant::{Data, Integrator, SimError, CONTROL_STEP};
+pub use plant::{Data, DataState, Integrator, SimError, CONTROL_STEP};
 
 pub use ocular_model::Model;

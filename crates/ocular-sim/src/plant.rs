@@ -108,6 +108,19 @@ impl Integrator {
     }
 }
 
+/// The serialisable part of [`Data`]: enough to continue a simulation exactly.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DataState {
+    /// Time, s.
+    pub time: f64,
+    /// State vector [q, u, activation].
+    pub state: Vec<f64>,
+    /// Excitations held over the next step.
+    pub excitation: Vec<f64>,
+    /// The adaptive integrator's next first step size, s.
+    pub h_last: f64,
+}
+
 /// Everything that changes during a simulation of one [`Model`].
 ///
 /// State layout: `q` (3 per rotating joint, rad), `u` (3 per joint, rad/s,
@@ -203,6 +216,28 @@ impl Data {
                 };
             }
         }
+    }
+
+    /// Saves what is needed to continue this simulation exactly.
+    pub fn save(&self) -> DataState {
+        DataState {
+            time: self.time,
+            state: self.state.clone(),
+            excitation: self.excitation.clone(),
+            h_last: self.h_last,
+        }
+    }
+
+    /// Restores a [`DataState`] saved from a `Data` of the same model.
+    pub fn load(&mut self, model: &Model, s: &DataState) -> Result<(), SimError> {
+        if !(s.time.is_finite() && s.h_last.is_finite() && s.h_last >= 0.0) {
+            return Err(SimError::NonFiniteState { time: s.time });
+        }
+        self.set_state(&s.state)?;
+        self.set_excitations(model, &s.excitation)?;
+        self.time = s.time;
+        self.h_last = s.h_last;
+        Ok(())
     }
 
     /// The full state vector [q, u, activation].
