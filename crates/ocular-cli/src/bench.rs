@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use anyhow::Result;
 use ocular_env::{Env, EyeEnv, FixationConfig, VecEnv};
-use ocular_sim::{step, Data, Integrator};
+use ocular_sim::{step, Data};
 
 /// Arguments of `ocular bench`.
 #[derive(clap::Args)]
@@ -63,11 +63,7 @@ impl Actions {
 /// Runs the subcommand.
 pub fn run(a: &Args) -> Result<()> {
     let model = Arc::new(crate::load_model(None)?);
-    let integrator = if a.integrator == "default" {
-        Integrator::default()
-    } else {
-        crate::parse_integrator(&a.integrator)?
-    };
+    let integrator = crate::parse_integrator(&a.integrator)?;
     let n = model.muscles.len();
 
     // Bare plant.

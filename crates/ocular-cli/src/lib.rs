@@ -26,6 +26,9 @@ pub fn load_model(path: Option<&Path>) -> Result<Model> {
 /// Parses an integrator spec: `rk4:N`, `rk3:N` (N substeps per 10 ms) or
 /// `dp5:TOL` (adaptive Dormand–Prince with relative tolerance TOL).
 pub fn parse_integrator(s: &str) -> Result<Integrator> {
+    if s == "default" {
+        return Ok(Integrator::default());
+    }
     let (name, n) = s.split_once(':').unwrap_or((s, ""));
     let substeps = || -> Result<u32> {
         let v: u32 = if n.is_empty() {

@@ -20,8 +20,8 @@ pub struct Args {
     /// Output CSV (written only if the whole run succeeds).
     #[arg(long)]
     out: PathBuf,
-    /// Integrator and substeps per 10 ms step, e.g. rk4:4 or rk3:8.
-    #[arg(long, default_value = "rk4:4")]
+    /// Integrator: "default" (dp5:5e-5), dp5:TOL, rk4:N or rk3:N (N substeps per 10 ms).
+    #[arg(long, default_value = "default")]
     integrator: String,
 }
 

@@ -165,11 +165,7 @@ pub fn golden_pairs(dir: &Path) -> Result<Vec<(PathBuf, PathBuf)>> {
 /// Runs the subcommand.
 pub fn run(a: &Args) -> Result<()> {
     let model = crate::load_model(None)?;
-    let integ = if a.integrator == "default" {
-        Integrator::default()
-    } else {
-        crate::parse_integrator(&a.integrator)?
-    };
+    let integ = crate::parse_integrator(&a.integrator)?;
     println!(
         "{:<28} {:>5} {:>10} {:>10} {:>12}",
         "sequence", "steps", "gaze RMS°", "gaze max°", "F_T max %Fmax"

@@ -1,0 +1,51 @@
+"""ocular: the paper's binocular eye plant (Iskander & Hossny 2022) as Gymnasium environments.
+
+The physics runs in Rust (``ocular._native``); this package only adapts it to
+Gymnasium. Importing it registers:
+
+* ``ocular/Fixation-v0`` — the paper's task (paper observation order and reward);
+* ``ocular/FixationJEyeRL-v0`` — the same with the observation order and reward
+  of the paper's code (jEyeRL), so its trained actor can be run.
+
+Both have a native vector entry point: ``gymnasium.make_vec(id, num_envs=N,
+vectorization_mode="vector_entry_point")``.
+"""
+
+from gymnasium.envs.registration import register, registry
+
+from ._native import (
+    ConfigError,
+    InvalidActionError,
+    ModelError,
+    OcularError,
+    Plant,
+    ResetNeeded,
+    SimulationError,
+)
+from .envs import FixationEnv, FixationVectorEnv
+
+__all__ = [
+    "ConfigError",
+    "FixationEnv",
+    "FixationVectorEnv",
+    "InvalidActionError",
+    "ModelError",
+    "OcularError",
+    "Plant",
+    "ResetNeeded",
+    "SimulationError",
+]
+
+_VARIANTS = {
+    "ocular/Fixation-v0": {},
+    "ocular/FixationJEyeRL-v0": {"layout": "jeyerl", "reward": "jeyerl"},
+}
+
+for _id, _kwargs in _VARIANTS.items():
+    if _id not in registry:
+        register(
+            id=_id,
+            entry_point="ocular.envs:FixationEnv",
+            vector_entry_point="ocular.envs:FixationVectorEnv",
+            kwargs=dict(_kwargs),
+        )

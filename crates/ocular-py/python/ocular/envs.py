@@ -1,0 +1,133 @@
+"""Gymnasium adapters over the native environments."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import Env, spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from . import _native
+
+
+def _options(options: dict[str, Any] | None) -> dict[str, Any]:
+    """Reset options: ``target`` (ball_tx, ball_ty, ball_tz) or ``offset`` (dy, dz), metres."""
+    if not options:
+        return {}
+    unknown = set(options) - {"target", "offset"}
+    if unknown:
+        raise _native.ConfigError(f"unknown reset options: {sorted(unknown)}")
+    out: dict[str, Any] = {}
+    if options.get("target") is not None:
+        out["target"] = tuple(float(v) for v in options["target"])
+    if options.get("offset") is not None:
+        out["offset"] = tuple(float(v) for v in options["offset"])
+    return out
+
+
+class FixationEnv(Env):
+    """The paper's fixation task: 27 observations, 12 excitations, 10 ms steps, 100 steps.
+
+    Keyword arguments (all optional) are those of ``ocular._native.FixationEnv``:
+    ``model`` (path to an .osim; default: the embedded paper model), ``layout`` and
+    ``reward`` (``"paper"`` or ``"jeyerl"``), ``max_steps``, ``dy_range``, ``dz_range``,
+    ``nominal_target``, ``weights``, ``normalized_actions``, ``tolerance``.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
+        if render_mode is not None:
+            raise _native.ConfigError(f"render_mode {render_mode!r} is not available")
+        self.render_mode = render_mode
+        self._env = _native.FixationEnv(**kwargs)
+        self.observation_space = spaces.Box(
+            self._env.observation_low, self._env.observation_high, dtype=np.float32
+        )
+        self.action_space = spaces.Box(self._env.action_low, self._env.action_high, dtype=np.float32)
+        self.observation_names: list[str] = self._env.observation_names
+        self.action_names: list[str] = self._env.action_names
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        if seed is None and not getattr(self, "_seeded", False):
+            # Gymnasium's convention: an unseeded first reset draws its seed.
+            seed = int(self.np_random.integers(0, 2**63))
+        self._seeded = True
+        return self._env.reset(seed, **_options(options))
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        return self._env.step(np.asarray(action, dtype=np.float32))
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"spec": self._env.spec(), "state": self._env.export_state(), "seeded": getattr(self, "_seeded", False)}
+
+    def __setstate__(self, d: dict[str, Any]) -> None:
+        self.__init__(**d["spec"])
+        self._env.import_state(d["state"])
+        self._seeded = d["seeded"]
+
+
+class FixationVectorEnv(VectorEnv):
+    """N fixation environments stepped in parallel in Rust (the GIL is released).
+
+    Autoreset is Gymnasium's same-step mode: when an episode ends, the returned
+    observation starts the next episode and ``info["final_obs"]`` /
+    ``info["final_info"]`` (masked by ``info["_final_obs"]``) hold the last one.
+    Environment i is seeded with ``seed + i``.
+    """
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.SAME_STEP}
+
+    def __init__(self, num_envs: int = 1, threads: int = 0, render_mode: str | None = None, **kwargs: Any) -> None:
+        if render_mode is not None:
+            raise _native.ConfigError(f"render_mode {render_mode!r} is not available")
+        self.render_mode = render_mode
+        self._env = _native.FixationVecEnv(num_envs, threads, **kwargs)
+        self.num_envs = num_envs
+        one = _native.FixationEnv(**kwargs)
+        self.single_observation_space = spaces.Box(one.observation_low, one.observation_high, dtype=np.float32)
+        self.single_action_space = spaces.Box(one.action_low, one.action_high, dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+
+    @staticmethod
+    def _stack(infos: list[dict[str, Any]]) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for k in infos[0]:
+            if k == "reward_terms":
+                out[k] = {t: np.array([i[k][t] for i in infos]) for t in infos[0][k]}
+            else:
+                out[k] = np.stack([np.asarray(i[k]) for i in infos])
+            out["_" + k] = np.ones(len(infos), dtype=bool)
+        return out
+
+    def reset(
+        self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        if options:
+            raise _native.ConfigError("the vector env takes no reset options")
+        if isinstance(seed, list):
+            raise _native.ConfigError("give one seed: environment i gets seed + i")
+        obs, infos = self._env.reset(seed)
+        return obs, self._stack(infos)
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        obs, rewards, terminated, truncated, infos, finals = self._env.step(np.asarray(actions, dtype=np.float32))
+        info = self._stack(infos)
+        ended = np.array([f is not None for f in finals], dtype=bool)
+        if ended.any():
+            final_obs = np.empty(self.num_envs, dtype=object)
+            final_info = np.empty(self.num_envs, dtype=object)
+            for i, f in enumerate(finals):
+                if f is not None:
+                    final_obs[i], final_info[i] = f
+            info["final_obs"] = final_obs
+            info["_final_obs"] = ended
+            info["final_info"] = final_info
+            info["_final_info"] = ended
+        return obs, rewards, terminated, truncated, info

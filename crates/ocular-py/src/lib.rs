@@ -1,0 +1,657 @@
+//! `ocular._native`: the Rust environment, vector environment and plant for
+//! Python. Thin: conversion and error mapping only; the physics stays in Rust.
+
+use std::sync::Arc;
+
+use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArrayLike1, PyArrayLike2, PyArrayMethods};
+use ocular_env::{
+    Env, EnvError, EnvState, EyeEnv, FixationConfig, Info, ObsLayout, ResetOptions, RewardKind,
+    RewardWeights, VecEnv,
+};
+use ocular_model::Model;
+use ocular_sim::{step, Data, DataState, Integrator};
+use pyo3::create_exception;
+use pyo3::exceptions::PyException;
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+
+create_exception!(
+    _native,
+    OcularError,
+    PyException,
+    "Base of every ocular error."
+);
+create_exception!(
+    _native,
+    ModelError,
+    OcularError,
+    "The model file is invalid or unsupported."
+);
+create_exception!(
+    _native,
+    ConfigError,
+    OcularError,
+    "An invalid configuration or reset option."
+);
+create_exception!(
+    _native,
+    InvalidActionError,
+    OcularError,
+    "An action of the wrong length or with NaN/inf."
+);
+create_exception!(
+    _native,
+    ResetNeeded,
+    OcularError,
+    "step() before reset() or after the episode ended."
+);
+create_exception!(
+    _native,
+    SimulationError,
+    OcularError,
+    "The plant could not be integrated."
+);
+
+fn env_err(e: EnvError) -> PyErr {
+    let msg = e.to_string();
+    match e {
+        EnvError::ActionLength { .. } | EnvError::NonFiniteAction { .. } => {
+            InvalidActionError::new_err(msg)
+        }
+        EnvError::NeedsReset => ResetNeeded::new_err(msg),
+        EnvError::InvalidConfig { .. } => ConfigError::new_err(msg),
+        EnvError::Model(_) => ModelError::new_err(msg),
+        EnvError::Sim(_) => SimulationError::new_err(msg),
+    }
+}
+
+fn load_model(path: Option<&str>) -> PyResult<Arc<Model>> {
+    let m = match path {
+        Some(p) => ocular_model::load_osim(std::path::Path::new(p)),
+        None => ocular_model::default_model(),
+    };
+    m.map(Arc::new)
+        .map_err(|e| ModelError::new_err(e.to_string()))
+}
+
+/// The settings a Python caller may give, kept to re-create the environment (pickling).
+#[derive(Clone, Debug)]
+struct Spec {
+    model: Option<String>,
+    config: FixationConfig,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn make_spec(
+    model: Option<String>,
+    layout: &str,
+    reward: &str,
+    max_steps: usize,
+    dy_range: f64,
+    dz_range: f64,
+    nominal_target: (f64, f64, f64),
+    weights: Option<&Bound<'_, PyDict>>,
+    normalized_actions: bool,
+    tolerance: f64,
+) -> PyResult<Spec> {
+    let layout = match layout {
+        "paper" => ObsLayout::Paper,
+        "jeyerl" => ObsLayout::JEyeRL,
+        other => {
+            return Err(ConfigError::new_err(format!(
+                "layout must be 'paper' or 'jeyerl', not '{other}'"
+            )))
+        }
+    };
+    let reward = match reward {
+        "paper" => RewardKind::Paper,
+        "jeyerl" => RewardKind::JEyeRL,
+        other => {
+            return Err(ConfigError::new_err(format!(
+                "reward must be 'paper' or 'jeyerl', not '{other}'"
+            )))
+        }
+    };
+    let mut w = RewardWeights::default();
+    if let Some(d) = weights {
+        for (k, v) in d.iter() {
+            let key: String = k.extract()?;
+            let v: f64 = v.extract()?;
+            match key.as_str() {
+                "right_target" => w.right_target = v,
+                "left_target" => w.left_target = v,
+                "pog_pog" => w.pog_pog = v,
+                "vertical" => w.vertical = v,
+                "crossed" => w.crossed = v,
+                other => {
+                    return Err(ConfigError::new_err(format!(
+                        "unknown reward weight '{other}'"
+                    )))
+                }
+            }
+        }
+    }
+    if !(tolerance > 0.0 && tolerance < 1.0) {
+        return Err(ConfigError::new_err("tolerance must be in (0, 1)"));
+    }
+    Ok(Spec {
+        model,
+        config: FixationConfig {
+            max_steps,
+            dy_range,
+            dz_range,
+            nominal_target: [nominal_target.0, nominal_target.1, nominal_target.2],
+            layout,
+            reward,
+            weights: w,
+            normalized_actions,
+            integrator: Integrator::Dp5 { tolerance },
+            ..FixationConfig::default()
+        },
+    })
+}
+
+fn spec_dict<'py>(py: Python<'py>, s: &Spec) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let c = &s.config;
+    d.set_item("model", s.model.clone())?;
+    d.set_item(
+        "layout",
+        match c.layout {
+            ObsLayout::Paper => "paper",
+            ObsLayout::JEyeRL => "jeyerl",
+        },
+    )?;
+    d.set_item(
+        "reward",
+        match c.reward {
+            RewardKind::Paper => "paper",
+            RewardKind::JEyeRL => "jeyerl",
+        },
+    )?;
+    d.set_item("max_steps", c.max_steps)?;
+    d.set_item("dy_range", c.dy_range)?;
+    d.set_item("dz_range", c.dz_range)?;
+    d.set_item(
+        "nominal_target",
+        (
+            c.nominal_target[0],
+            c.nominal_target[1],
+            c.nominal_target[2],
+        ),
+    )?;
+    let w = PyDict::new(py);
+    w.set_item("right_target", c.weights.right_target)?;
+    w.set_item("left_target", c.weights.left_target)?;
+    w.set_item("pog_pog", c.weights.pog_pog)?;
+    w.set_item("vertical", c.weights.vertical)?;
+    w.set_item("crossed", c.weights.crossed)?;
+    d.set_item("weights", w)?;
+    d.set_item("normalized_actions", c.normalized_actions)?;
+    let tol = match c.integrator {
+        Integrator::Dp5 { tolerance } => tolerance,
+        _ => 5e-5,
+    };
+    d.set_item("tolerance", tol)?;
+    Ok(d)
+}
+
+fn info_dict<'py>(py: Python<'py>, i: &Info) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("step", i.step)?;
+    d.set_item("time", i.time)?;
+    d.set_item("target", i.target.to_vec().into_pyarray(py))?;
+    d.set_item("distance_m", i.distance_m.to_vec().into_pyarray(py))?;
+    d.set_item("deviation_deg", i.deviation_deg.to_vec().into_pyarray(py))?;
+    d.set_item("vergence_deg", i.vergence_deg)?;
+    d.set_item("torsion_deg", i.torsion_deg.to_vec().into_pyarray(py))?;
+    d.set_item("muscle_force_n", i.muscle_force_n.clone().into_pyarray(py))?;
+    let t = &i.reward_terms;
+    let r = PyDict::new(py);
+    r.set_item("right_target", t.right_target)?;
+    r.set_item("left_target", t.left_target)?;
+    r.set_item("pog_pog", t.pog_pog)?;
+    r.set_item("vertical", t.vertical)?;
+    r.set_item("crossed", t.crossed)?;
+    r.set_item("total", t.total)?;
+    d.set_item("reward_terms", r)?;
+    d.set_item("clipped", i.clipped)?;
+    d.set_item("clipped_total", i.clipped_total)?;
+    d.set_item("obs_clipped", i.obs_clipped)?;
+    Ok(d)
+}
+
+/// The paper's fixation task on the eye plant (one environment).
+#[pyclass(module = "ocular._native")]
+struct FixationEnv {
+    inner: EyeEnv,
+    spec: Spec,
+}
+
+#[pymethods]
+impl FixationEnv {
+    #[new]
+    #[pyo3(signature = (model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=5e-5))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        model: Option<String>,
+        layout: &str,
+        reward: &str,
+        max_steps: usize,
+        dy_range: f64,
+        dz_range: f64,
+        nominal_target: (f64, f64, f64),
+        weights: Option<&Bound<'_, PyDict>>,
+        normalized_actions: bool,
+        tolerance: f64,
+    ) -> PyResult<Self> {
+        let spec = make_spec(
+            model,
+            layout,
+            reward,
+            max_steps,
+            dy_range,
+            dz_range,
+            nominal_target,
+            weights,
+            normalized_actions,
+            tolerance,
+        )?;
+        let m = load_model(spec.model.as_deref())?;
+        let inner = EyeEnv::new(m, spec.config.clone()).map_err(env_err)?;
+        Ok(Self { inner, spec })
+    }
+
+    /// The keyword arguments that re-create this environment.
+    fn spec<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        spec_dict(py, &self.spec)
+    }
+
+    #[getter]
+    fn observation_low<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
+        self.inner.observation_space().low.clone().into_pyarray(py)
+    }
+    #[getter]
+    fn observation_high<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
+        self.inner.observation_space().high.clone().into_pyarray(py)
+    }
+    #[getter]
+    fn observation_names(&self) -> Vec<String> {
+        self.inner.observation_space().names.clone()
+    }
+    #[getter]
+    fn action_low<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
+        self.inner.action_space().low.clone().into_pyarray(py)
+    }
+    #[getter]
+    fn action_high<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
+        self.inner.action_space().high.clone().into_pyarray(py)
+    }
+    #[getter]
+    fn action_names(&self) -> Vec<String> {
+        self.inner.action_space().names.clone()
+    }
+
+    /// Starts an episode: (obs, info). `target` sets (ball_tx, ball_ty, ball_tz);
+    /// `offset` sets (dy, dz) from the nominal target.
+    #[pyo3(signature = (seed=None, target=None, offset=None))]
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seed: Option<u64>,
+        target: Option<(f64, f64, f64)>,
+        offset: Option<(f64, f64)>,
+    ) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyDict>)> {
+        let opts = ResetOptions {
+            target: target.map(|t| [t.0, t.1, t.2]),
+            offset: offset.map(|o| [o.0, o.1]),
+        };
+        let (obs, info) = self.inner.reset(seed, Some(&opts)).map_err(env_err)?;
+        Ok((obs.into_pyarray(py), info_dict(py, &info)?))
+    }
+
+    /// One control step: (obs, reward, terminated, truncated, info).
+    #[allow(clippy::type_complexity)]
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: PyArrayLike1<'py, f32, AllowTypeChange>,
+    ) -> PyResult<(
+        Bound<'py, PyArray1<f32>>,
+        f64,
+        bool,
+        bool,
+        Bound<'py, PyDict>,
+    )> {
+        let a = action.as_array().to_vec();
+        let inner = &mut self.inner;
+        let s = py.allow_threads(move || inner.step(&a)).map_err(env_err)?;
+        Ok((
+            s.obs.into_pyarray(py),
+            s.reward,
+            s.terminated,
+            s.truncated,
+            info_dict(py, &s.info)?,
+        ))
+    }
+
+    /// The full state as plain Python values (for pickling).
+    fn export_state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let s = self.inner.export_state();
+        let d = PyDict::new(py);
+        d.set_item("time", s.data.time)?;
+        d.set_item("state", s.data.state)?;
+        d.set_item("excitation", s.data.excitation)?;
+        d.set_item("h_last", s.data.h_last)?;
+        d.set_item("steps", s.steps)?;
+        d.set_item("running", s.running)?;
+        d.set_item("target", s.target.to_vec())?;
+        d.set_item("clipped_total", s.clipped_total)?;
+        d.set_item("rng_seed", s.rng_seed.to_vec())?;
+        d.set_item("rng_stream", s.rng_stream)?;
+        d.set_item("rng_word_pos", s.rng_word_pos)?;
+        Ok(d)
+    }
+
+    /// Restores a state from `export_state`.
+    fn import_state(&mut self, d: &Bound<'_, PyDict>) -> PyResult<()> {
+        let get = |k: &str| -> PyResult<Bound<'_, PyAny>> {
+            d.get_item(k)?
+                .ok_or_else(|| ConfigError::new_err(format!("state lacks '{k}'")))
+        };
+        let target: Vec<f64> = get("target")?.extract()?;
+        let seed: Vec<u8> = get("rng_seed")?.extract()?;
+        let state = EnvState {
+            data: DataState {
+                time: get("time")?.extract()?,
+                state: get("state")?.extract()?,
+                excitation: get("excitation")?.extract()?,
+                h_last: get("h_last")?.extract()?,
+            },
+            steps: get("steps")?.extract()?,
+            running: get("running")?.extract()?,
+            target: target
+                .try_into()
+                .map_err(|_| ConfigError::new_err("target needs 3 values"))?,
+            clipped_total: get("clipped_total")?.extract()?,
+            rng_seed: seed
+                .try_into()
+                .map_err(|_| ConfigError::new_err("rng_seed needs 32 bytes"))?,
+            rng_stream: get("rng_stream")?.extract()?,
+            rng_word_pos: get("rng_word_pos")?.extract()?,
+        };
+        self.inner.import_state(&state).map_err(env_err)
+    }
+}
+
+/// N fixation environments over one model, stepped in parallel with the GIL
+/// released; same-step autoreset.
+#[pyclass(module = "ocular._native")]
+struct FixationVecEnv {
+    inner: VecEnv,
+    spec: Spec,
+}
+
+#[pymethods]
+impl FixationVecEnv {
+    #[new]
+    #[pyo3(signature = (num_envs, threads=0, model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=5e-5))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        num_envs: usize,
+        threads: usize,
+        model: Option<String>,
+        layout: &str,
+        reward: &str,
+        max_steps: usize,
+        dy_range: f64,
+        dz_range: f64,
+        nominal_target: (f64, f64, f64),
+        weights: Option<&Bound<'_, PyDict>>,
+        normalized_actions: bool,
+        tolerance: f64,
+    ) -> PyResult<Self> {
+        let spec = make_spec(
+            model,
+            layout,
+            reward,
+            max_steps,
+            dy_range,
+            dz_range,
+            nominal_target,
+            weights,
+            normalized_actions,
+            tolerance,
+        )?;
+        let m = load_model(spec.model.as_deref())?;
+        let inner = VecEnv::new(m, spec.config.clone(), num_envs, threads).map_err(env_err)?;
+        Ok(Self { inner, spec })
+    }
+
+    #[getter]
+    fn num_envs(&self) -> usize {
+        self.inner.num_envs()
+    }
+    #[getter]
+    fn threads(&self) -> usize {
+        self.inner.threads()
+    }
+    /// The keyword arguments that re-create one of these environments.
+    fn spec<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        spec_dict(py, &self.spec)
+    }
+
+    /// Resets all: (obs [N, obs_dim], list of info dicts). Env i gets seed + i.
+    #[pyo3(signature = (seed=None))]
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seed: Option<u64>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyList>)> {
+        let inner = &mut self.inner;
+        let (obs, infos) = py
+            .allow_threads(move || inner.reset(seed))
+            .map_err(env_err)?;
+        let n = self.inner.num_envs();
+        let d = obs.len() / n;
+        let arr = obs.into_pyarray(py).reshape([n, d])?.into_any();
+        let list = PyList::empty(py);
+        for i in &infos {
+            list.append(info_dict(py, i)?)?;
+        }
+        Ok((arr, list))
+    }
+
+    /// Steps all: (obs, rewards, terminated, truncated, infos, final_obs) where
+    /// final_obs[i] is the last observation of an episode that ended (else None).
+    #[allow(clippy::type_complexity)]
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: PyArrayLike2<'py, f32, AllowTypeChange>,
+    ) -> PyResult<(
+        Bound<'py, PyAny>,
+        Bound<'py, PyAny>,
+        Bound<'py, PyAny>,
+        Bound<'py, PyAny>,
+        Bound<'py, PyList>,
+        Bound<'py, PyList>,
+    )> {
+        let a = actions.as_array();
+        let n = self.inner.num_envs();
+        let act_dim = self.inner.action_space().len();
+        if a.shape() != [n, act_dim] {
+            return Err(InvalidActionError::new_err(format!(
+                "actions must have shape ({n}, {act_dim}), got {:?}",
+                a.shape()
+            )));
+        }
+        let flat: Vec<f32> = a.iter().copied().collect();
+        let inner = &mut self.inner;
+        let s = py
+            .allow_threads(move || inner.step(&flat))
+            .map_err(env_err)?;
+        let d = s.obs.len() / n;
+        let obs = s.obs.into_pyarray(py).reshape([n, d])?.into_any();
+        let infos = PyList::empty(py);
+        for i in &s.infos {
+            infos.append(info_dict(py, i)?)?;
+        }
+        let finals = PyList::empty(py);
+        for (f, fi) in s.final_obs.into_iter().zip(s.final_info) {
+            match (f, fi) {
+                (Some(o), Some(i)) => finals.append((o.into_pyarray(py), info_dict(py, &i)?))?,
+                _ => finals.append(py.None())?,
+            }
+        }
+        Ok((
+            obs,
+            s.rewards.into_pyarray(py).into_any(),
+            s.terminated.into_pyarray(py).into_any(),
+            s.truncated.into_pyarray(py).into_any(),
+            infos,
+            finals,
+        ))
+    }
+}
+
+/// The eye plant alone: forward simulation of excitations, as `ocular simulate`.
+#[pyclass(module = "ocular._native")]
+struct Plant {
+    model: Arc<Model>,
+}
+
+#[pymethods]
+impl Plant {
+    #[new]
+    #[pyo3(signature = (model=None))]
+    fn new(model: Option<String>) -> PyResult<Self> {
+        Ok(Self {
+            model: load_model(model.as_deref())?,
+        })
+    }
+
+    #[getter]
+    fn muscle_names(&self) -> Vec<String> {
+        self.model.muscles.iter().map(|m| m.name.clone()).collect()
+    }
+
+    #[getter]
+    fn coordinate_names(&self) -> Vec<String> {
+        self.model
+            .coordinates
+            .iter()
+            .filter(|c| c.dof.is_some())
+            .map(|c| c.name.clone())
+            .collect()
+    }
+
+    /// Runs excitations [T, n_muscles] (10 ms rows, model muscle order) from the
+    /// default state; returns {column: array of T + 1 values} with the columns
+    /// of `ocular simulate`.
+    #[pyo3(signature = (excitations, tolerance=5e-5))]
+    fn simulate<'py>(
+        &self,
+        py: Python<'py>,
+        excitations: PyArrayLike2<'py, f64, AllowTypeChange>,
+        tolerance: f64,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let x = excitations.as_array();
+        let nm = self.model.muscles.len();
+        if x.ncols() != nm {
+            return Err(InvalidActionError::new_err(format!(
+                "excitations need {nm} columns, got {}",
+                x.ncols()
+            )));
+        }
+        let rows: Vec<Vec<f64>> = x.rows().into_iter().map(|r| r.to_vec()).collect();
+        let model = self.model.clone();
+        let result = py.allow_threads(move || -> Result<(Vec<String>, Vec<Vec<f64>>), String> {
+            let mut d = Data::new(&model);
+            d.integrator = Integrator::Dp5 { tolerance };
+            let mut out = vec![row(&model, &mut d)];
+            for (k, r) in rows.iter().enumerate() {
+                d.set_excitations(&model, r)
+                    .map_err(|e| format!("row {k}: {e}"))?;
+                step(&model, &mut d).map_err(|e| format!("step {k}: {e}"))?;
+                out.push(row(&model, &mut d));
+            }
+            Ok((header(&model), out))
+        });
+        let (h, out) = result.map_err(|e| {
+            if e.contains("excitation") {
+                InvalidActionError::new_err(e)
+            } else {
+                SimulationError::new_err(e)
+            }
+        })?;
+        let dict = PyDict::new(py);
+        for (c, name) in h.iter().enumerate() {
+            let col: Vec<f64> = out.iter().map(|r| r[c]).collect();
+            dict.set_item(name, col.into_pyarray(py))?;
+        }
+        Ok(dict)
+    }
+}
+
+fn header(model: &Model) -> Vec<String> {
+    let mut h = vec!["time".to_owned()];
+    let free: Vec<&str> = model
+        .coordinates
+        .iter()
+        .filter(|c| c.dof.is_some())
+        .map(|c| c.name.as_str())
+        .collect();
+    h.extend(free.iter().map(|n| n.to_string()));
+    h.extend(free.iter().map(|n| format!("{n}.speed")));
+    for m in &model.muscles {
+        for s in ["activation", "length", "fiber_length", "tendon_force"] {
+            h.push(format!("{}.{s}", m.name));
+        }
+    }
+    for mk in &model.markers {
+        for s in ["x", "y", "z"] {
+            h.push(format!("{}.{s}", mk.name));
+        }
+    }
+    h
+}
+
+fn row(model: &Model, d: &mut Data) -> Vec<f64> {
+    d.refresh(model);
+    let mut r = vec![d.time];
+    let free: Vec<usize> = (0..model.coordinates.len())
+        .filter(|&i| model.coordinates[i].dof.is_some())
+        .collect();
+    r.extend(free.iter().map(|&i| d.coordinate_value(model, i)));
+    r.extend(free.iter().map(|&i| d.coordinate_speed(model, i)));
+    for i in 0..model.muscles.len() {
+        let ms = d.muscle(i);
+        r.extend([
+            ms.activation,
+            d.path(i).length,
+            ms.fiber_length,
+            ms.tendon_force,
+        ]);
+    }
+    for i in 0..model.markers.len() {
+        let p = d.marker_position(model, i);
+        r.extend([p.x, p.y, p.z]);
+    }
+    r
+}
+
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<FixationEnv>()?;
+    m.add_class::<FixationVecEnv>()?;
+    m.add_class::<Plant>()?;
+    let py = m.py();
+    m.add("OcularError", py.get_type::<OcularError>())?;
+    m.add("ModelError", py.get_type::<ModelError>())?;
+    m.add("ConfigError", py.get_type::<ConfigError>())?;
+    m.add("InvalidActionError", py.get_type::<InvalidActionError>())?;
+    m.add("ResetNeeded", py.get_type::<ResetNeeded>())?;
+    m.add("SimulationError", py.get_type::<SimulationError>())?;
+    Ok(())
+}

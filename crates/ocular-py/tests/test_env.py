@@ -1,0 +1,181 @@
+"""The Python package: Gymnasium contract, determinism, parity with Rust, errors, vector env."""
+
+from __future__ import annotations
+
+import csv
+import os
+import pickle
+import subprocess
+import tempfile
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import ocular
+
+ROOT = Path(__file__).resolve().parents[3]
+GOLDEN = ROOT / "crates" / "ocular-sim" / "tests" / "golden"
+
+
+def ocular_bin() -> Path:
+    p = Path(os.environ.get("OCULAR_BIN", ROOT / "target" / "release" / "ocular"))
+    if not p.exists():
+        subprocess.run(["cargo", "build", "--release", "-p", "ocular-cli"], cwd=ROOT, check=True)
+    return p
+
+
+def actions(n: int, seed: int = 0) -> np.ndarray:
+    return np.random.default_rng(seed).uniform(0.0, 1.0, size=(n, 12)).astype(np.float32)
+
+
+@pytest.mark.parametrize("env_id", ["ocular/Fixation-v0", "ocular/FixationJEyeRL-v0"])
+def test_check_env_passes_without_warnings(env_id: str) -> None:
+    env = gym.make(env_id)
+    check_env(env.unwrapped)
+    assert env.observation_space.dtype == np.float32 and env.observation_space.shape == (27,)
+    assert env.action_space.dtype == np.float32 and env.action_space.shape == (12,)
+
+
+def test_same_seed_same_episode() -> None:
+    def run(seed: int) -> list[np.ndarray]:
+        env = gym.make("ocular/Fixation-v0")
+        obs, _ = env.reset(seed=seed)
+        out = [obs]
+        for a in actions(30):
+            obs, *_ = env.step(a)
+            out.append(obs)
+        return out
+
+    a, b, c = run(5), run(5), run(6)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    assert not np.array_equal(a[0][:3], c[0][:3])
+
+
+def test_episode_truncates_after_100_steps_and_never_terminates() -> None:
+    env = gym.make("ocular/Fixation-v0")
+    env.reset(seed=0)
+    for k, a in enumerate(actions(100), start=1):
+        _, reward, terminated, truncated, info = env.step(a)
+        assert not terminated
+        assert truncated == (k == 100)
+        assert isinstance(reward, float) and info["step"] == k
+    assert set(info["reward_terms"]) == {"right_target", "left_target", "pog_pog", "vertical", "crossed", "total"}
+
+
+def test_trajectory_equals_the_rust_cli_for_the_same_actions() -> None:
+    acts = actions(25, seed=3)
+    env = ocular.FixationEnv()
+    obs, _ = env.reset(seed=0, options={"target": (1.0, 0.0, 0.0)})
+    names = env.observation_names
+    rows = [obs]
+    for a in acts:
+        rows.append(env.step(a)[0])
+    with tempfile.TemporaryDirectory() as d:
+        inp, out = Path(d) / "in.csv", Path(d) / "out.csv"
+        with open(inp, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(env._env.action_names and [n.removesuffix(".excitation") for n in env._env.action_names])
+            for a in acts:
+                w.writerow([repr(float(v)) for v in a])
+        subprocess.run([str(ocular_bin()), "simulate", "--excitations", str(inp), "--out", str(out)], check=True, capture_output=True)
+        with open(out) as f:
+            table = list(csv.DictReader(f))
+    assert len(table) == len(rows)
+    for k, (obs, row) in enumerate(zip(rows, table)):
+        for i, n in enumerate(names[3:], start=3):
+            assert obs[i] == pytest.approx(float(row[n]), abs=2e-6), f"row {k} {n}"
+
+
+def test_plant_simulate_equals_the_cli() -> None:
+    exc = np.loadtxt(GOLDEN / "pulse_step.excitations.csv", delimiter=",", skiprows=1)
+    ours = ocular.Plant().simulate(exc)
+    with tempfile.TemporaryDirectory() as d:
+        out = Path(d) / "out.csv"
+        subprocess.run([str(ocular_bin()), "simulate", "--excitations", str(GOLDEN / "pulse_step.excitations.csv"), "--out", str(out)], check=True, capture_output=True)
+        with open(out) as f:
+            table = list(csv.DictReader(f))
+    for name in ["rab_ad_duction", "lab_ad_duction.speed", "rLR.tendon_force", "RPOG.z"]:
+        np.testing.assert_allclose(ours[name], [float(r[name]) for r in table], rtol=0, atol=1e-9)
+
+
+def test_bad_inputs_raise_typed_errors() -> None:
+    env = ocular.FixationEnv()
+    with pytest.raises(ocular.ResetNeeded):
+        env.step(np.zeros(12, dtype=np.float32))
+    env.reset(seed=0)
+    bad = np.full(12, 0.5, dtype=np.float32)
+    bad[3] = np.nan
+    with pytest.raises(ocular.InvalidActionError):
+        env.step(bad)
+    with pytest.raises(ocular.InvalidActionError):
+        env.step(np.zeros(11, dtype=np.float32))
+    with pytest.raises(ocular.ConfigError):
+        ocular.FixationEnv(layout="sideways")
+    with pytest.raises(ocular.ConfigError):
+        env.reset(seed=0, options={"target": (1.0, 9.0, 0.0)})
+    with pytest.raises(ocular.ModelError):
+        ocular.FixationEnv(model="/nonexistent/model.osim")
+    assert issubclass(ocular.InvalidActionError, ocular.OcularError)
+    # Out-of-range finite actions are clipped and counted, not errors.
+    _, _, _, _, info = env.step(np.full(12, 2.0, dtype=np.float32))
+    assert info["clipped"] == 12
+
+
+def test_pickled_env_continues_identically() -> None:
+    env = gym.make("ocular/Fixation-v0").unwrapped
+    env.reset(seed=7)
+    for a in actions(10):
+        env.step(a)
+    clone = pickle.loads(pickle.dumps(env))
+    for a in actions(20, seed=1):
+        x, y = env.step(a), clone.step(a)
+        assert np.array_equal(x[0], y[0]) and x[1] == y[1]
+
+
+def test_native_vector_env_autoresets_in_the_same_step() -> None:
+    venv = gym.make_vec("ocular/Fixation-v0", num_envs=3, vectorization_mode="vector_entry_point", max_steps=4)
+    assert venv.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
+    obs, info = venv.reset(seed=11)
+    assert obs.shape == (3, 27) and obs.dtype == np.float32
+    for k in range(4):
+        obs, rew, term, trunc, info = venv.step(venv.action_space.sample())
+    assert trunc.all() and not term.any()
+    assert info["_final_obs"].all()
+    assert info["final_obs"][0].shape == (27,)
+    assert np.all(obs[:, 9:15] == 0.0), "autoreset observation starts at rest"
+    venv.close()
+
+
+def test_vector_env_matches_single_envs_with_offset_seeds() -> None:
+    venv = ocular.FixationVectorEnv(num_envs=2, threads=2)
+    vobs, _ = venv.reset(seed=40)
+    singles = [ocular.FixationEnv() for _ in range(2)]
+    sobs = [e.reset(seed=40 + i)[0] for i, e in enumerate(singles)]
+    np.testing.assert_array_equal(vobs, np.stack(sobs))
+    acts = actions(10, seed=9)
+    for a in acts:
+        batch = np.stack([a, a[::-1]])
+        vobs, *_ = venv.step(batch)
+        sobs = [singles[0].step(a)[0], singles[1].step(a[::-1])[0]]
+        np.testing.assert_array_equal(vobs, np.stack(sobs))
+
+
+def test_async_vector_env_works_with_pickled_envs() -> None:
+    venv = gym.vector.AsyncVectorEnv([lambda: gym.make("ocular/Fixation-v0")] * 2)
+    obs, _ = venv.reset(seed=0)
+    obs, *_ = venv.step(venv.action_space.sample())
+    assert obs.shape == (2, 27)
+    venv.close()
+
+
+def test_short_stable_baselines3_training_run_completes() -> None:
+    sb3 = pytest.importorskip("stable_baselines3") if os.environ.get("OCULAR_ALLOW_NO_SB3") else __import__("stable_baselines3")
+    env = gym.make("ocular/Fixation-v0", max_steps=50)
+    model = sb3.TD3("MlpPolicy", env, learning_starts=200, train_freq=1, gradient_steps=1, policy_kwargs={"net_arch": [64, 64]}, seed=0, device="cpu", verbose=0)
+    model.learn(total_timesteps=1000)
+    obs, _ = env.reset(seed=1)
+    action, _ = model.predict(obs, deterministic=True)
+    assert env.action_space.contains(action.astype(np.float32))
