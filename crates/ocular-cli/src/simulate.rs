@@ -188,5 +188,38 @@ pub fn run(a: &Args) -> Result<()> {
     }
     std::fs::rename(&tmp, &a.out).with_context(|| format!("writing {}", a.out.display()))?;
     eprintln!("{} steps -> {}", rows.len(), a.out.display());
+    summary(&model, &out);
     Ok(())
+}
+
+/// One line per eye: final anatomical angles and peak gaze speed.
+fn summary(model: &Model, rows: &[Vec<f64>]) {
+    let h = header(model);
+    for (eye, side) in [("right", "R"), ("left", "L")] {
+        let col = |n: &str| h.iter().position(|x| x == n);
+        let (Some(c), Some(p)) = (
+            col(&format!("{side}Eye.x")),
+            col(&format!("{side}POG.x")),
+        ) else {
+            continue;
+        };
+        let gaze = |r: &Vec<f64>| {
+            glam::DVec3::new(r[p] - r[c], r[p + 1] - r[c + 1], r[p + 2] - r[c + 2]).normalize()
+        };
+        let mut peak: f64 = 0.0;
+        for w in rows.windows(2) {
+            let dt = w[1][0] - w[0][0];
+            if dt > 0.0 {
+                peak = peak.max(gaze(&w[0]).angle_between(gaze(&w[1])).to_degrees() / dt);
+            }
+        }
+        let Some(last) = rows.last() else { continue };
+        let g = gaze(last);
+        // Azimuth to the subject's right (+z), elevation up (+y), degrees.
+        let az = g.z.atan2(g.x).to_degrees();
+        let el = g.y.asin().to_degrees();
+        eprintln!(
+            "{eye} eye: final gaze {az:+.1}° right, {el:+.1}° up; peak gaze speed {peak:.0}°/s"
+        );
+    }
 }

@@ -221,6 +221,88 @@ fn info_dict<'py>(py: Python<'py>, i: &Info) -> PyResult<Bound<'py, PyDict>> {
     Ok(d)
 }
 
+/// Infos of N environments as Gymnasium's vector-info dict: each key holds an
+/// array over environments, with a boolean mask under `_key`.
+fn stacked_infos<'py>(py: Python<'py>, infos: &[Info]) -> PyResult<Bound<'py, PyDict>> {
+    let n = infos.len();
+    let d = PyDict::new(py);
+    let put = |k: &str, v: Bound<'py, PyAny>| -> PyResult<()> {
+        d.set_item(k, v)?;
+        d.set_item(format!("_{k}"), vec![true; n].into_pyarray(py))?;
+        Ok(())
+    };
+    let col = |f: &dyn Fn(&Info) -> f64| -> Vec<f64> { infos.iter().map(f).collect() };
+    let mat = |w: usize, f: &dyn Fn(&Info) -> Vec<f64>| -> PyResult<Bound<'py, PyAny>> {
+        let flat: Vec<f64> = infos.iter().flat_map(f).collect();
+        Ok(flat.into_pyarray(py).reshape([n, w])?.into_any())
+    };
+    put(
+        "step",
+        infos
+            .iter()
+            .map(|i| i.step as u64)
+            .collect::<Vec<_>>()
+            .into_pyarray(py)
+            .into_any(),
+    )?;
+    put("time", col(&|i| i.time).into_pyarray(py).into_any())?;
+    put("target", mat(3, &|i| i.target.to_vec())?)?;
+    put("distance_m", mat(2, &|i| i.distance_m.to_vec())?)?;
+    put("deviation_deg", mat(2, &|i| i.deviation_deg.to_vec())?)?;
+    put(
+        "vergence_deg",
+        col(&|i| i.vergence_deg).into_pyarray(py).into_any(),
+    )?;
+    put("torsion_deg", mat(2, &|i| i.torsion_deg.to_vec())?)?;
+    let nm = infos.first().map_or(0, |i| i.muscle_force_n.len());
+    put("muscle_force_n", mat(nm, &|i| i.muscle_force_n.clone())?)?;
+    let r = PyDict::new(py);
+    r.set_item(
+        "right_target",
+        col(&|i| i.reward_terms.right_target).into_pyarray(py),
+    )?;
+    r.set_item(
+        "left_target",
+        col(&|i| i.reward_terms.left_target).into_pyarray(py),
+    )?;
+    r.set_item("pog_pog", col(&|i| i.reward_terms.pog_pog).into_pyarray(py))?;
+    r.set_item(
+        "vertical",
+        col(&|i| i.reward_terms.vertical).into_pyarray(py),
+    )?;
+    r.set_item("crossed", col(&|i| i.reward_terms.crossed).into_pyarray(py))?;
+    r.set_item("total", col(&|i| i.reward_terms.total).into_pyarray(py))?;
+    put("reward_terms", r.into_any())?;
+    put(
+        "clipped",
+        infos
+            .iter()
+            .map(|i| i.clipped as u64)
+            .collect::<Vec<_>>()
+            .into_pyarray(py)
+            .into_any(),
+    )?;
+    put(
+        "clipped_total",
+        infos
+            .iter()
+            .map(|i| i.clipped_total as u64)
+            .collect::<Vec<_>>()
+            .into_pyarray(py)
+            .into_any(),
+    )?;
+    put(
+        "obs_clipped",
+        infos
+            .iter()
+            .map(|i| i.obs_clipped as u64)
+            .collect::<Vec<_>>()
+            .into_pyarray(py)
+            .into_any(),
+    )?;
+    Ok(d)
+}
+
 /// The paper's fixation task on the eye plant (one environment).
 #[pyclass(module = "ocular._native")]
 struct FixationEnv {
@@ -441,13 +523,13 @@ impl FixationVecEnv {
         spec_dict(py, &self.spec)
     }
 
-    /// Resets all: (obs [N, obs_dim], list of info dicts). Env i gets seed + i.
+    /// Resets all: (obs [N, obs_dim], vector info dict). Env i gets seed + i.
     #[pyo3(signature = (seed=None))]
     fn reset<'py>(
         &mut self,
         py: Python<'py>,
         seed: Option<u64>,
-    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyList>)> {
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
         let inner = &mut self.inner;
         let (obs, infos) = py
             .allow_threads(move || inner.reset(seed))
@@ -455,11 +537,7 @@ impl FixationVecEnv {
         let n = self.inner.num_envs();
         let d = obs.len() / n;
         let arr = obs.into_pyarray(py).reshape([n, d])?.into_any();
-        let list = PyList::empty(py);
-        for i in &infos {
-            list.append(info_dict(py, i)?)?;
-        }
-        Ok((arr, list))
+        Ok((arr, stacked_infos(py, &infos)?))
     }
 
     /// Steps all: (obs, rewards, terminated, truncated, infos, final_obs) where
@@ -474,7 +552,7 @@ impl FixationVecEnv {
         Bound<'py, PyAny>,
         Bound<'py, PyAny>,
         Bound<'py, PyAny>,
-        Bound<'py, PyList>,
+        Bound<'py, PyDict>,
         Bound<'py, PyList>,
     )> {
         let a = actions.as_array();
@@ -493,10 +571,7 @@ impl FixationVecEnv {
             .map_err(env_err)?;
         let d = s.obs.len() / n;
         let obs = s.obs.into_pyarray(py).reshape([n, d])?.into_any();
-        let infos = PyList::empty(py);
-        for i in &s.infos {
-            infos.append(info_dict(py, i)?)?;
-        }
+        let infos = stacked_infos(py, &s.infos)?;
         let finals = PyList::empty(py);
         for (f, fi) in s.final_obs.into_iter().zip(s.final_info) {
             match (f, fi) {

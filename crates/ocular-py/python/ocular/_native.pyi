@@ -58,7 +58,7 @@ class FixationVecEnv:
     @property
     def threads(self) -> int: ...
     def spec(self) -> dict[str, Any]: ...
-    def reset(self, seed: int | None = None) -> tuple[npt.NDArray[np.float32], list[dict[str, Any]]]: ...
+    def reset(self, seed: int | None = None) -> tuple[npt.NDArray[np.float32], dict[str, Any]]: ...
     def step(
         self, actions: npt.ArrayLike
     ) -> tuple[
@@ -66,7 +66,7 @@ class FixationVecEnv:
         npt.NDArray[np.float64],
         npt.NDArray[np.bool_],
         npt.NDArray[np.bool_],
-        list[dict[str, Any]],
+        dict[str, Any],
         list[tuple[npt.NDArray[np.float32], dict[str, Any]] | None],
     ]: ...
 

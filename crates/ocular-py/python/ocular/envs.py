@@ -95,17 +95,6 @@ class FixationVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
 
-    @staticmethod
-    def _stack(infos: list[dict[str, Any]]) -> dict[str, Any]:
-        out: dict[str, Any] = {}
-        for k in infos[0]:
-            if k == "reward_terms":
-                out[k] = {t: np.array([i[k][t] for i in infos]) for t in infos[0][k]}
-            else:
-                out[k] = np.stack([np.asarray(i[k]) for i in infos])
-            out["_" + k] = np.ones(len(infos), dtype=bool)
-        return out
-
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
@@ -113,12 +102,10 @@ class FixationVectorEnv(VectorEnv):
             raise _native.ConfigError("the vector env takes no reset options")
         if isinstance(seed, list):
             raise _native.ConfigError("give one seed: environment i gets seed + i")
-        obs, infos = self._env.reset(seed)
-        return obs, self._stack(infos)
+        return self._env.reset(seed)
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        obs, rewards, terminated, truncated, infos, finals = self._env.step(np.asarray(actions, dtype=np.float32))
-        info = self._stack(infos)
+        obs, rewards, terminated, truncated, info, finals = self._env.step(np.asarray(actions, dtype=np.float32))
         ended = np.array([f is not None for f in finals], dtype=bool)
         if ended.any():
             final_obs = np.empty(self.num_envs, dtype=object)
