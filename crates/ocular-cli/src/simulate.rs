@@ -197,10 +197,8 @@ fn summary(model: &Model, rows: &[Vec<f64>]) {
     let h = header(model);
     for (eye, side) in [("right", "R"), ("left", "L")] {
         let col = |n: &str| h.iter().position(|x| x == n);
-        let (Some(c), Some(p)) = (
-            col(&format!("{side}Eye.x")),
-            col(&format!("{side}POG.x")),
-        ) else {
+        let (Some(c), Some(p)) = (col(&format!("{side}Eye.x")), col(&format!("{side}POG.x")))
+        else {
             continue;
         };
         let gaze = |r: &Vec<f64>| {
