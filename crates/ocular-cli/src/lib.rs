@@ -8,6 +8,7 @@ use ocular_model::{default_model, load_osim, Model};
 use ocular_sim::Integrator;
 
 pub mod bench;
+pub mod render;
 pub mod simulate;
 pub mod validate;
 

@@ -2,7 +2,7 @@
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-use ocular_cli::{bench, simulate, validate};
+use ocular_cli::{bench, render, simulate, validate};
 
 #[derive(Parser)]
 #[command(
@@ -21,8 +21,10 @@ enum Command {
     Simulate(simulate::Args),
     /// Compare against OpenSim 4.6 reference trajectories (tests/golden).
     Validate(validate::Args),
-    /// Measure plant speed (control steps per second).
+    /// Measure plant, environment and vector-environment speed.
     Bench(bench::Args),
+    /// Draw an episode as an animated GIF (or one frame as PNG).
+    Render(render::Args),
 }
 
 fn main() -> Result<()> {
@@ -30,5 +32,6 @@ fn main() -> Result<()> {
         Command::Simulate(a) => simulate::run(&a),
         Command::Validate(a) => validate::run(&a),
         Command::Bench(a) => bench::run(&a),
+        Command::Render(a) => render::run(&a),
     }
 }

@@ -570,6 +570,50 @@ impl EyeEnv {
         obs
     }
 
+    /// What a rendered frame of the current state shows.
+    pub fn frame_state(&mut self) -> ocular_render::FrameState {
+        self.data.refresh(&self.model);
+        let model = &*self.model;
+        let t = &self.task;
+        let body = |e: usize| model.markers[t.pog[e]].body;
+        let target = t.target_ground(self.target);
+        let centre = [
+            self.data.marker_position(model, t.centre[0]),
+            self.data.marker_position(model, t.centre[1]),
+        ];
+        let pog = [
+            self.data.marker_position(model, t.pog[0]),
+            self.data.marker_position(model, t.pog[1]),
+        ];
+        let deviation = |e: usize| {
+            (pog[e] - centre[e])
+                .angle_between(target - centre[e])
+                .to_degrees()
+        };
+        ocular_render::FrameState {
+            time: self.data.time,
+            eye_rotation: [
+                self.data.body_pose(body(0)).0,
+                self.data.body_pose(body(1)).0,
+            ],
+            eye_centre: centre,
+            pog,
+            target,
+            activations: model
+                .muscles
+                .iter()
+                .enumerate()
+                .map(|(i, m)| (m.name.clone(), self.data.muscle(i).activation))
+                .collect(),
+            deviation_deg: [deviation(0), deviation(1)],
+        }
+    }
+
+    /// The current state drawn as an RGB image (Gymnasium's `rgb_array`).
+    pub fn render(&mut self) -> ocular_render::Image {
+        ocular_render::render(&self.frame_state())
+    }
+
     /// The reward terms the current state would earn.
     pub fn reward_terms(&self) -> RewardTerms {
         let model = &*self.model;

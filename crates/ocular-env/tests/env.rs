@@ -411,3 +411,22 @@ fn exported_state_continues_exactly_in_a_new_environment() {
         }
     }
 }
+
+#[test]
+fn render_returns_an_rgb_frame_of_the_current_state() {
+    let mut e = env(FixationConfig::default());
+    e.reset(Some(0), None).unwrap();
+    let a = e.render();
+    assert_eq!(
+        (a.width, a.height),
+        (ocular_render::WIDTH, ocular_render::HEIGHT)
+    );
+    let mut act = [0.05f32; 12];
+    act[0] = 1.0; // rLR: the right eye abducts.
+    for _ in 0..20 {
+        e.step(&act).unwrap();
+    }
+    let s = e.frame_state();
+    assert!(ocular_render::pupil_position(&s, 0).x > ocular_render::front_centres()[0].x + 10);
+    assert_ne!(e.render(), a);
+}

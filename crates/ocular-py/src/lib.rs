@@ -417,6 +417,13 @@ impl FixationEnv {
         ))
     }
 
+    /// The current state drawn as an RGB array of shape (height, width, 3), uint8.
+    fn render<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let img = self.inner.render();
+        let (h, w) = (img.height as usize, img.width as usize);
+        Ok(img.rgb.into_pyarray(py).reshape([h, w, 3])?.into_any())
+    }
+
     /// The full state as plain Python values (for pickling).
     fn export_state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let s = self.inner.export_state();

@@ -39,6 +39,21 @@ def test_check_env_passes_without_warnings(env_id: str) -> None:
     assert env.action_space.dtype == np.float32 and env.action_space.shape == (12,)
 
 
+def test_rgb_array_render() -> None:
+    env = gym.make("ocular/Fixation-v0", render_mode="rgb_array")
+    check_env(env.unwrapped)
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    a = np.full(12, 0.05, dtype=np.float32)
+    a[0] = 1.0
+    for _ in range(10):
+        env.step(a)
+    assert not np.array_equal(env.render(), frame)
+    with pytest.raises(ocular.ConfigError):
+        ocular.FixationEnv(render_mode="human")
+
+
 def test_same_seed_same_episode() -> None:
     def run(seed: int) -> list[np.ndarray]:
         env = gym.make("ocular/Fixation-v0")

@@ -36,11 +36,11 @@ class FixationEnv(Env):
     ``nominal_target``, ``weights``, ``normalized_actions``, ``tolerance``.
     """
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
-        if render_mode is not None:
-            raise _native.ConfigError(f"render_mode {render_mode!r} is not available")
+        if render_mode not in (None, "rgb_array"):
+            raise _native.ConfigError(f"render_mode {render_mode!r} is not available (use 'rgb_array')")
         self.render_mode = render_mode
         self._env = _native.FixationEnv(**kwargs)
         self.observation_space = spaces.Box(
@@ -63,11 +63,22 @@ class FixationEnv(Env):
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         return self._env.step(np.asarray(action, dtype=np.float32))
 
+    def render(self) -> np.ndarray | None:
+        """The current frame as an (height, width, 3) uint8 array when render_mode is 'rgb_array'."""
+        if self.render_mode == "rgb_array":
+            return self._env.render()
+        return None
+
     def __getstate__(self) -> dict[str, Any]:
-        return {"spec": self._env.spec(), "state": self._env.export_state(), "seeded": getattr(self, "_seeded", False)}
+        return {
+            "spec": self._env.spec(),
+            "render_mode": self.render_mode,
+            "state": self._env.export_state(),
+            "seeded": getattr(self, "_seeded", False),
+        }
 
     def __setstate__(self, d: dict[str, Any]) -> None:
-        self.__init__(**d["spec"])
+        self.__init__(render_mode=d["render_mode"], **d["spec"])
         self._env.import_state(d["state"])
         self._seeded = d["seeded"]
 
