@@ -4,7 +4,8 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
-use ocular_env::{Env, EyeEnv, FixationConfig, ResetOptions};
+use ocular_env::{Env, EyeEnv, FixationConfig, ObsLayout, ResetOptions};
+use ocular_rl::JEyeRLActor;
 
 use crate::simulate::read_excitations;
 
@@ -12,10 +13,16 @@ use crate::simulate::read_excitations;
 #[derive(clap::Args)]
 pub struct Args {
     /// Excitations CSV driving the eyes open loop (header of muscle names,
-    /// one row per 10 ms step, values in [0, 1]). Policies (`--policy`) come
-    /// with the agent.
+    /// one row per 10 ms step, values in [0, 1]).
+    #[arg(long, conflicts_with = "policy", required_unless_present = "policy")]
+    excitations: Option<PathBuf>,
+    /// Policy closing the loop: `jeyerl:FILE.safetensors` (the paper's actor
+    /// format) or `jeyerl:paper` (its trained actor, embedded).
     #[arg(long)]
-    excitations: PathBuf,
+    policy: Option<String>,
+    /// Steps to run a policy for.
+    #[arg(long, default_value_t = 100)]
+    steps: usize,
     /// Target offset "dy,dz" in metres (up, right) from 1 m straight ahead.
     #[arg(long, default_value = "0,0", allow_hyphen_values = true)]
     target: String,
@@ -33,10 +40,23 @@ pub struct Args {
     model: Option<PathBuf>,
 }
 
+/// Loads a policy from its spec (`jeyerl:FILE` or `jeyerl:paper`).
+pub fn load_policy(spec: &str) -> Result<JEyeRLActor> {
+    match spec.split_once(':') {
+        Some(("jeyerl", "paper")) => Ok(JEyeRLActor::paper()?),
+        Some(("jeyerl", path)) => Ok(JEyeRLActor::load(std::path::Path::new(path))?),
+        _ => bail!("--policy must be jeyerl:FILE.safetensors or jeyerl:paper (ocular checkpoints come with the agent)"),
+    }
+}
+
 /// Runs the subcommand.
 pub fn run(a: &Args) -> Result<()> {
     let model = Arc::new(crate::load_model(a.model.as_deref())?);
-    let rows = read_excitations(&model, &a.excitations)?;
+    let (rows, actor) = match (&a.excitations, &a.policy) {
+        (Some(p), _) => (read_excitations(&model, p)?, None),
+        (None, Some(spec)) => (vec![Vec::new(); a.steps.max(1)], Some(load_policy(spec)?)),
+        (None, None) => bail!("give --excitations or --policy"),
+    };
     let (dy, dz) = a
         .target
         .split_once(',')
@@ -44,16 +64,15 @@ pub fn run(a: &Args) -> Result<()> {
         .with_context(|| format!("--target must be 'dy,dz' in metres, got '{}'", a.target))?;
     let config = FixationConfig {
         max_steps: rows.len().max(1),
+        layout: ObsLayout::JEyeRL,
         ..Default::default()
     };
     let mut env = EyeEnv::new(model, config)?;
-    env.reset(
-        Some(0),
-        Some(&ResetOptions {
-            offset: Some([dy, dz]),
-            ..Default::default()
-        }),
-    )?;
+    let offset = ResetOptions {
+        offset: Some([dy, dz]),
+        ..Default::default()
+    };
+    let (mut obs, _) = env.reset(Some(0), Some(&offset))?;
     let ext = a
         .out
         .extension()
@@ -62,8 +81,11 @@ pub fn run(a: &Args) -> Result<()> {
         .to_ascii_lowercase();
     let mut frames = Vec::with_capacity(rows.len());
     for r in &rows {
-        let action: Vec<f32> = r.iter().map(|&v| v as f32).collect();
-        env.step(&action)?;
+        let action: Vec<f32> = match &actor {
+            Some(p) => p.act(&obs)?.to_vec(),
+            None => r.iter().map(|&v| v as f32).collect(),
+        };
+        obs = env.step(&action)?.obs;
         frames.push(env.render());
     }
     match ext.as_str() {
