@@ -129,3 +129,43 @@ fn help_lists_the_commands() {
         assert!(text.contains(c), "{c} missing from --help");
     }
 }
+
+#[test]
+fn render_writes_a_gif_and_a_png_and_rejects_bad_policies() {
+    let gif = tmp("ep.gif");
+    let o = ocular()
+        .args([
+            "render",
+            "--policy",
+            "jeyerl:paper",
+            "--steps",
+            "5",
+            "--target",
+            "0.05,-0.05",
+            "--out",
+        ])
+        .arg(&gif)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("5 frames"));
+    let png = tmp("ep.png");
+    let input = tmp("render.csv");
+    let row = "0.3,".repeat(11) + "0.3";
+    write(&input, &format!("{HEADER}\n{row}\n{row}\n"));
+    let o = ocular()
+        .args(["render", "--excitations"])
+        .arg(&input)
+        .arg("--out")
+        .arg(&png)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(&std::fs::read(&png).unwrap()[1..4], b"PNG");
+    let o = ocular()
+        .args(["render", "--policy", "torch:model.pt", "--out"])
+        .arg(&gif)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+}
