@@ -948,6 +948,11 @@ impl<'d, 'i> Importer<'d, 'i> {
             if start > last || end > last || start >= end {
                 return Err(self.unsupported(w, "wrap range outside the path"));
             }
+            if !wraps.is_empty() {
+                // OpenSim iterates several wrap objects against each other; ocular
+                // implements the single-object case only.
+                return Err(self.unsupported(w, "more than one wrap object on a path"));
+            }
             wraps.push(PathWrap { sphere, start, end });
         }
 

@@ -165,3 +165,25 @@ fn operating_range_of_the_curves_is_tabulated() {
     }
     assert!(misses < 12, "{misses} of 1202 samples fall back to Newton");
 }
+
+#[test]
+fn a_second_wrap_object_on_a_path_is_rejected() {
+    // Duplicate the first muscle's PathWrap.
+    let first = ocular_model::DEFAULT_MODEL_XML.find("<PathWrap>").unwrap();
+    let close = first
+        + ocular_model::DEFAULT_MODEL_XML[first..]
+            .find("</PathWrap>")
+            .unwrap()
+        + "</PathWrap>".len();
+    let block = &ocular_model::DEFAULT_MODEL_XML[first..close];
+    let text = format!(
+        "{}{}{}",
+        &ocular_model::DEFAULT_MODEL_XML[..close],
+        block,
+        &ocular_model::DEFAULT_MODEL_XML[close..]
+    );
+    assert!(matches!(
+        parse_osim(&text),
+        Err(ModelError::Unsupported { element, why, .. }) if element == "PathWrap" && why.contains("more than one")
+    ));
+}
