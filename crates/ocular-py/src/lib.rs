@@ -9,7 +9,7 @@ use ocular_env::{
     RewardWeights, VecEnv,
 };
 use ocular_model::Model;
-use ocular_sim::{step, Data, DataState, Integrator};
+use ocular_sim::{output, step, Data, DataState, Integrator};
 use pyo3::create_exception;
 use pyo3::exceptions::PyException;
 use pyo3::prelude::*;
@@ -651,14 +651,14 @@ impl Plant {
         let result = py.allow_threads(move || -> Result<(Vec<String>, Vec<Vec<f64>>), String> {
             let mut d = Data::new(&model);
             d.integrator = Integrator::Dp5 { tolerance };
-            let mut out = vec![row(&model, &mut d)];
+            let mut out = vec![output::row(&model, &mut d)];
             for (k, r) in rows.iter().enumerate() {
                 d.set_excitations(&model, r)
                     .map_err(|e| format!("row {k}: {e}"))?;
                 step(&model, &mut d).map_err(|e| format!("step {k}: {e}"))?;
-                out.push(row(&model, &mut d));
+                out.push(output::row(&model, &mut d));
             }
-            Ok((header(&model), out))
+            Ok((output::columns(&model), out))
         });
         let (h, out) = result.map_err(|e| {
             if e.contains("excitation") {
@@ -674,53 +674,6 @@ impl Plant {
         }
         Ok(dict)
     }
-}
-
-fn header(model: &Model) -> Vec<String> {
-    let mut h = vec!["time".to_owned()];
-    let free: Vec<&str> = model
-        .coordinates
-        .iter()
-        .filter(|c| c.dof.is_some())
-        .map(|c| c.name.as_str())
-        .collect();
-    h.extend(free.iter().map(|n| n.to_string()));
-    h.extend(free.iter().map(|n| format!("{n}.speed")));
-    for m in &model.muscles {
-        for s in ["activation", "length", "fiber_length", "tendon_force"] {
-            h.push(format!("{}.{s}", m.name));
-        }
-    }
-    for mk in &model.markers {
-        for s in ["x", "y", "z"] {
-            h.push(format!("{}.{s}", mk.name));
-        }
-    }
-    h
-}
-
-fn row(model: &Model, d: &mut Data) -> Vec<f64> {
-    d.refresh(model);
-    let mut r = vec![d.time];
-    let free: Vec<usize> = (0..model.coordinates.len())
-        .filter(|&i| model.coordinates[i].dof.is_some())
-        .collect();
-    r.extend(free.iter().map(|&i| d.coordinate_value(model, i)));
-    r.extend(free.iter().map(|&i| d.coordinate_speed(model, i)));
-    for i in 0..model.muscles.len() {
-        let ms = d.muscle(i);
-        r.extend([
-            ms.activation,
-            d.path(i).length,
-            ms.fiber_length,
-            ms.tendon_force,
-        ]);
-    }
-    for i in 0..model.markers.len() {
-        let p = d.marker_position(model, i);
-        r.extend([p.x, p.y, p.z]);
-    }
-    r
 }
 
 #[pymodule]

@@ -17,6 +17,7 @@
 
 pub mod actions;
 mod muscle;
+pub mod output;
 mod path;
 mod plant;
 pub mod wrap;
