@@ -516,14 +516,7 @@ impl EyeEnv {
         let model = &*self.model;
         let t = &self.task;
         let target = t.target_ground(self.target);
-        let pog = [
-            self.data.marker_position(model, t.pog[0]),
-            self.data.marker_position(model, t.pog[1]),
-        ];
-        let centre = [
-            self.data.marker_position(model, t.centre[0]),
-            self.data.marker_position(model, t.centre[1]),
-        ];
+        let (pog, centre) = self.eye_markers();
         let mut obs = Vec::with_capacity(27);
         obs.extend(target.to_array().map(|v| v as f32));
         for p in pog {
@@ -570,6 +563,17 @@ impl EyeEnv {
         obs
     }
 
+    /// Ground positions of the PoG markers and eye-centre markers, (right, left)
+    /// each; the caches must be fresh (`data.refresh`).
+    fn eye_markers(&self) -> ([DVec3; 2], [DVec3; 2]) {
+        let (model, t) = (&*self.model, &self.task);
+        let at = |m: usize| self.data.marker_position(model, m);
+        (
+            [at(t.pog[0]), at(t.pog[1])],
+            [at(t.centre[0]), at(t.centre[1])],
+        )
+    }
+
     /// What a rendered frame of the current state shows.
     pub fn frame_state(&mut self) -> ocular_render::FrameState {
         self.data.refresh(&self.model);
@@ -577,14 +581,7 @@ impl EyeEnv {
         let t = &self.task;
         let body = |e: usize| model.markers[t.pog[e]].body;
         let target = t.target_ground(self.target);
-        let centre = [
-            self.data.marker_position(model, t.centre[0]),
-            self.data.marker_position(model, t.centre[1]),
-        ];
-        let pog = [
-            self.data.marker_position(model, t.pog[0]),
-            self.data.marker_position(model, t.pog[1]),
-        ];
+        let (pog, centre) = self.eye_markers();
         let deviation = |e: usize| {
             (pog[e] - centre[e])
                 .angle_between(target - centre[e])

@@ -367,16 +367,7 @@ impl Data {
         let nd = self.n_dof;
         let q = self.state[..nd].to_vec();
         let u = self.state[nd..2 * nd].to_vec();
-        let coord = |ci: usize| {
-            let c = &model.coordinates[ci];
-            match c.dof {
-                Some(k) => CoordValue { q: q[k], u: u[k] },
-                None => CoordValue {
-                    q: c.default_value,
-                    u: 0.0,
-                },
-            }
-        };
+        let coord = |ci: usize| coordinate_at(model, &q, &u, ci);
         let mut nodes = Vec::new();
         let mut path = self.paths[i].clone();
         compute_path(model, i, &self.bodies, &coord, &mut nodes, &mut path);
@@ -391,6 +382,20 @@ impl Data {
             }
         }
         out
+    }
+}
+
+/// Value and speed of coordinate `ci` for state slices `q`, `u` (locked
+/// coordinates sit at their default value with zero speed).
+#[inline]
+fn coordinate_at(model: &Model, q: &[f64], u: &[f64], ci: usize) -> CoordValue {
+    let c = &model.coordinates[ci];
+    match c.dof {
+        Some(k) => CoordValue { q: q[k], u: u[k] },
+        None => CoordValue {
+            q: c.default_value,
+            u: 0.0,
+        },
     }
 }
 
@@ -429,16 +434,7 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
         };
         d.torque[j] = DVec3::ZERO;
     }
-    let coord = |ci: usize| {
-        let c = &model.coordinates[ci];
-        match c.dof {
-            Some(k) => CoordValue { q: q[k], u: u[k] },
-            None => CoordValue {
-                q: c.default_value,
-                u: 0.0,
-            },
-        }
-    };
+    let coord = |ci: usize| coordinate_at(model, q, u, ci);
     // Generalised forces on DoFs, accumulated in out[nd..] before the solve.
     for g in out[nd..2 * nd].iter_mut() {
         *g = 0.0;
