@@ -47,7 +47,7 @@ impl Actions {
     }
 
     fn next(&mut self) -> &[f32] {
-        if self.k % 5 == 0 {
+        if self.k.is_multiple_of(5) {
             for v in self.current.iter_mut() {
                 self.x ^= self.x << 13;
                 self.x ^= self.x >> 7;

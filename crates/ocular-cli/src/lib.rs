@@ -10,6 +10,7 @@ use ocular_sim::Integrator;
 pub mod bench;
 pub mod render;
 pub mod simulate;
+pub mod train;
 pub mod validate;
 
 /// Loads `path`, or the embedded default model, printing import warnings.

@@ -2,7 +2,7 @@
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-use ocular_cli::{bench, render, simulate, validate};
+use ocular_cli::{bench, render, simulate, train, validate};
 
 #[derive(Parser)]
 #[command(
@@ -23,6 +23,8 @@ enum Command {
     Validate(validate::Args),
     /// Measure plant, environment and vector-environment speed.
     Bench(bench::Args),
+    /// Train the paper's DDPG agent on the fixation task.
+    Train(train::Args),
     /// Draw an episode as an animated GIF (or one frame as PNG).
     Render(render::Args),
 }
@@ -33,5 +35,6 @@ fn main() -> Result<()> {
         Command::Validate(a) => validate::run(&a),
         Command::Bench(a) => bench::run(&a),
         Command::Render(a) => render::run(&a),
+        Command::Train(a) => train::run(&a).map(|_| ()),
     }
 }

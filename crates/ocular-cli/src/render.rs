@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
 use ocular_env::{Env, EyeEnv, FixationConfig, ObsLayout, ResetOptions};
-use ocular_rl::JEyeRLActor;
+use ocular_rl::Policy;
 
 use crate::simulate::read_excitations;
 
@@ -16,8 +16,9 @@ pub struct Args {
     /// one row per 10 ms step, values in [0, 1]).
     #[arg(long, conflicts_with = "policy", required_unless_present = "policy")]
     excitations: Option<PathBuf>,
-    /// Policy closing the loop: `jeyerl:FILE.safetensors` (the paper's actor
-    /// format) or `jeyerl:paper` (its trained actor, embedded).
+    /// Policy closing the loop: an ocular actor file (a milestone or
+    /// `actor.safetensors`), a training run directory, `jeyerl:FILE.safetensors`
+    /// (the paper's actor format) or `jeyerl:paper` (its trained actor, embedded).
     #[arg(long)]
     policy: Option<String>,
     /// Steps to run a policy for.
@@ -40,21 +41,12 @@ pub struct Args {
     model: Option<PathBuf>,
 }
 
-/// Loads a policy from its spec (`jeyerl:FILE` or `jeyerl:paper`).
-pub fn load_policy(spec: &str) -> Result<JEyeRLActor> {
-    match spec.split_once(':') {
-        Some(("jeyerl", "paper")) => Ok(JEyeRLActor::paper()?),
-        Some(("jeyerl", path)) => Ok(JEyeRLActor::load(std::path::Path::new(path))?),
-        _ => bail!("--policy must be jeyerl:FILE.safetensors or jeyerl:paper (ocular checkpoints come with the agent)"),
-    }
-}
-
 /// Runs the subcommand.
 pub fn run(a: &Args) -> Result<()> {
     let model = Arc::new(crate::load_model(a.model.as_deref())?);
     let (rows, actor) = match (&a.excitations, &a.policy) {
         (Some(p), _) => (read_excitations(&model, p)?, None),
-        (None, Some(spec)) => (vec![Vec::new(); a.steps.max(1)], Some(load_policy(spec)?)),
+        (None, Some(spec)) => (vec![Vec::new(); a.steps.max(1)], Some(Policy::load(spec)?)),
         (None, None) => bail!("give --excitations or --policy"),
     };
     let (dy, dz) = a
@@ -64,7 +56,7 @@ pub fn run(a: &Args) -> Result<()> {
         .with_context(|| format!("--target must be 'dy,dz' in metres, got '{}'", a.target))?;
     let config = FixationConfig {
         max_steps: rows.len().max(1),
-        layout: ObsLayout::JEyeRL,
+        layout: actor.as_ref().map_or(ObsLayout::Paper, |p| p.layout),
         ..Default::default()
     };
     let mut env = EyeEnv::new(model, config)?;

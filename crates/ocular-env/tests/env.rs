@@ -251,7 +251,7 @@ fn targets_stay_in_the_configured_ranges_and_observations_in_the_space() {
         for k in 0..10 {
             let a: Vec<f32> = (0..12)
                 .map(|i| {
-                    if (i + k + seed as usize) % 3 == 0 {
+                    if (i + k + seed as usize).is_multiple_of(3) {
                         1.0
                     } else {
                         0.0

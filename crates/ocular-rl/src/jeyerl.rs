@@ -46,6 +46,9 @@ pub enum PolicyError {
         /// What is wrong.
         why: String,
     },
+    /// A configuration value is out of range.
+    #[error("invalid configuration: {0}")]
+    Config(String),
     /// The observation has the wrong length or is not finite.
     #[error("observation must have 27 finite values")]
     Observation,

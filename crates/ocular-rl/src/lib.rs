@@ -1,10 +1,41 @@
 //! Agents for the ocular environments.
 //!
-//! For now: [`JEyeRLActor`], the paper's trained actor (jEyeRL's
-//! `networks.Actor`) loaded from its safetensors file and evaluated in plain
-//! Rust, so the paper's own agent can drive ocular's plant. The training
-//! stack (DDPG on a tensor library) builds on it and is checked against it.
+//! * [`nets`] — the paper's actor and critic as burn modules (Flex CPU
+//!   backend), with PyTorch `state_dict` names;
+//! * [`ddpg`] — DDPG as the paper ran it, every hyperparameter in
+//!   [`ddpg::DdpgConfig`];
+//! * [`train`] — training runs with milestones and resumable checkpoints;
+//! * [`JEyeRLActor`] / [`Policy`] — a plain-Rust forward of the same actor,
+//!   for the paper's trained weights and for evaluating ocular's.
 
+pub mod ddpg;
 mod jeyerl;
+pub mod nets;
+mod policy;
+pub mod replay;
+pub mod store;
+pub mod train;
 
 pub use jeyerl::{JEyeRLActor, PolicyError, JEYERL_ACTOR_SAFETENSORS};
+pub use policy::Policy;
+
+/// Sets flush-to-zero and denormals-are-zero for the calling thread.
+///
+/// Adam's second moments decay towards zero and, as denormals, make every
+/// update several times slower on x86; training threads call this first.
+/// Other architectures are left as they are.
+#[allow(unsafe_code)]
+pub fn flush_denormals() {
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse"))]
+    {
+        #[allow(deprecated)]
+        use std::arch::x86_64::{_mm_getcsr, _mm_setcsr};
+        // SAFETY: only the FTZ (bit 15) and DAZ (bit 6) flags of this thread's
+        // MXCSR change; both are supported by every x86-64 CPU with SSE, and
+        // they affect nothing but how tiny floats round.
+        #[allow(deprecated)]
+        unsafe {
+            _mm_setcsr(_mm_getcsr() | 0x8040);
+        }
+    }
+}

@@ -23,11 +23,11 @@ fn bench_step(c: &mut Criterion) {
         let mut u = vec![0.05; 12];
         c.bench_function(name, |b| {
             b.iter(|| {
-                if k % 100 == 0 {
+                if k.is_multiple_of(100) {
                     d = Data::new(&model);
                     d.integrator = integ;
                 }
-                if k % 5 == 0 {
+                if k.is_multiple_of(5) {
                     for v in u.iter_mut() {
                         x ^= x << 13;
                         x ^= x >> 7;

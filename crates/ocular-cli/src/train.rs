@@ -1,0 +1,99 @@
+//! `ocular train`: the paper's DDPG on the fixation task.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use ocular_rl::train::{TrainConfig, Trainer};
+
+/// Arguments of `ocular train`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// TOML configuration (top-level `episodes`, `seed`, `checkpoint_every`;
+    /// tables `[task]` and `[ddpg]`); omitted keys take the paper's values.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Episodes to train (overrides the config; paper: 10000).
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Seed (overrides the config).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Output directory (log.jsonl, milestones/, checkpoint/, actor.safetensors).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Continue the run in --out from its last checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// Model file (.osim); default: the embedded paper model.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// No progress bar (for logs).
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Runs the subcommand; returns the trainer at the end.
+pub fn run(a: &Args) -> Result<Trainer> {
+    ocular_rl::flush_denormals();
+    let model = Arc::new(crate::load_model(a.model.as_deref())?);
+    let mut trainer = if a.resume {
+        if a.config.is_some() || a.seed.is_some() {
+            anyhow::bail!("--resume takes the run's own config.toml; drop --config and --seed");
+        }
+        Trainer::resume(model, &a.out, a.episodes)
+            .with_context(|| format!("resuming {}", a.out.display()))?
+    } else {
+        let mut config = match &a.config {
+            Some(p) => TrainConfig::load(p)?,
+            None => TrainConfig::default(),
+        };
+        if let Some(n) = a.episodes {
+            config.episodes = n;
+        }
+        if let Some(s) = a.seed {
+            config.seed = s;
+        }
+        Trainer::start(config, model, &a.out)?
+    };
+    if !a.quiet {
+        eprintln!(
+            "# ocular train: configuration\n{}",
+            trainer.config().to_toml()
+        );
+    }
+    let total = trainer.config().episodes as u64;
+    let bar = if a.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(total)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] ep {pos}/{len} {msg} ETA {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_position(trainer.episodes_done() as u64);
+    while !trainer.finished() {
+        let log = trainer.run_episode()?;
+        bar.set_position(trainer.episodes_done() as u64);
+        bar.set_message(format!(
+            "reward {:8.2} dev {:5.2}° {:6.0} steps/s milestones {}",
+            log.reward,
+            log.final_deviation_deg,
+            log.steps_per_s,
+            trainer.milestones().len()
+        ));
+    }
+    bar.finish();
+    if !a.quiet {
+        eprintln!(
+            "{} episodes, {} milestones -> {}",
+            trainer.episodes_done(),
+            trainer.milestones().len(),
+            a.out.display()
+        );
+    }
+    Ok(trainer)
+}

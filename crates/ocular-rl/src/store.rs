@@ -1,0 +1,86 @@
+//! safetensors files of named f32 tensors, written atomically.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use safetensors::tensor::TensorView;
+use safetensors::{Dtype, SafeTensors};
+
+use crate::nets::NamedTensors;
+use crate::PolicyError;
+
+fn io_err(path: &Path, source: std::io::Error) -> PolicyError {
+    PolicyError::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+/// Serialises named tensors (with string metadata) to safetensors bytes.
+pub fn to_bytes(
+    tensors: &NamedTensors,
+    metadata: Option<HashMap<String, String>>,
+) -> Result<Vec<u8>, PolicyError> {
+    let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = tensors
+        .iter()
+        .map(|(n, (s, v))| {
+            let b = v.iter().flat_map(|x| x.to_le_bytes()).collect();
+            (n.clone(), s.clone(), b)
+        })
+        .collect();
+    let mut views = Vec::with_capacity(bytes.len());
+    for (n, s, b) in &bytes {
+        let v = TensorView::new(Dtype::F32, s.clone(), b)
+            .map_err(|e| PolicyError::Format(e.to_string()))?;
+        views.push((n.clone(), v));
+    }
+    safetensors::serialize(views, metadata).map_err(|e| PolicyError::Format(e.to_string()))
+}
+
+/// Parses safetensors bytes of f32 tensors; returns them and the metadata.
+pub fn from_bytes(bytes: &[u8]) -> Result<(NamedTensors, HashMap<String, String>), PolicyError> {
+    let (_, meta) =
+        SafeTensors::read_metadata(bytes).map_err(|e| PolicyError::Format(e.to_string()))?;
+    let st = SafeTensors::deserialize(bytes).map_err(|e| PolicyError::Format(e.to_string()))?;
+    let mut out = NamedTensors::new();
+    for (name, view) in st.tensors() {
+        if view.dtype() != Dtype::F32 {
+            return Err(PolicyError::Tensor {
+                name,
+                why: format!("dtype {:?}, expected F32", view.dtype()),
+            });
+        }
+        let data = view
+            .data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        out.insert(name, (view.shape().to_vec(), data));
+    }
+    Ok((out, meta.metadata().clone().unwrap_or_default()))
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename, so a
+/// reader never sees a torn file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PolicyError> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = std::path::PathBuf::from(tmp);
+    std::fs::write(&tmp, bytes).map_err(|e| io_err(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| io_err(path, e))
+}
+
+/// Reads a safetensors file.
+pub fn read(path: &Path) -> Result<(NamedTensors, HashMap<String, String>), PolicyError> {
+    let bytes = std::fs::read(path).map_err(|e| io_err(path, e))?;
+    from_bytes(&bytes)
+}
+
+/// Writes a safetensors file atomically.
+pub fn write(
+    path: &Path,
+    tensors: &NamedTensors,
+    metadata: Option<HashMap<String, String>>,
+) -> Result<(), PolicyError> {
+    write_atomic(path, &to_bytes(tensors, metadata)?)
+}

@@ -1,0 +1,499 @@
+//! Training DDPG on the fixation task, with milestones and resumable checkpoints.
+//!
+//! Output directory:
+//! * `config.toml` — the full configuration the run used;
+//! * `log.jsonl` — one [`EpisodeLog`] per line;
+//! * `milestones/NNN.safetensors` — the actor each time an episode's return
+//!   beat every earlier one (PyTorch names, loadable by `--policy`), listed in
+//!   `milestones.json`;
+//! * `actor.safetensors` — the latest actor;
+//! * `checkpoint/` — networks, optimisers, replay and random state, every
+//!   `checkpoint_every` episodes and at the end; `--resume` continues from it.
+
+use std::collections::HashMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use ocular_env::{Env, EyeEnv, FixationConfig, ObsLayout, RewardKind};
+use ocular_model::Model;
+use serde::{Deserialize, Serialize};
+
+use crate::ddpg::{Ddpg, DdpgConfig};
+use crate::{store, PolicyError};
+
+/// Observation layout, as written in a config file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Layout {
+    /// The paper's order (right activations before left).
+    #[default]
+    Paper,
+    /// The order of the paper's code.
+    Jeyerl,
+}
+
+impl From<Layout> for ObsLayout {
+    fn from(l: Layout) -> Self {
+        match l {
+            Layout::Paper => ObsLayout::Paper,
+            Layout::Jeyerl => ObsLayout::JEyeRL,
+        }
+    }
+}
+
+/// Reward formula, as written in a config file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Reward {
+    /// The paper's equation.
+    #[default]
+    Paper,
+    /// The paper's code.
+    Jeyerl,
+}
+
+/// The task settings a training run may change.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TaskConfig {
+    /// Observation layout.
+    pub layout: Layout,
+    /// Reward formula.
+    pub reward: Reward,
+    /// Steps per episode. Paper: 100.
+    pub max_steps: usize,
+    /// Half-range of the vertical target offset, m. Paper: 0.16.
+    pub dy_range: f64,
+    /// Half-range of the horizontal target offset, m. Paper: 0.32.
+    pub dz_range: f64,
+}
+
+impl Default for TaskConfig {
+    fn default() -> Self {
+        let f = FixationConfig::default();
+        Self {
+            layout: Layout::Paper,
+            reward: Reward::Paper,
+            max_steps: f.max_steps,
+            dy_range: f.dy_range,
+            dz_range: f.dz_range,
+        }
+    }
+}
+
+impl TaskConfig {
+    /// The environment configuration.
+    pub fn fixation(&self) -> FixationConfig {
+        FixationConfig {
+            layout: self.layout.into(),
+            reward: match self.reward {
+                Reward::Paper => RewardKind::Paper,
+                Reward::Jeyerl => RewardKind::JEyeRL,
+            },
+            max_steps: self.max_steps,
+            dy_range: self.dy_range,
+            dz_range: self.dz_range,
+            ..FixationConfig::default()
+        }
+    }
+}
+
+/// A training run's whole configuration (TOML: top-level keys, `[task]`, `[ddpg]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Episodes to train. Paper: 10 000.
+    pub episodes: usize,
+    /// Seed of the networks, replay sampling, noise and targets.
+    pub seed: u64,
+    /// Full checkpoint every this many episodes (and at the end).
+    pub checkpoint_every: usize,
+    /// The task.
+    pub task: TaskConfig,
+    /// The learner.
+    pub ddpg: DdpgConfig,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            episodes: 10_000,
+            seed: 0,
+            checkpoint_every: 100,
+            task: TaskConfig::default(),
+            ddpg: DdpgConfig::default(),
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Parses TOML; unknown keys are errors.
+    pub fn from_toml(text: &str) -> Result<Self, PolicyError> {
+        let c: Self = toml::from_str(text).map_err(|e| PolicyError::Config(e.to_string()))?;
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// Reads a TOML file.
+    pub fn load(path: &Path) -> Result<Self, PolicyError> {
+        let text = std::fs::read_to_string(path).map_err(|source| PolicyError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml(&text).map_err(|e| PolicyError::Config(format!("{}: {e}", path.display())))
+    }
+
+    /// The configuration as TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<(), PolicyError> {
+        if self.checkpoint_every == 0 {
+            return Err(PolicyError::Config(
+                "checkpoint_every: must be positive".into(),
+            ));
+        }
+        if self.task.max_steps == 0 {
+            return Err(PolicyError::Config(
+                "task.max_steps: must be positive".into(),
+            ));
+        }
+        self.ddpg.validate()
+    }
+}
+
+/// One line of `log.jsonl`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeLog {
+    /// Episode index, from 0.
+    pub episode: usize,
+    /// Cumulative reward of the episode.
+    pub reward: f64,
+    /// Mean critic loss over the episode's updates (NaN before the first update).
+    pub critic_loss: f64,
+    /// Mean actor loss over the episode's updates.
+    pub actor_loss: f64,
+    /// Mean deviation angle of both eyes over the episode's last step, degrees.
+    pub final_deviation_deg: f64,
+    /// Environment steps so far.
+    pub env_steps: u64,
+    /// Gradient updates so far.
+    pub updates: u64,
+    /// Environment steps per second in this episode (wall clock, including updates).
+    pub steps_per_s: f64,
+    /// True when this episode's reward set a new best (a milestone was saved).
+    pub milestone: bool,
+}
+
+/// A saved milestone.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Milestone {
+    /// Milestone number, from 0.
+    pub index: usize,
+    /// The episode that set it.
+    pub episode: usize,
+    /// That episode's cumulative reward.
+    pub reward: f64,
+    /// File, relative to the run directory.
+    pub file: String,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct Progress {
+    episodes_done: usize,
+    env_steps: u64,
+    best: Option<f64>,
+    milestones: Vec<Milestone>,
+}
+
+/// A training run in an output directory.
+pub struct Trainer {
+    config: TrainConfig,
+    dir: PathBuf,
+    env: EyeEnv,
+    agent: Ddpg,
+    progress: Progress,
+}
+
+impl std::fmt::Debug for Trainer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Trainer")
+            .field("dir", &self.dir)
+            .field("episodes_done", &self.progress.episodes_done)
+            .finish_non_exhaustive()
+    }
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> PolicyError + '_ {
+    move |source| PolicyError::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+/// The seed of episode `k`'s target (SplitMix64 of the run seed and `k`).
+pub fn episode_seed(seed: u64, k: usize) -> u64 {
+    let mut z = seed ^ (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Metadata written into an actor file.
+pub fn actor_metadata(layout: Layout, extra: &[(&str, String)]) -> HashMap<String, String> {
+    let mut m = HashMap::new();
+    m.insert("format".into(), "ocular-actor".into());
+    m.insert(
+        "layout".into(),
+        match layout {
+            Layout::Paper => "paper".into(),
+            Layout::Jeyerl => "jeyerl".into(),
+        },
+    );
+    for (k, v) in extra {
+        m.insert((*k).into(), v.clone());
+    }
+    m
+}
+
+impl Trainer {
+    /// Starts a new run in `dir` (created; it must not hold a run already).
+    pub fn start(config: TrainConfig, model: Arc<Model>, dir: &Path) -> Result<Self, PolicyError> {
+        config.validate()?;
+        if dir.join("checkpoint").exists() || dir.join("log.jsonl").exists() {
+            return Err(PolicyError::Config(format!(
+                "{} already holds a training run; use --resume or another --out",
+                dir.display()
+            )));
+        }
+        std::fs::create_dir_all(dir.join("milestones")).map_err(io(dir))?;
+        store::write_atomic(&dir.join("config.toml"), config.to_toml().as_bytes())?;
+        std::fs::write(dir.join("log.jsonl"), b"").map_err(io(dir))?;
+        let env = EyeEnv::new(model, config.task.fixation())
+            .map_err(|e| PolicyError::Config(format!("task: {e}")))?;
+        let agent = Ddpg::new(config.ddpg.clone(), config.seed)?;
+        Ok(Self {
+            config,
+            dir: dir.to_path_buf(),
+            env,
+            agent,
+            progress: Progress {
+                episodes_done: 0,
+                env_steps: 0,
+                best: None,
+                milestones: Vec::new(),
+            },
+        })
+    }
+
+    /// Continues the run in `dir` from its last checkpoint; `episodes`, when
+    /// given, replaces the configured total.
+    pub fn resume(
+        model: Arc<Model>,
+        dir: &Path,
+        episodes: Option<usize>,
+    ) -> Result<Self, PolicyError> {
+        let mut config = TrainConfig::load(&dir.join("config.toml"))?;
+        if let Some(n) = episodes {
+            config.episodes = n;
+        }
+        let ck = checkpoint_dir(dir).ok_or_else(|| {
+            PolicyError::Config(format!(
+                "{} has no checkpoint to resume from",
+                dir.display()
+            ))
+        })?;
+        let text = std::fs::read_to_string(ck.join("progress.json")).map_err(io(&ck))?;
+        let progress: Progress =
+            serde_json::from_str(&text).map_err(|e| PolicyError::Format(e.to_string()))?;
+        let agent = Ddpg::load(config.ddpg.clone(), &ck)?;
+        // The log and the milestones go back to the checkpoint, so the
+        // resumed run writes what an uninterrupted one would have.
+        let log_path = dir.join("log.jsonl");
+        let log = std::fs::read_to_string(&log_path).unwrap_or_default();
+        let kept: String = log
+            .lines()
+            .take(progress.episodes_done)
+            .map(|l| format!("{l}\n"))
+            .collect();
+        store::write_atomic(&log_path, kept.as_bytes())?;
+        let env = EyeEnv::new(model, config.task.fixation())
+            .map_err(|e| PolicyError::Config(format!("task: {e}")))?;
+        let t = Self {
+            config,
+            dir: dir.to_path_buf(),
+            env,
+            agent,
+            progress,
+        };
+        t.write_milestones()?;
+        store::write_atomic(&dir.join("config.toml"), t.config.to_toml().as_bytes())?;
+        Ok(t)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &TrainConfig {
+        &self.config
+    }
+
+    /// The learner.
+    pub fn agent(&self) -> &Ddpg {
+        &self.agent
+    }
+
+    /// Episodes done.
+    pub fn episodes_done(&self) -> usize {
+        self.progress.episodes_done
+    }
+
+    /// Milestones so far.
+    pub fn milestones(&self) -> &[Milestone] {
+        &self.progress.milestones
+    }
+
+    /// True when the configured episodes are done.
+    pub fn finished(&self) -> bool {
+        self.progress.episodes_done >= self.config.episodes
+    }
+
+    /// Runs one episode (acting, storing, one update per step once the
+    /// buffer holds a batch), logs it, saves a milestone if it is the best
+    /// so far and a checkpoint when due.
+    pub fn run_episode(&mut self) -> Result<EpisodeLog, PolicyError> {
+        let k = self.progress.episodes_done;
+        let t0 = Instant::now();
+        let (mut obs, _) = self
+            .env
+            .reset(Some(episode_seed(self.config.seed, k)), None)
+            .map_err(|e| PolicyError::Config(format!("reset: {e}")))?;
+        self.agent.start_episode();
+        let (mut total, mut closs, mut aloss, mut nupd, mut steps) = (0.0, 0.0, 0.0, 0u64, 0u64);
+        let dev = loop {
+            let a = self.agent.act(&obs, true)?;
+            let s = self
+                .env
+                .step(&a)
+                .map_err(|e| PolicyError::Config(format!("step: {e}")))?;
+            total += s.reward;
+            steps += 1;
+            self.agent
+                .observe(&obs, &a, s.reward as f32, &s.obs, s.terminated);
+            if self.agent.ready() {
+                for _ in 0..self.config.ddpg.updates_per_step {
+                    let u = self.agent.update();
+                    closs += f64::from(u.critic_loss);
+                    aloss += f64::from(u.actor_loss);
+                    nupd += 1;
+                }
+            }
+            obs = s.obs;
+            if s.terminated || s.truncated {
+                break 0.5 * (s.info.deviation_deg[0] + s.info.deviation_deg[1]);
+            }
+        };
+        self.progress.env_steps += steps;
+        self.progress.episodes_done += 1;
+        let milestone = self.progress.best.is_none_or(|b| total > b);
+        if milestone {
+            self.progress.best = Some(total);
+            let index = self.progress.milestones.len();
+            let file = format!("milestones/{index:03}.safetensors");
+            let meta = actor_metadata(
+                self.config.task.layout,
+                &[("episode", k.to_string()), ("reward", total.to_string())],
+            );
+            store::write(
+                &self.dir.join(&file),
+                &self.agent.actor().export(),
+                Some(meta),
+            )?;
+            self.progress.milestones.push(Milestone {
+                index,
+                episode: k,
+                reward: total,
+                file,
+            });
+            self.write_milestones()?;
+        }
+        let mean = |x: f64| if nupd > 0 { x / nupd as f64 } else { f64::NAN };
+        let log = EpisodeLog {
+            episode: k,
+            reward: total,
+            critic_loss: mean(closs),
+            actor_loss: mean(aloss),
+            final_deviation_deg: dev,
+            env_steps: self.progress.env_steps,
+            updates: self.agent.updates(),
+            steps_per_s: steps as f64 / t0.elapsed().as_secs_f64().max(1e-9),
+            milestone,
+        };
+        let line = serde_json::to_string(&log).map_err(|e| PolicyError::Format(e.to_string()))?;
+        let path = self.dir.join("log.jsonl");
+        let mut f = std::fs::OpenOptions::new()
+            .append(true)
+            .open(&path)
+            .map_err(io(&path))?;
+        writeln!(f, "{line}").map_err(io(&path))?;
+        if self
+            .progress
+            .episodes_done
+            .is_multiple_of(self.config.checkpoint_every)
+            || self.finished()
+        {
+            self.checkpoint()?;
+        }
+        Ok(log)
+    }
+
+    fn write_milestones(&self) -> Result<(), PolicyError> {
+        let text = serde_json::to_string_pretty(&self.progress.milestones)
+            .map_err(|e| PolicyError::Format(e.to_string()))?;
+        store::write_atomic(&self.dir.join("milestones.json"), text.as_bytes())
+    }
+
+    /// Writes a full checkpoint and the latest actor. The checkpoint goes to
+    /// `checkpoint.new/` first and replaces `checkpoint/` by renames, so a
+    /// kill at any moment leaves one complete checkpoint.
+    pub fn checkpoint(&self) -> Result<(), PolicyError> {
+        let new = self.dir.join("checkpoint.new");
+        let cur = self.dir.join("checkpoint");
+        let old = self.dir.join("checkpoint.old");
+        if new.exists() {
+            std::fs::remove_dir_all(&new).map_err(io(&new))?;
+        }
+        self.agent.save(&new)?;
+        let text = serde_json::to_string(&self.progress)
+            .map_err(|e| PolicyError::Format(e.to_string()))?;
+        store::write_atomic(&new.join("progress.json"), text.as_bytes())?;
+        if cur.exists() {
+            if old.exists() {
+                std::fs::remove_dir_all(&old).map_err(io(&old))?;
+            }
+            std::fs::rename(&cur, &old).map_err(io(&cur))?;
+        }
+        std::fs::rename(&new, &cur).map_err(io(&new))?;
+        if old.exists() {
+            std::fs::remove_dir_all(&old).map_err(io(&old))?;
+        }
+        let meta = actor_metadata(
+            self.config.task.layout,
+            &[("episode", self.progress.episodes_done.to_string())],
+        );
+        store::write(
+            &self.dir.join("actor.safetensors"),
+            &self.agent.actor().export(),
+            Some(meta),
+        )
+    }
+}
+
+fn checkpoint_dir(dir: &Path) -> Option<PathBuf> {
+    ["checkpoint", "checkpoint.old"]
+        .iter()
+        .map(|n| dir.join(n))
+        .find(|p| p.join("progress.json").exists())
+}
