@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use anyhow::Result;
 use ocular_env::{Env, EyeEnv, FixationConfig, VecEnv};
+use ocular_rl::ddpg::{Ddpg, DdpgConfig, UpdateProfile};
 use ocular_sim::{step, Data};
 
 /// Arguments of `ocular bench`.
@@ -28,6 +29,61 @@ pub struct Args {
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
+    /// Also time the DDPG learner at the paper's sizes: updates/s and whole
+    /// training steps/s (act + env step + store + update), over this many updates.
+    #[arg(long, default_value_t = 0)]
+    agent: usize,
+}
+
+/// DDPG speed at the paper's network sizes: (updates/s, training steps/s, profile).
+fn agent_bench(model: &Arc<ocular_model::Model>, n: usize) -> Result<(f64, f64, UpdateProfile)> {
+    ocular_rl::flush_denormals();
+    let mut agent = Ddpg::new(DdpgConfig::default(), 0)?;
+    let mut acts = Actions::new(1, 12);
+    let mut env = EyeEnv::new(model.clone(), FixationConfig::default())?;
+    let (mut obs, _) = env.reset(Some(0), None)?;
+    // Fill the buffer with 1000 transitions, as a run has after 10 episodes.
+    for _ in 0..1000 {
+        let a = acts.next().to_vec();
+        let s = env.step(&a)?;
+        agent.observe(&obs, &a, s.reward as f32, &s.obs, s.terminated);
+        obs = if s.truncated {
+            env.reset(None, None)?.0
+        } else {
+            s.obs
+        };
+    }
+    for _ in 0..20 {
+        agent.update();
+    }
+    let before = agent.profile();
+    let t0 = Instant::now();
+    for _ in 0..n {
+        agent.update();
+    }
+    let updates = n as f64 / t0.elapsed().as_secs_f64();
+    let after = agent.profile();
+    let per = |a: f64, b: f64| (a - b) / n as f64;
+    let profile = UpdateProfile {
+        target: per(after.target, before.target),
+        critic: per(after.critic, before.critic),
+        actor: per(after.actor, before.actor),
+        soft_update: per(after.soft_update, before.soft_update),
+    };
+    let t0 = Instant::now();
+    for _ in 0..n {
+        let a = agent.act(&obs, true)?;
+        let s = env.step(&a)?;
+        agent.observe(&obs, &a, s.reward as f32, &s.obs, s.terminated);
+        agent.update();
+        obs = if s.truncated {
+            env.reset(None, None)?.0
+        } else {
+            s.obs
+        };
+    }
+    let steps = n as f64 / t0.elapsed().as_secs_f64();
+    Ok((updates, steps, profile))
 }
 
 /// The benchmark's action stream.
@@ -122,9 +178,25 @@ pub fn run(a: &Args) -> Result<()> {
     }
     let vec_rate = (a.steps * envs) as f64 / t0.elapsed().as_secs_f64();
 
+    let agent = if a.agent > 0 {
+        Some(agent_bench(&model, a.agent)?)
+    } else {
+        None
+    };
+
     if a.json {
+        let agent_json = agent.map_or(String::new(), |(u, s, p)| {
+            format!(
+                ", \"ddpg_updates_per_s\": {u:.2}, \"train_steps_per_s\": {s:.2}, \"paper_run_hours\": {:.2}, \"update_ms\": {{\"target\": {:.3}, \"critic\": {:.3}, \"actor\": {:.3}, \"soft_update\": {:.3}}}",
+                1e6 / s / 3600.0,
+                p.target * 1e3,
+                p.critic * 1e3,
+                p.actor * 1e3,
+                p.soft_update * 1e3
+            )
+        });
         println!(
-            "{{\"plant_steps_per_s\": {plant:.1}, \"env_steps_per_s\": {env_rate:.1}, \"vec_env_steps_per_s\": {vec_rate:.1}, \"threads\": {threads}, \"vec_envs\": {envs}, \"evaluations_per_step\": {per_step:.2}, \"integrator\": \"{}\"}}",
+            "{{\"plant_steps_per_s\": {plant:.1}, \"env_steps_per_s\": {env_rate:.1}, \"vec_env_steps_per_s\": {vec_rate:.1}, \"threads\": {threads}, \"vec_envs\": {envs}, \"evaluations_per_step\": {per_step:.2}, \"integrator\": \"{}\"{agent_json}}}",
             a.integrator
         );
     } else {
@@ -141,6 +213,19 @@ pub fn run(a: &Args) -> Result<()> {
             "vector env: {vec_rate:>9.0} env steps/s ({envs} envs on {threads} threads; {:.2}× one env)",
             vec_rate / env_rate
         );
+        if let Some((u, s, p)) = agent {
+            println!(
+                "ddpg:       {u:>9.1} updates/s (paper sizes, batch 64, one thread): target {:.2} ms, critic {:.2} ms, actor {:.2} ms, soft update {:.2} ms",
+                p.target * 1e3,
+                p.critic * 1e3,
+                p.actor * 1e3,
+                p.soft_update * 1e3
+            );
+            println!(
+                "training:   {s:>9.1} steps/s (act + env step + update): the paper's 10^6 steps take {:.1} h",
+                1e6 / s / 3600.0
+            );
+        }
     }
     Ok(())
 }

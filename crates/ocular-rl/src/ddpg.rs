@@ -3,6 +3,7 @@
 
 use std::collections::HashMap;
 use std::path::Path;
+use std::time::Instant;
 
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
@@ -190,6 +191,20 @@ pub struct Ddpg {
     ou: [f32; ACT_DIM],
     batch: Batch,
     updates: u64,
+    profile: UpdateProfile,
+}
+
+/// Wall time spent in each phase of [`Ddpg::update`] so far, s.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct UpdateProfile {
+    /// Sampling the batch and computing the TD target (target networks).
+    pub target: f64,
+    /// Critic forward, backward and Adam step.
+    pub critic: f64,
+    /// Actor forward through the critic, backward and Adam step.
+    pub actor: f64,
+    /// Soft updates of both target networks.
+    pub soft_update: f64,
 }
 
 impl std::fmt::Debug for Ddpg {
@@ -237,6 +252,7 @@ impl Ddpg {
             }; ACT_DIM],
             batch: Batch::default(),
             updates: 0,
+            profile: UpdateProfile::default(),
             config,
             device,
         })
@@ -260,6 +276,11 @@ impl Ddpg {
     /// Gradient updates done.
     pub fn updates(&self) -> u64 {
         self.updates
+    }
+
+    /// Where update time went (since creation or load).
+    pub fn profile(&self) -> UpdateProfile {
+        self.profile
     }
 
     /// Excitations for one observation; with `explore`, plus the configured
@@ -320,6 +341,7 @@ impl Ddpg {
 
     /// One gradient update of critic then actor, and the soft target updates.
     pub fn update(&mut self) -> UpdateStats {
+        let t0 = Instant::now();
         let n = self.config.batch_size;
         self.replay.sample(n, &mut self.rng, &mut self.batch);
         let n = self.batch.reward.len();
@@ -332,6 +354,7 @@ impl Ddpg {
             .critic_target
             .forward(s2.clone(), self.actor_target.forward(s2));
         let y = r + not_done * q_next.mul_scalar(self.config.gamma);
+        let t1 = Instant::now();
 
         let s = tensor2(&b.obs, n, OBS_DIM, &self.device);
         let a = tensor2(&b.action, n, ACT_DIM, &self.device);
@@ -342,6 +365,7 @@ impl Ddpg {
         let critic = std::mem::replace(&mut self.critic, self.critic_target.clone());
         self.critic = self.critic_opt.step(self.config.critic_lr, critic, grads);
 
+        let t2 = Instant::now();
         // The critic is a constant here: no weight gradients for it.
         let frozen = self.critic.clone().no_grad();
         let actor_loss = frozen
@@ -352,12 +376,18 @@ impl Ddpg {
         let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
         let actor = std::mem::replace(&mut self.actor, self.actor_target.clone());
         self.actor = self.actor_opt.step(self.config.actor_lr, actor, grads);
+        let t3 = Instant::now();
 
         let tau = self.config.tau;
         let t = std::mem::replace(&mut self.actor_target, self.actor.valid());
         self.actor_target = soft_update(t, &self.actor, tau);
         let t = std::mem::replace(&mut self.critic_target, self.critic.valid());
         self.critic_target = soft_update(t, &self.critic, tau);
+        let t4 = Instant::now();
+        self.profile.target += (t1 - t0).as_secs_f64();
+        self.profile.critic += (t2 - t1).as_secs_f64();
+        self.profile.actor += (t3 - t2).as_secs_f64();
+        self.profile.soft_update += (t4 - t3).as_secs_f64();
         self.updates += 1;
         UpdateStats {
             critic_loss: critic_loss_value,
@@ -473,6 +503,7 @@ impl Ddpg {
             rng,
             ou,
             batch: Batch::default(),
+            profile: UpdateProfile::default(),
             updates: num("updates")?,
             config,
             device,
@@ -536,4 +567,58 @@ fn rng_from_state(s: &str) -> Result<ChaCha8Rng, PolicyError> {
 
 fn sample_normal(rng: &mut ChaCha8Rng) -> f32 {
     StandardNormal.sample(rng)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::nn::Linear;
+
+    /// Two Adam steps on y = w·x + b, against Adam's equations by hand.
+    #[test]
+    fn adam_steps_match_hand_computed_values() {
+        let config = DdpgConfig::default();
+        let dev = device();
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let mut init = Init::new(&mut rng, 0, &dev);
+        let mut layer: Linear = init.layer_from(2, 1, vec![0.5, -0.3], vec![0.1]);
+        let mut opt = config.adam();
+        let lr = 0.01;
+        let (b1, b2, eps) = (0.9f64, 0.999f64, 1e-8f64);
+        let mut p = [0.5f64, -0.3, 0.1];
+        let (mut m, mut v) = ([0.0f64; 3], [0.0f64; 3]);
+        for (t, x) in [[1.0f32, 2.0], [3.0, -1.0]].into_iter().enumerate() {
+            let y = layer.forward(tensor2(&x, 1, 2, &dev)).sum();
+            let grads = GradientsParams::from_grads(y.backward(), &layer);
+            layer = opt.step(lr, layer, grads);
+            let g = [f64::from(x[0]), f64::from(x[1]), 1.0];
+            let t = (t + 1) as i32;
+            for k in 0..3 {
+                m[k] = b1 * m[k] + (1.0 - b1) * g[k];
+                v[k] = b2 * v[k] + (1.0 - b2) * g[k] * g[k];
+                let mh = m[k] / (1.0 - b1.powi(t));
+                let vh = v[k] / (1.0 - b2.powi(t));
+                p[k] -= lr * mh / (vh.sqrt() + eps);
+            }
+        }
+        let w = layer
+            .weight
+            .val()
+            .inner()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        let b = layer
+            .bias
+            .as_ref()
+            .unwrap()
+            .val()
+            .inner()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        for (ours, want) in w.iter().chain(&b).zip(p) {
+            assert!((f64::from(*ours) - want).abs() < 1e-6, "{ours} vs {want}");
+        }
+    }
 }

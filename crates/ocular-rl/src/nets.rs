@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::nn::Linear;
 use burn::tensor::activation::{relu, sigmoid};
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Device, Gradients, Tensor, TensorData};
 
 use crate::PolicyError;
 
@@ -34,6 +34,25 @@ fn export_linear(out: &mut NamedTensors, name: &str, l: &Linear) {
     if let Some(b) = &l.bias {
         let bv = b.val().into_data().try_to_vec::<f32>().unwrap_or_default();
         out.insert(format!("{name}.bias"), (vec![outp], bv));
+    }
+}
+
+fn export_linear_grad(out: &mut NamedTensors, name: &str, l: &Linear, grads: &Gradients) {
+    let mut put = |n: String, p: &Param<Tensor<2>>| {
+        if let Some(g) = p.val().grad(grads) {
+            let [i, o] = g.dims();
+            let v = g
+                .transpose()
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap_or_default();
+            out.insert(n, (vec![o, i], v));
+        }
+    };
+    put(format!("{name}.weight"), &l.weight);
+    if let Some(b) = l.bias.as_ref().and_then(|b| b.val().grad(grads)) {
+        let v = b.into_data().try_to_vec::<f32>().unwrap_or_default();
+        out.insert(format!("{name}.bias"), (vec![v.len()], v));
     }
 }
 
@@ -108,9 +127,23 @@ impl<'a> Init<'a> {
     }
 
     /// A layer from PyTorch-layout values (`w` is `[outputs, inputs]`).
-    fn layer_from(&mut self, inputs: usize, outputs: usize, w: Vec<f32>, b: Vec<f32>) -> Linear {
-        let w =
-            Tensor::<2>::from_data(TensorData::new(w, [outputs, inputs]), &self.device).transpose();
+    pub(crate) fn layer_from(
+        &mut self,
+        inputs: usize,
+        outputs: usize,
+        w: Vec<f32>,
+        b: Vec<f32>,
+    ) -> Linear {
+        // Transposed here, not as a tensor view, so the weight is contiguous
+        // whether it was just built or reloaded (the matmul kernel, hence the
+        // rounding, depends on the layout).
+        let mut wt = vec![0.0; w.len()];
+        for o in 0..outputs {
+            for i in 0..inputs {
+                wt[i * outputs + o] = w[o * inputs + i];
+            }
+        }
+        let w = Tensor::<2>::from_data(TensorData::new(wt, [inputs, outputs]), &self.device);
         let b = Tensor::<1>::from_data(TensorData::new(b, [outputs]), &self.device);
         Linear {
             weight: Param::initialized(self.id(), w).set_require_grad(true),
@@ -238,6 +271,16 @@ impl Actor {
         out
     }
 
+    /// Gradients of the parameters after a backward pass, by the names and
+    /// layouts of [`Actor::export`].
+    pub fn export_grads(&self, grads: &Gradients) -> NamedTensors {
+        let mut out = NamedTensors::new();
+        for ((name, _, _), l) in ACTOR_LINEARS.iter().zip(self.linears()) {
+            export_linear_grad(&mut out, name, l, grads);
+        }
+        out
+    }
+
     /// Builds an actor from PyTorch-named tensors (the paper's `state_dict`).
     pub fn import(t: &NamedTensors, init: &mut Init<'_>) -> Result<Self, PolicyError> {
         let mut l = Vec::with_capacity(14);
@@ -338,6 +381,19 @@ impl Critic {
             .enumerate()
         {
             export_linear(&mut out, &format!("model.{}", 2 * i), l);
+        }
+        out
+    }
+
+    /// Gradients of the parameters after a backward pass, by the names of
+    /// [`Critic::export`].
+    pub fn export_grads(&self, grads: &Gradients) -> NamedTensors {
+        let mut out = NamedTensors::new();
+        for (i, l) in [&self.l1, &self.l2, &self.l3, &self.l4]
+            .into_iter()
+            .enumerate()
+        {
+            export_linear_grad(&mut out, &format!("model.{}", 2 * i), l, grads);
         }
         out
     }

@@ -173,10 +173,10 @@ pub struct EpisodeLog {
     pub episode: usize,
     /// Cumulative reward of the episode.
     pub reward: f64,
-    /// Mean critic loss over the episode's updates (NaN before the first update).
-    pub critic_loss: f64,
+    /// Mean critic loss over the episode's updates (none before the first update).
+    pub critic_loss: Option<f64>,
     /// Mean actor loss over the episode's updates.
-    pub actor_loss: f64,
+    pub actor_loss: Option<f64>,
     /// Mean deviation angle of both eyes over the episode's last step, degrees.
     pub final_deviation_deg: f64,
     /// Environment steps so far.
@@ -419,7 +419,7 @@ impl Trainer {
             });
             self.write_milestones()?;
         }
-        let mean = |x: f64| if nupd > 0 { x / nupd as f64 } else { f64::NAN };
+        let mean = |x: f64| (nupd > 0).then(|| x / nupd as f64);
         let log = EpisodeLog {
             episode: k,
             reward: total,

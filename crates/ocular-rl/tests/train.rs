@@ -1,0 +1,151 @@
+//! Training runs: milestones, logs, config files, resume.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use ocular_rl::train::{EpisodeLog, Milestone, TrainConfig, Trainer};
+use ocular_rl::{store, Policy};
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("ocular-train-{name}-{}", std::process::id()));
+    std::fs::remove_dir_all(&d).ok();
+    d
+}
+
+fn small() -> TrainConfig {
+    let mut c = TrainConfig::from_toml(
+        r#"
+        episodes = 5
+        seed = 7
+        checkpoint_every = 2
+        [task]
+        max_steps = 12
+        [ddpg]
+        batch_size = 16
+        noise = { kind = "gaussian", sigma = 0.1 }
+        "#,
+    )
+    .unwrap();
+    c.ddpg.replay_capacity = 1000;
+    c
+}
+
+fn model() -> Arc<ocular_model::Model> {
+    Arc::new(ocular_model::default_model().unwrap())
+}
+
+fn logs(dir: &Path) -> Vec<EpisodeLog> {
+    std::fs::read_to_string(dir.join("log.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut e: EpisodeLog = serde_json::from_str(l).unwrap();
+            e.steps_per_s = 0.0; // wall clock
+            e
+        })
+        .collect()
+}
+
+fn same_json(a: &[EpisodeLog], b: &[EpisodeLog]) -> bool {
+    serde_json::to_string(a).unwrap() == serde_json::to_string(b).unwrap()
+}
+
+#[test]
+fn resume_equals_an_uninterrupted_run() {
+    let m = model();
+    let a = tmp("a");
+    let mut t = Trainer::start(small(), m.clone(), &a).unwrap();
+    while !t.finished() {
+        t.run_episode().unwrap();
+    }
+    drop(t);
+
+    // Stopped after episode 3: the last checkpoint is at 2, so episode 3 is redone.
+    let b = tmp("b");
+    let mut t = Trainer::start(small(), m.clone(), &b).unwrap();
+    for _ in 0..3 {
+        t.run_episode().unwrap();
+    }
+    drop(t);
+    assert_eq!(logs(&b).len(), 3);
+    let mut t = Trainer::resume(m, &b, None).unwrap();
+    assert_eq!(t.episodes_done(), 2);
+    while !t.finished() {
+        t.run_episode().unwrap();
+    }
+    let (la, lb) = (logs(&a), logs(&b));
+    assert_eq!(la.len(), 5);
+    assert!(same_json(&la, &lb), "logs differ:\n{la:?}\n{lb:?}");
+    assert!(la
+        .iter()
+        .any(|e| e.updates > 0 && e.critic_loss.is_some_and(f64::is_finite)));
+    let (wa, _) = store::read(&a.join("actor.safetensors")).unwrap();
+    let (wb, _) = store::read(&b.join("actor.safetensors")).unwrap();
+    assert_eq!(wa, wb, "final actors differ");
+    let ma = std::fs::read_to_string(a.join("milestones.json")).unwrap();
+    let mb = std::fs::read_to_string(b.join("milestones.json")).unwrap();
+    assert_eq!(ma, mb);
+    std::fs::remove_dir_all(&a).ok();
+    std::fs::remove_dir_all(&b).ok();
+}
+
+#[test]
+fn milestones_mark_each_new_best_return_and_load_as_policies() {
+    let dir = tmp("milestones");
+    let mut c = small();
+    c.episodes = 4;
+    let mut t = Trainer::start(c, model(), &dir).unwrap();
+    while !t.finished() {
+        t.run_episode().unwrap();
+    }
+    let log = logs(&dir);
+    let mut best = f64::NEG_INFINITY;
+    for e in &log {
+        assert_eq!(e.milestone, e.reward > best, "episode {}", e.episode);
+        best = best.max(e.reward);
+    }
+    let ms: Vec<Milestone> =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("milestones.json")).unwrap())
+            .unwrap();
+    assert_eq!(ms.len(), log.iter().filter(|e| e.milestone).count());
+    for m in &ms {
+        let p = Policy::load(dir.join(&m.file).to_str().unwrap()).unwrap();
+        assert_eq!(p.layout, ocular_env::ObsLayout::Paper);
+        let a = p.act(&[0.0; 27]).unwrap();
+        assert!(a.iter().all(|x| (0.0..=1.0).contains(x)));
+    }
+    // A run directory loads as its latest actor.
+    Policy::load(dir.to_str().unwrap()).unwrap();
+    // A second start in the same directory is refused.
+    assert!(Trainer::start(small(), model(), &dir).is_err());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn config_files_round_trip_and_reject_mistakes() {
+    let c = small();
+    assert_eq!(TrainConfig::from_toml(&c.to_toml()).unwrap(), c);
+    let d = TrainConfig::default();
+    assert_eq!(d.episodes, 10_000);
+    assert_eq!(d.ddpg.batch_size, 64);
+    assert_eq!(d.ddpg.replay_capacity, 1_000_000);
+    for (text, needle) in [
+        ("episodes = 3\nbatch = 4", "batch"),
+        ("[ddpg]\ngama = 0.9", "gama"),
+        ("[ddpg]\ntau = 2.0", "tau"),
+        ("checkpoint_every = 0", "checkpoint_every"),
+        ("[ddpg]\nnoise = { kind = \"pink\" }", "pink"),
+        ("[task]\nlayout = \"sideways\"", "sideways"),
+    ] {
+        let e = TrainConfig::from_toml(text).unwrap_err().to_string();
+        assert!(e.contains(needle), "{text:?} gave {e}");
+    }
+    assert!(Policy::load("/nonexistent/actor.safetensors").is_err());
+    assert!(Policy::load("jeyerl:/nonexistent.safetensors").is_err());
+    assert_eq!(
+        Policy::load("jeyerl:paper").unwrap().layout,
+        ocular_env::ObsLayout::JEyeRL
+    );
+}
