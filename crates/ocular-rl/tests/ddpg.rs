@@ -192,7 +192,7 @@ fn training_improves_the_return_on_a_tiny_task() {
     let mut agent = Ddpg::new(config, 11).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(12);
     let tests: Vec<Vec<f32>> = (0..64).map(|_| batch(&mut rng, 1, 27)).collect();
-    let mut greedy = |agent: &mut Ddpg| {
+    let greedy = |agent: &mut Ddpg| {
         tests
             .iter()
             .map(|o| bandit_reward(o, &agent.act(o, false).unwrap()))
@@ -230,7 +230,7 @@ fn a_saved_learner_continues_exactly() {
     };
     let mut a = Ddpg::new(config.clone(), 21).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(22);
-    let mut drive = |agent: &mut Ddpg, rng: &mut ChaCha8Rng, n: usize| -> Vec<f32> {
+    let drive = |agent: &mut Ddpg, rng: &mut ChaCha8Rng, n: usize| -> Vec<f32> {
         let mut out = Vec::new();
         for _ in 0..n {
             let o = batch(rng, 1, 27);
