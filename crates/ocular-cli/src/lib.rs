@@ -8,7 +8,10 @@ use ocular_model::{default_model, load_osim, Model};
 use ocular_sim::Integrator;
 
 pub mod bench;
+pub mod eval;
+pub mod figures;
 pub mod render;
+pub mod reproduce;
 pub mod simulate;
 pub mod train;
 pub mod validate;

@@ -2,7 +2,7 @@
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-use ocular_cli::{bench, render, simulate, train, validate};
+use ocular_cli::{bench, eval, render, reproduce, simulate, train, validate};
 
 #[derive(Parser)]
 #[command(
@@ -25,6 +25,10 @@ enum Command {
     Bench(bench::Args),
     /// Train the paper's DDPG agent on the fixation task.
     Train(train::Args),
+    /// Evaluate a policy: the paper's grid (Table 2) or random-target phase.
+    Eval(eval::Args),
+    /// Train, evaluate both phases and write report.md beside the paper's Table 2.
+    Reproduce(reproduce::Args),
     /// Draw an episode as an animated GIF (or one frame as PNG).
     Render(render::Args),
 }
@@ -36,5 +40,7 @@ fn main() -> Result<()> {
         Command::Bench(a) => bench::run(&a),
         Command::Render(a) => render::run(&a),
         Command::Train(a) => train::run(&a).map(|_| ()),
+        Command::Eval(a) => eval::run(&a),
+        Command::Reproduce(a) => reproduce::run(&a),
     }
 }

@@ -9,6 +9,7 @@
 //!   for the paper's trained weights and for evaluating ocular's.
 
 pub mod ddpg;
+pub mod eval;
 mod jeyerl;
 pub mod nets;
 mod policy;
