@@ -21,7 +21,7 @@ enum Command {
     Simulate(simulate::Args),
     /// Compare against OpenSim 4.6 reference trajectories (tests/golden).
     Validate(validate::Args),
-    /// Measure plant, environment and vector-environment speed.
+    /// Measure plant, environment and vector-environment speed (and DDPG with --agent).
     Bench(bench::Args),
     /// Train the paper's DDPG agent on the fixation task.
     Train(train::Args),
