@@ -129,7 +129,7 @@ fn draw_panel(area: &DrawingArea<BitMapBackend<'_>, Shift>, p: &Panel, font: u32
         .caption(&p.title, ("sans-serif", font + 2))
         .margin(8)
         .x_label_area_size(font * 2 + 10)
-        .y_label_area_size(font * 3 + 16)
+        .y_label_area_size(font * 4 + 24)
         .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(err)?;
     chart
