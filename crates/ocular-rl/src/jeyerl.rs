@@ -15,9 +15,6 @@
 //! networks are a few small dense layers, so a hand-written f32 forward is
 //! simpler than pulling in a tensor library for inference.
 
-use std::collections::HashMap;
-
-use safetensors::SafeTensors;
 use thiserror::Error;
 
 /// The paper's trained actor weights (jEyeRL, MIT licence, © 2022 Julie Iskander), embedded.
@@ -122,22 +119,12 @@ impl JEyeRLActor {
 
     /// Builds an actor from safetensors bytes.
     pub fn from_safetensors(bytes: &[u8]) -> Result<Self, PolicyError> {
-        let st = SafeTensors::deserialize(bytes).map_err(|e| PolicyError::Format(e.to_string()))?;
-        let mut tensors: HashMap<String, (Vec<usize>, Vec<f32>)> = HashMap::new();
-        for (name, view) in st.tensors() {
-            if view.dtype() != safetensors::Dtype::F32 {
-                return Err(PolicyError::Tensor {
-                    name,
-                    why: format!("dtype {:?}, expected F32", view.dtype()),
-                });
-            }
-            let data = view
-                .data()
-                .chunks_exact(4)
-                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                .collect();
-            tensors.insert(name, (view.shape().to_vec(), data));
-        }
+        let (tensors, _) = crate::store::from_bytes(bytes)?;
+        Self::from_tensors(&tensors)
+    }
+
+    /// Builds an actor from tensors with jEyeRL's state_dict names.
+    pub fn from_tensors(tensors: &crate::nets::NamedTensors) -> Result<Self, PolicyError> {
         let dense = |name: &str, inputs: usize, outputs: usize| -> Result<Dense, PolicyError> {
             let get = |n: String, shape: Vec<usize>| -> Result<Vec<f32>, PolicyError> {
                 let (s, d) = tensors.get(&n).ok_or_else(|| PolicyError::Tensor {

@@ -47,7 +47,7 @@ impl Policy {
             path: path.display().to_string(),
             source,
         })?;
-        let (_, meta) = store::from_bytes(&bytes)?;
+        let (tensors, meta) = store::from_bytes(&bytes)?;
         let layout = match meta.get("layout").map(String::as_str) {
             Some("jeyerl") => ObsLayout::JEyeRL,
             Some("paper") | None => ObsLayout::Paper,
@@ -59,7 +59,7 @@ impl Policy {
             }
         };
         Ok(Self {
-            actor: JEyeRLActor::from_safetensors(&bytes)?,
+            actor: JEyeRLActor::from_tensors(&tensors)?,
             layout,
             source: path.display().to_string(),
         })
