@@ -3,6 +3,7 @@
 
 use std::collections::HashMap;
 use std::path::Path;
+use std::sync::Arc;
 use std::time::Instant;
 
 use burn::module::Module;
@@ -13,7 +14,10 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use crate::nets::{soft_update, Actor, Critic, Init, NamedTensors, ACT_DIM, OBS_DIM};
+use crate::mlp::{grads_for, Adam, Mlp, Params, Tape};
+use crate::nets::{
+    soft_update, Actor, Critic, Init, NamedTensors, ACT_DIM, CRITIC_HIDDEN, OBS_DIM,
+};
 use crate::replay::{Batch, Replay};
 use crate::{store, PolicyError};
 
@@ -79,6 +83,10 @@ pub struct DdpgConfig {
     pub noise: Noise,
     /// TD-target treatment of episode ends.
     pub bootstrap: Bootstrap,
+    /// Threads for the critic's matrix products. The numbers do not depend
+    /// on it (the kernels split outputs, not sums); 2 uses both cores of a
+    /// 2-core machine, since the environment step is ~2 % of a training step.
+    pub threads: usize,
 }
 
 impl Default for DdpgConfig {
@@ -95,6 +103,7 @@ impl Default for DdpgConfig {
             updates_per_step: 1,
             noise: Noise::None,
             bootstrap: Bootstrap::MaskTerminated,
+            threads: 2,
         }
     }
 }
@@ -108,6 +117,9 @@ impl DdpgConfig {
         }
         if !(self.tau > 0.0 && self.tau <= 1.0) {
             return bad("tau", "must be in (0, 1]");
+        }
+        if !(1..=256).contains(&self.threads) {
+            return bad("threads", "must be in 1..=256");
         }
         if self.batch_size == 0 {
             return bad("batch_size", "must be positive");
@@ -150,6 +162,10 @@ impl DdpgConfig {
         Ok(())
     }
 
+    fn critic_adam(&self) -> Adam {
+        Adam::new(&CRITIC_SIZES, self.adam_betas, self.adam_eps)
+    }
+
     fn adam(&self) -> ModuleOptimizer {
         AdamConfig::new()
             .with_beta_1(self.adam_betas[0])
@@ -176,16 +192,31 @@ pub fn device() -> Device {
 const ACTOR_ID: u64 = 0;
 const CRITIC_ID: u64 = 1000;
 
+/// Layer widths of the critic: (27 + 12) → 1024 → 512 → 300 → 1.
+pub const CRITIC_SIZES: [usize; 5] = [
+    OBS_DIM + ACT_DIM,
+    CRITIC_HIDDEN[0],
+    CRITIC_HIDDEN[1],
+    CRITIC_HIDDEN[2],
+    1,
+];
+
 /// A DDPG learner: networks, targets, optimisers, replay and its random stream.
+///
+/// The actor is a burn module (autodiff, burn's Adam); the critic, which
+/// carries nearly all of an update's arithmetic, runs on [`crate::mlp`].
 pub struct Ddpg {
     config: DdpgConfig,
     device: Device,
     actor: Actor,
-    critic: Critic,
+    critic: Mlp,
     actor_target: Actor,
-    critic_target: Critic,
+    critic_target: Mlp,
     actor_opt: ModuleOptimizer,
-    critic_opt: ModuleOptimizer,
+    critic_opt: Adam,
+    scratch: Scratch,
+    /// Workers for multi-threaded matrix products (flush-to-zero set in each).
+    pool: Option<Arc<rayon::ThreadPool>>,
     replay: Replay,
     rng: ChaCha8Rng,
     ou: [f32; ACT_DIM],
@@ -217,16 +248,54 @@ impl std::fmt::Debug for Ddpg {
     }
 }
 
-fn tensor2(v: &[f32], rows: usize, cols: usize, device: &Device) -> Tensor<2> {
-    Tensor::from_data(TensorData::new(v.to_vec(), [rows, cols]), device)
+/// Reused buffers of the update.
+#[derive(Debug, Clone)]
+struct Scratch {
+    tape: Tape,
+    grads: Params,
+    y: Vec<f32>,
+    dq: Vec<f32>,
+    dqda: Vec<f32>,
 }
 
-fn scalar(t: Tensor<1>) -> f32 {
+impl Scratch {
+    fn new(threads: usize) -> Self {
+        let mut tape = Tape::default();
+        tape.set_threads(threads);
+        Self {
+            tape,
+            grads: grads_for(&CRITIC_SIZES),
+            y: Vec::new(),
+            dq: Vec::new(),
+            dqda: Vec::new(),
+        }
+    }
+}
+
+/// Values of an f32 tensor (NaNs of its size if it cannot be read, so a
+/// failure shows in the losses rather than passing silently).
+fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    let n = t.shape().num_elements();
     t.into_data()
         .try_to_vec::<f32>()
-        .ok()
-        .and_then(|v| v.first().copied())
-        .unwrap_or(f32::NAN)
+        .unwrap_or_else(|_| vec![f32::NAN; n])
+}
+
+fn pool(threads: usize) -> Result<Option<Arc<rayon::ThreadPool>>, PolicyError> {
+    if threads <= 1 {
+        return Ok(None);
+    }
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .thread_name(|i| format!("ocular-learner-{i}"))
+        .start_handler(|_| crate::flush_denormals())
+        .build()
+        .map(|p| Some(Arc::new(p)))
+        .map_err(|e| PolicyError::Config(format!("ddpg.threads: {e}")))
+}
+
+fn tensor2(v: &[f32], rows: usize, cols: usize, device: &Device) -> Tensor<2> {
+    Tensor::from_data(TensorData::new(v.to_vec(), [rows, cols]), device)
 }
 
 impl Ddpg {
@@ -236,14 +305,19 @@ impl Ddpg {
         let device = device();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let actor = Actor::new(&mut Init::new(&mut rng, ACTOR_ID, &device));
+        // Drawn through burn's layers so the initial weights follow the same
+        // seeded stream as the actor's.
         let critic = Critic::new(&mut Init::new(&mut rng, CRITIC_ID, &device));
+        let critic = Mlp::import(&CRITIC_SIZES, &critic.export())?;
         Ok(Self {
             actor_target: actor.valid(),
-            critic_target: critic.valid(),
+            critic_target: critic.clone(),
             actor,
             critic,
             actor_opt: config.adam(),
-            critic_opt: config.adam(),
+            critic_opt: config.critic_adam(),
+            scratch: Scratch::new(config.threads),
+            pool: pool(config.threads)?,
             replay: Replay::new(config.replay_capacity),
             rng,
             ou: [match config.noise {
@@ -341,39 +415,71 @@ impl Ddpg {
 
     /// One gradient update of critic then actor, and the soft target updates.
     pub fn update(&mut self) -> UpdateStats {
+        match self.pool.clone() {
+            Some(pool) => pool.install(|| self.update_here()),
+            None => self.update_here(),
+        }
+    }
+
+    fn update_here(&mut self) -> UpdateStats {
         let t0 = Instant::now();
         let n = self.config.batch_size;
         self.replay.sample(n, &mut self.rng, &mut self.batch);
         let n = self.batch.reward.len();
         let b = &self.batch;
         let inner = self.device.clone().inner();
-        let s2 = tensor2(&b.next_obs, n, OBS_DIM, &inner);
-        let r = tensor2(&b.reward, n, 1, &inner);
-        let not_done = tensor2(&b.done, n, 1, &inner).neg().add_scalar(1.0);
-        let q_next = self
-            .critic_target
-            .forward(s2.clone(), self.actor_target.forward(s2));
-        let y = r + not_done * q_next.mul_scalar(self.config.gamma);
+        let gamma = self.config.gamma;
+        let sc = &mut self.scratch;
+        let a2 = values(
+            self.actor_target
+                .forward(tensor2(&b.next_obs, n, OBS_DIM, &inner)),
+        );
+        sc.tape.prepare(&self.critic_target, n);
+        sc.tape.set_input(0, OBS_DIM, &b.next_obs);
+        sc.tape.set_input(OBS_DIM, ACT_DIM, &a2);
+        self.critic_target.forward(&mut sc.tape);
+        sc.y.clear();
+        sc.y.extend(
+            (0..n).map(|k| b.reward[k] + (1.0 - b.done[k]) * (sc.tape.output()[k] * gamma)),
+        );
         let t1 = Instant::now();
 
-        let s = tensor2(&b.obs, n, OBS_DIM, &self.device);
-        let a = tensor2(&b.action, n, ACT_DIM, &self.device);
-        let q = self.critic.forward(s.clone(), a);
-        let critic_loss = (q - y.autodiff()).square().mean();
-        let critic_loss_value = scalar(critic_loss.clone().inner());
-        let grads = GradientsParams::from_grads(critic_loss.backward(), &self.critic);
-        let critic = std::mem::replace(&mut self.critic, self.critic_target.clone());
-        self.critic = self.critic_opt.step(self.config.critic_lr, critic, grads);
+        // Critic: mean squared TD error, ∂/∂Q = 2(Q − y)/n.
+        sc.tape.set_input(0, OBS_DIM, &b.obs);
+        sc.tape.set_input(OBS_DIM, ACT_DIM, &b.action);
+        self.critic.forward(&mut sc.tape);
+        let mut sq = 0.0f32;
+        sc.dq.clear();
+        for (&q, &y) in sc.tape.output().iter().zip(&sc.y) {
+            let e = q - y;
+            sq += e * e;
+            sc.dq.push(2.0 * e / n as f32);
+        }
+        let critic_loss_value = sq / n as f32;
+        self.critic
+            .backward(&mut sc.tape, &sc.dq, Some(&mut sc.grads), None);
+        self.critic_opt
+            .apply(&mut self.critic, &sc.grads, self.config.critic_lr);
 
         let t2 = Instant::now();
-        // The critic is a constant here: no weight gradients for it.
-        let frozen = self.critic.clone().no_grad();
-        let actor_loss = frozen
-            .forward(s.clone(), self.actor.forward(s))
-            .mean()
-            .neg();
-        let actor_loss_value = scalar(actor_loss.clone().inner());
-        let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
+        // Actor: −mean Q(s, μ(s)) through the updated critic. The critic is a
+        // constant here, so only ∂Q/∂a is propagated, and the actor's
+        // gradient comes from the surrogate Σ μ(s)·(∂loss/∂a).
+        let mu = self
+            .actor
+            .forward(tensor2(&b.obs, n, OBS_DIM, &self.device));
+        sc.tape
+            .set_input(OBS_DIM, ACT_DIM, &values(mu.clone().inner()));
+        self.critic.forward(&mut sc.tape);
+        let actor_loss_value = -sc.tape.output().iter().sum::<f32>() / n as f32;
+        sc.dq.clear();
+        sc.dq.resize(n, -1.0 / n as f32);
+        let actions = OBS_DIM..OBS_DIM + ACT_DIM;
+        self.critic
+            .backward(&mut sc.tape, &sc.dq, None, Some(actions.clone()));
+        sc.tape.input_grad(actions, &mut sc.dqda);
+        let dloss_da = tensor2(&sc.dqda, n, ACT_DIM, &self.device);
+        let grads = GradientsParams::from_grads((mu * dloss_da).sum().backward(), &self.actor);
         let actor = std::mem::replace(&mut self.actor, self.actor_target.clone());
         self.actor = self.actor_opt.step(self.config.actor_lr, actor, grads);
         let t3 = Instant::now();
@@ -381,8 +487,7 @@ impl Ddpg {
         let tau = self.config.tau;
         let t = std::mem::replace(&mut self.actor_target, self.actor.valid());
         self.actor_target = soft_update(t, &self.actor, tau);
-        let t = std::mem::replace(&mut self.critic_target, self.critic.valid());
-        self.critic_target = soft_update(t, &self.critic, tau);
+        self.critic_target.soft_update(&self.critic, tau);
         let t4 = Instant::now();
         self.profile.target += (t1 - t0).as_secs_f64();
         self.profile.critic += (t2 - t1).as_secs_f64();
@@ -422,15 +527,14 @@ impl Ddpg {
             serde_json::to_string(&self.ou.to_vec()).unwrap_or_default(),
         );
         store::write(&dir.join("replay.safetensors"), &replay, Some(meta))?;
-        for (name, opt) in [
-            ("actor_adam.bpk", &self.actor_opt),
-            ("critic_adam.bpk", &self.critic_opt),
-        ] {
-            let bytes = opt
-                .into_bytes()
-                .map_err(|e| PolicyError::Format(format!("optimiser state: {e:?}")))?;
-            store::write_atomic(&dir.join(name), &bytes)?;
-        }
+        let bytes = self
+            .actor_opt
+            .into_bytes()
+            .map_err(|e| PolicyError::Format(format!("optimiser state: {e:?}")))?;
+        store::write_atomic(&dir.join("actor_adam.bpk"), &bytes)?;
+        let (moments, step) = self.critic_opt.export(&CRITIC_SIZES);
+        let meta = HashMap::from([("step".to_string(), step.to_string())]);
+        store::write(&dir.join("critic_adam.safetensors"), &moments, Some(meta))?;
         Ok(())
     }
 
@@ -450,18 +554,12 @@ impl Ddpg {
             &part("actor."),
             &mut Init::new(&mut dummy, ACTOR_ID, &device),
         )?;
-        let critic = Critic::import(
-            &part("critic."),
-            &mut Init::new(&mut dummy, CRITIC_ID, &device),
-        )?;
+        let critic = Mlp::import(&CRITIC_SIZES, &part("critic."))?;
         let actor_target = Actor::import(
             &part("actor_target."),
             &mut Init::new(&mut dummy, ACTOR_ID, &inner),
         )?;
-        let critic_target = Critic::import(
-            &part("critic_target."),
-            &mut Init::new(&mut dummy, CRITIC_ID, &inner),
-        )?;
+        let critic_target = Mlp::import(&CRITIC_SIZES, &part("critic_target."))?;
         let (replay, meta) = store::read(&dir.join("replay.safetensors"))?;
         let get = |k: &str| -> Result<&String, PolicyError> {
             meta.get(k)
@@ -492,9 +590,23 @@ impl Ddpg {
                 .from_bytes(Bytes::from_bytes_vec(bytes))
                 .map_err(|e| PolicyError::Format(format!("optimiser state {name}: {e:?}")))
         };
+        let (moments, meta) = store::read(&dir.join("critic_adam.safetensors"))?;
+        let step = meta
+            .get("step")
+            .and_then(|v| v.parse().ok())
+            .ok_or_else(|| PolicyError::Format("critic_adam.safetensors lacks its step".into()))?;
+        let critic_opt = Adam::import(
+            &CRITIC_SIZES,
+            config.adam_betas,
+            config.adam_eps,
+            &moments,
+            step,
+        )?;
         Ok(Self {
             actor_opt: opt("actor_adam.bpk")?,
-            critic_opt: opt("critic_adam.bpk")?,
+            critic_opt,
+            scratch: Scratch::new(config.threads),
+            pool: pool(config.threads)?,
             actor,
             critic,
             actor_target,

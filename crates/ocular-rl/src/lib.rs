@@ -11,6 +11,7 @@
 pub mod ddpg;
 pub mod eval;
 mod jeyerl;
+pub mod mlp;
 pub mod nets;
 mod policy;
 pub mod replay;
