@@ -215,7 +215,8 @@ pub fn run(a: &Args) -> Result<()> {
         );
         if let Some((u, s, p)) = agent {
             println!(
-                "ddpg:       {u:>9.1} updates/s (paper sizes, batch 64, one thread): target {:.2} ms, critic {:.2} ms, actor {:.2} ms, soft update {:.2} ms",
+                "ddpg:       {u:>9.1} updates/s (paper sizes, batch 64, {} learner threads): target {:.2} ms, critic {:.2} ms, actor {:.2} ms, soft update {:.2} ms",
+                DdpgConfig::default().threads,
                 p.target * 1e3,
                 p.critic * 1e3,
                 p.actor * 1e3,

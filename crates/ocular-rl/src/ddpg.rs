@@ -6,18 +6,15 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
-use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::{Bytes, Device, Tensor, TensorData};
+use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use crate::mlp::{grads_for, Adam, Mlp, Params, Tape};
-use crate::nets::{
-    soft_update, Actor, Critic, Init, NamedTensors, ACT_DIM, CRITIC_HIDDEN, OBS_DIM,
-};
+use crate::actor::{actor_layers, ActorNet, ActorTape};
+use crate::mlp::{grads_for, Adam, LayerSpec, Mlp, Params, Tape};
+use crate::nets::{Actor, Critic, Init, NamedTensors, ACT_DIM, CRITIC_HIDDEN, OBS_DIM};
 use crate::replay::{Batch, Replay};
 use crate::{store, PolicyError};
 
@@ -162,16 +159,10 @@ impl DdpgConfig {
         Ok(())
     }
 
-    fn critic_adam(&self) -> Adam {
-        Adam::new(&CRITIC_SIZES, self.adam_betas, self.adam_eps)
-    }
-
-    fn adam(&self) -> ModuleOptimizer {
-        AdamConfig::new()
-            .with_beta_1(self.adam_betas[0])
-            .with_beta_2(self.adam_betas[1])
-            .with_epsilon(self.adam_eps)
-            .init()
+    fn adam(&self, layers: &[LayerSpec]) -> Adam {
+        let mut a = Adam::new(layers, self.adam_betas, self.adam_eps);
+        a.set_threads(self.threads);
+        a
     }
 }
 
@@ -203,16 +194,16 @@ pub const CRITIC_SIZES: [usize; 5] = [
 
 /// A DDPG learner: networks, targets, optimisers, replay and its random stream.
 ///
-/// The actor is a burn module (autodiff, burn's Adam); the critic, which
-/// carries nearly all of an update's arithmetic, runs on [`crate::mlp`].
+/// The networks run on ocular's own passes ([`crate::mlp`], [`crate::actor`]);
+/// burn's modules ([`crate::nets`]) draw the initial weights and are the
+/// reference the tests check those passes against.
 pub struct Ddpg {
     config: DdpgConfig,
-    device: Device,
-    actor: Actor,
+    actor: ActorNet,
     critic: Mlp,
-    actor_target: Actor,
+    actor_target: ActorNet,
     critic_target: Mlp,
-    actor_opt: ModuleOptimizer,
+    actor_opt: Adam,
     critic_opt: Adam,
     scratch: Scratch,
     /// Workers for multi-threaded matrix products (flush-to-zero set in each).
@@ -252,33 +243,30 @@ impl std::fmt::Debug for Ddpg {
 #[derive(Debug, Clone)]
 struct Scratch {
     tape: Tape,
+    actor_tape: ActorTape,
+    act_tape: ActorTape,
     grads: Params,
+    actor_grads: Params,
     y: Vec<f32>,
     dq: Vec<f32>,
-    dqda: Vec<f32>,
 }
 
 impl Scratch {
     fn new(threads: usize) -> Self {
         let mut tape = Tape::default();
         tape.set_threads(threads);
+        let mut actor_tape = ActorTape::default();
+        actor_tape.set_threads(threads);
         Self {
             tape,
+            actor_tape,
+            act_tape: ActorTape::default(),
             grads: grads_for(&CRITIC_SIZES),
+            actor_grads: Params::zeros(&actor_layers()),
             y: Vec::new(),
             dq: Vec::new(),
-            dqda: Vec::new(),
         }
     }
-}
-
-/// Values of an f32 tensor (NaNs of its size if it cannot be read, so a
-/// failure shows in the losses rather than passing silently).
-fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    let n = t.shape().num_elements();
-    t.into_data()
-        .try_to_vec::<f32>()
-        .unwrap_or_else(|_| vec![f32::NAN; n])
 }
 
 fn pool(threads: usize) -> Result<Option<Arc<rayon::ThreadPool>>, PolicyError> {
@@ -302,20 +290,21 @@ impl Ddpg {
     /// A new learner; networks initialised from `seed`.
     pub fn new(config: DdpgConfig, seed: u64) -> Result<Self, PolicyError> {
         config.validate()?;
-        let device = device();
+        let device = device().inner();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        // Drawn through burn's layers: PyTorch's default initialisation from
+        // ocular's seeded stream.
         let actor = Actor::new(&mut Init::new(&mut rng, ACTOR_ID, &device));
-        // Drawn through burn's layers so the initial weights follow the same
-        // seeded stream as the actor's.
+        let actor = ActorNet::import(&actor.export())?;
         let critic = Critic::new(&mut Init::new(&mut rng, CRITIC_ID, &device));
         let critic = Mlp::import(&CRITIC_SIZES, &critic.export())?;
         Ok(Self {
-            actor_target: actor.valid(),
+            actor_target: actor.clone(),
             critic_target: critic.clone(),
+            actor_opt: config.adam(actor.layers()),
+            critic_opt: config.adam(critic.layers()),
             actor,
             critic,
-            actor_opt: config.adam(),
-            critic_opt: config.critic_adam(),
             scratch: Scratch::new(config.threads),
             pool: pool(config.threads)?,
             replay: Replay::new(config.replay_capacity),
@@ -328,7 +317,6 @@ impl Ddpg {
             updates: 0,
             profile: UpdateProfile::default(),
             config,
-            device,
         })
     }
 
@@ -338,7 +326,7 @@ impl Ddpg {
     }
 
     /// The online actor.
-    pub fn actor(&self) -> &Actor {
+    pub fn actor(&self) -> &ActorNet {
         &self.actor
     }
 
@@ -360,7 +348,13 @@ impl Ddpg {
     /// Excitations for one observation; with `explore`, plus the configured
     /// noise, clipped to [0, 1].
     pub fn act(&mut self, obs: &[f32], explore: bool) -> Result<[f32; ACT_DIM], PolicyError> {
-        let mut a = act_with(&self.actor, obs, &self.device)?;
+        if obs.len() != OBS_DIM || obs.iter().any(|v| !v.is_finite()) {
+            return Err(PolicyError::Observation);
+        }
+        let tape = &mut self.scratch.act_tape;
+        self.actor.forward(obs, tape);
+        let mut a = [0.0; ACT_DIM];
+        a.copy_from_slice(tape.actions());
         if explore {
             match self.config.noise {
                 Noise::None => {}
@@ -427,16 +421,12 @@ impl Ddpg {
         self.replay.sample(n, &mut self.rng, &mut self.batch);
         let n = self.batch.reward.len();
         let b = &self.batch;
-        let inner = self.device.clone().inner();
         let gamma = self.config.gamma;
         let sc = &mut self.scratch;
-        let a2 = values(
-            self.actor_target
-                .forward(tensor2(&b.next_obs, n, OBS_DIM, &inner)),
-        );
+        self.actor_target.forward(&b.next_obs, &mut sc.actor_tape);
         sc.tape.prepare(&self.critic_target, n);
         sc.tape.set_input(0, OBS_DIM, &b.next_obs);
-        sc.tape.set_input(OBS_DIM, ACT_DIM, &a2);
+        sc.tape.set_input_features(OBS_DIM, sc.actor_tape.actions());
         self.critic_target.forward(&mut sc.tape);
         sc.y.clear();
         sc.y.extend(
@@ -459,17 +449,13 @@ impl Ddpg {
         self.critic
             .backward(&mut sc.tape, &sc.dq, Some(&mut sc.grads), None);
         self.critic_opt
-            .apply(&mut self.critic, &sc.grads, self.config.critic_lr);
+            .apply(&mut self.critic.params, &sc.grads, self.config.critic_lr);
 
         let t2 = Instant::now();
-        // Actor: −mean Q(s, μ(s)) through the updated critic. The critic is a
-        // constant here, so only ∂Q/∂a is propagated, and the actor's
-        // gradient comes from the surrogate Σ μ(s)·(∂loss/∂a).
-        let mu = self
-            .actor
-            .forward(tensor2(&b.obs, n, OBS_DIM, &self.device));
-        sc.tape
-            .set_input(OBS_DIM, ACT_DIM, &values(mu.clone().inner()));
+        // Actor: −mean Q(s, μ(s)) through the updated critic, which is a
+        // constant here: only ∂Q/∂a flows back, into the actor.
+        self.actor.forward(&b.obs, &mut sc.actor_tape);
+        sc.tape.set_input_features(OBS_DIM, sc.actor_tape.actions());
         self.critic.forward(&mut sc.tape);
         let actor_loss_value = -sc.tape.output().iter().sum::<f32>() / n as f32;
         sc.dq.clear();
@@ -477,17 +463,22 @@ impl Ddpg {
         let actions = OBS_DIM..OBS_DIM + ACT_DIM;
         self.critic
             .backward(&mut sc.tape, &sc.dq, None, Some(actions.clone()));
-        sc.tape.input_grad(actions, &mut sc.dqda);
-        let dloss_da = tensor2(&sc.dqda, n, ACT_DIM, &self.device);
-        let grads = GradientsParams::from_grads((mu * dloss_da).sum().backward(), &self.actor);
-        let actor = std::mem::replace(&mut self.actor, self.actor_target.clone());
-        self.actor = self.actor_opt.step(self.config.actor_lr, actor, grads);
+        self.actor.backward(
+            &mut sc.actor_tape,
+            sc.tape.input_grad_features(actions),
+            &mut sc.actor_grads,
+        );
+        self.actor_opt.apply(
+            &mut self.actor.params,
+            &sc.actor_grads,
+            self.config.actor_lr,
+        );
         let t3 = Instant::now();
 
         let tau = self.config.tau;
-        let t = std::mem::replace(&mut self.actor_target, self.actor.valid());
-        self.actor_target = soft_update(t, &self.actor, tau);
-        self.critic_target.soft_update(&self.critic, tau);
+        self.actor_target.soft_update(&self.actor, tau);
+        self.critic_target
+            .soft_update(&self.critic, tau, self.config.threads);
         let t4 = Instant::now();
         self.profile.target += (t1 - t0).as_secs_f64();
         self.profile.critic += (t2 - t1).as_secs_f64();
@@ -527,38 +518,29 @@ impl Ddpg {
             serde_json::to_string(&self.ou.to_vec()).unwrap_or_default(),
         );
         store::write(&dir.join("replay.safetensors"), &replay, Some(meta))?;
-        let bytes = self
-            .actor_opt
-            .into_bytes()
-            .map_err(|e| PolicyError::Format(format!("optimiser state: {e:?}")))?;
-        store::write_atomic(&dir.join("actor_adam.bpk"), &bytes)?;
-        let (moments, step) = self.critic_opt.export(&CRITIC_SIZES);
-        let meta = HashMap::from([("step".to_string(), step.to_string())]);
-        store::write(&dir.join("critic_adam.safetensors"), &moments, Some(meta))?;
+        for (name, opt) in [
+            ("actor_adam.safetensors", &self.actor_opt),
+            ("critic_adam.safetensors", &self.critic_opt),
+        ] {
+            let (moments, step) = opt.export();
+            let meta = HashMap::from([("step".to_string(), step.to_string())]);
+            store::write(&dir.join(name), &moments, Some(meta))?;
+        }
         Ok(())
     }
 
     /// Restores a learner saved by [`Ddpg::save`] with the same config.
     pub fn load(config: DdpgConfig, dir: &Path) -> Result<Self, PolicyError> {
         config.validate()?;
-        let device = device();
         let (nets, _) = store::read(&dir.join("networks.safetensors"))?;
         let part = |p: &str| -> NamedTensors {
             nets.iter()
                 .filter_map(|(k, v)| k.strip_prefix(p).map(|k| (k.to_string(), v.clone())))
                 .collect()
         };
-        let mut dummy = ChaCha8Rng::seed_from_u64(0);
-        let inner = device.clone().inner();
-        let actor = Actor::import(
-            &part("actor."),
-            &mut Init::new(&mut dummy, ACTOR_ID, &device),
-        )?;
+        let actor = ActorNet::import(&part("actor."))?;
         let critic = Mlp::import(&CRITIC_SIZES, &part("critic."))?;
-        let actor_target = Actor::import(
-            &part("actor_target."),
-            &mut Init::new(&mut dummy, ACTOR_ID, &inner),
-        )?;
+        let actor_target = ActorNet::import(&part("actor_target."))?;
         let critic_target = Mlp::import(&CRITIC_SIZES, &part("critic_target."))?;
         let (replay, meta) = store::read(&dir.join("replay.safetensors"))?;
         let get = |k: &str| -> Result<&String, PolicyError> {
@@ -579,32 +561,19 @@ impl Ddpg {
             return Err(PolicyError::Format("replay metadata ou".into()));
         }
         ou.copy_from_slice(&ou_v);
-        let opt = |name: &str| -> Result<ModuleOptimizer, PolicyError> {
-            let path = dir.join(name);
-            let bytes = std::fs::read(&path).map_err(|source| PolicyError::Io {
-                path: path.display().to_string(),
-                source,
-            })?;
-            config
-                .adam()
-                .from_bytes(Bytes::from_bytes_vec(bytes))
-                .map_err(|e| PolicyError::Format(format!("optimiser state {name}: {e:?}")))
+        let adam = |name: &str, layers: &[LayerSpec]| -> Result<Adam, PolicyError> {
+            let (moments, meta) = store::read(&dir.join(name))?;
+            let step = meta
+                .get("step")
+                .and_then(|v| v.parse().ok())
+                .ok_or_else(|| PolicyError::Format(format!("{name} lacks its step")))?;
+            let mut a = Adam::import(layers, config.adam_betas, config.adam_eps, &moments, step)?;
+            a.set_threads(config.threads);
+            Ok(a)
         };
-        let (moments, meta) = store::read(&dir.join("critic_adam.safetensors"))?;
-        let step = meta
-            .get("step")
-            .and_then(|v| v.parse().ok())
-            .ok_or_else(|| PolicyError::Format("critic_adam.safetensors lacks its step".into()))?;
-        let critic_opt = Adam::import(
-            &CRITIC_SIZES,
-            config.adam_betas,
-            config.adam_eps,
-            &moments,
-            step,
-        )?;
         Ok(Self {
-            actor_opt: opt("actor_adam.bpk")?,
-            critic_opt,
+            actor_opt: adam("actor_adam.safetensors", actor.layers())?,
+            critic_opt: adam("critic_adam.safetensors", critic.layers())?,
             scratch: Scratch::new(config.threads),
             pool: pool(config.threads)?,
             actor,
@@ -618,7 +587,6 @@ impl Ddpg {
             profile: UpdateProfile::default(),
             updates: num("updates")?,
             config,
-            device,
         })
     }
 }
@@ -679,58 +647,4 @@ fn rng_from_state(s: &str) -> Result<ChaCha8Rng, PolicyError> {
 
 fn sample_normal(rng: &mut ChaCha8Rng) -> f32 {
     StandardNormal.sample(rng)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use burn::nn::Linear;
-
-    /// Two Adam steps on y = w·x + b, against Adam's equations by hand.
-    #[test]
-    fn adam_steps_match_hand_computed_values() {
-        let config = DdpgConfig::default();
-        let dev = device();
-        let mut rng = ChaCha8Rng::seed_from_u64(0);
-        let mut init = Init::new(&mut rng, 0, &dev);
-        let mut layer: Linear = init.layer_from(2, 1, vec![0.5, -0.3], vec![0.1]);
-        let mut opt = config.adam();
-        let lr = 0.01;
-        let (b1, b2, eps) = (0.9f64, 0.999f64, 1e-8f64);
-        let mut p = [0.5f64, -0.3, 0.1];
-        let (mut m, mut v) = ([0.0f64; 3], [0.0f64; 3]);
-        for (t, x) in [[1.0f32, 2.0], [3.0, -1.0]].into_iter().enumerate() {
-            let y = layer.forward(tensor2(&x, 1, 2, &dev)).sum();
-            let grads = GradientsParams::from_grads(y.backward(), &layer);
-            layer = opt.step(lr, layer, grads);
-            let g = [f64::from(x[0]), f64::from(x[1]), 1.0];
-            let t = (t + 1) as i32;
-            for k in 0..3 {
-                m[k] = b1 * m[k] + (1.0 - b1) * g[k];
-                v[k] = b2 * v[k] + (1.0 - b2) * g[k] * g[k];
-                let mh = m[k] / (1.0 - b1.powi(t));
-                let vh = v[k] / (1.0 - b2.powi(t));
-                p[k] -= lr * mh / (vh.sqrt() + eps);
-            }
-        }
-        let w = layer
-            .weight
-            .val()
-            .inner()
-            .into_data()
-            .try_to_vec::<f32>()
-            .unwrap();
-        let b = layer
-            .bias
-            .as_ref()
-            .unwrap()
-            .val()
-            .inner()
-            .into_data()
-            .try_to_vec::<f32>()
-            .unwrap();
-        for (ours, want) in w.iter().chain(&b).zip(p) {
-            assert!((f64::from(*ours) - want).abs() < 1e-6, "{ours} vs {want}");
-        }
-    }
 }

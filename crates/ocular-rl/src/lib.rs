@@ -1,13 +1,17 @@
 //! Agents for the ocular environments.
 //!
-//! * [`nets`] — the paper's actor and critic as burn modules (Flex CPU
-//!   backend), with PyTorch `state_dict` names;
+//! * [`mlp`], [`actor`] — the critic and the paper's actor with hand-written
+//!   batched passes over `gemm`, PyTorch's Adam and Polyak averaging: what
+//!   training runs on;
+//! * [`nets`] — the same networks as burn modules (Flex CPU backend), with
+//!   PyTorch `state_dict` names: initial weights and the tests' reference;
 //! * [`ddpg`] — DDPG as the paper ran it, every hyperparameter in
 //!   [`ddpg::DdpgConfig`];
 //! * [`train`] — training runs with milestones and resumable checkpoints;
 //! * [`JEyeRLActor`] / [`Policy`] — a plain-Rust forward of the same actor,
 //!   for the paper's trained weights and for evaluating ocular's.
 
+pub mod actor;
 pub mod ddpg;
 pub mod eval;
 mod jeyerl;

@@ -14,12 +14,21 @@
 
 use std::ops::Range;
 
+use rayon::prelude::*;
+
 use crate::nets::NamedTensors;
 use crate::PolicyError;
 
+/// Products smaller than this (multiply-adds) stay on one thread: splitting
+/// them costs more than it saves.
+const PARALLEL_MACS: usize = 1 << 20;
+
+/// Elements per task of the parallel elementwise passes.
+const CHUNK: usize = 32 * 1024;
+
 /// A matrix operand: `rows × cols`, element (r, c) at `data[r·rs + c·cs]`.
 #[derive(Clone, Copy)]
-struct View<'a> {
+pub(crate) struct View<'a> {
     data: &'a [f32],
     rows: usize,
     cols: usize,
@@ -28,7 +37,7 @@ struct View<'a> {
 }
 
 impl<'a> View<'a> {
-    fn row_major(data: &'a [f32], rows: usize, cols: usize) -> Self {
+    pub(crate) fn row_major(data: &'a [f32], rows: usize, cols: usize) -> Self {
         Self {
             data,
             rows,
@@ -38,7 +47,7 @@ impl<'a> View<'a> {
         }
     }
 
-    fn transposed(self) -> Self {
+    pub(crate) fn transposed(self) -> Self {
         Self {
             rows: self.cols,
             cols: self.rows,
@@ -59,7 +68,7 @@ impl<'a> View<'a> {
 /// `threads` threads of the current rayon pool. gemm splits the output, not
 /// the sums, so the result is the same for any thread count.
 #[allow(unsafe_code)]
-fn matmul(dst: &mut [f32], a: View<'_>, b: View<'_>, accumulate: bool, threads: usize) {
+pub(crate) fn matmul(dst: &mut [f32], a: View<'_>, b: View<'_>, accumulate: bool, threads: usize) {
     let (m, k, n) = (a.rows, a.cols, b.cols);
     // Sizes come from the network's own shapes; a mismatch is a bug here.
     assert!(
@@ -98,13 +107,38 @@ fn matmul(dst: &mut [f32], a: View<'_>, b: View<'_>, accumulate: bool, threads: 
             false,
             false,
             false,
-            if threads > 1 {
+            if threads > 1 && m * n * k >= PARALLEL_MACS {
                 gemm::Parallelism::Rayon(threads)
             } else {
                 gemm::Parallelism::None
             },
         );
     }
+}
+
+/// One dense layer: its PyTorch name (`….weight`, `….bias`) and shape.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LayerSpec {
+    /// Name prefix in the state_dict.
+    pub name: String,
+    /// Input width.
+    pub inputs: usize,
+    /// Output width.
+    pub outputs: usize,
+}
+
+/// The layers of an `nn.Sequential` of Linear and ReLU with widths `sizes`
+/// (Linear layers at even indices: `model.0`, `model.2`, …).
+pub fn chain(sizes: &[usize]) -> Vec<LayerSpec> {
+    sizes
+        .windows(2)
+        .enumerate()
+        .map(|(l, s)| LayerSpec {
+            name: format!("model.{}", 2 * l),
+            inputs: s[0],
+            outputs: s[1],
+        })
+        .collect()
 }
 
 /// Weights and biases of every layer (also the shape of gradients and of
@@ -118,10 +152,84 @@ pub struct Params {
 }
 
 impl Params {
-    fn zeros(sizes: &[usize]) -> Self {
+    /// Zeros shaped like `layers`.
+    pub fn zeros(layers: &[LayerSpec]) -> Self {
         Self {
-            w: sizes.windows(2).map(|s| vec![0.0; s[0] * s[1]]).collect(),
-            b: sizes[1..].iter().map(|&o| vec![0.0; o]).collect(),
+            w: layers
+                .iter()
+                .map(|l| vec![0.0; l.inputs * l.outputs])
+                .collect(),
+            b: layers.iter().map(|l| vec![0.0; l.outputs]).collect(),
+        }
+    }
+
+    /// By name (`{prefix}{layer}.weight` `[out, in]`, `….bias` `[out]`).
+    pub fn export(&self, layers: &[LayerSpec], prefix: &str) -> NamedTensors {
+        let mut out = NamedTensors::new();
+        for (l, spec) in layers.iter().enumerate() {
+            let (i, o) = (spec.inputs, spec.outputs);
+            let name = &spec.name;
+            out.insert(
+                format!("{prefix}{name}.weight"),
+                (vec![o, i], self.w[l].clone()),
+            );
+            out.insert(format!("{prefix}{name}.bias"), (vec![o], self.b[l].clone()));
+        }
+        out
+    }
+
+    /// From named tensors in [`Params::export`]'s layout; shapes and
+    /// finiteness are checked.
+    pub fn import(
+        layers: &[LayerSpec],
+        t: &NamedTensors,
+        prefix: &str,
+    ) -> Result<Self, PolicyError> {
+        let get = |name: String, shape: Vec<usize>| -> Result<Vec<f32>, PolicyError> {
+            let (s, d) = t.get(&name).ok_or_else(|| PolicyError::Tensor {
+                name: name.clone(),
+                why: "missing".into(),
+            })?;
+            if *s != shape {
+                return Err(PolicyError::Tensor {
+                    name,
+                    why: format!("shape {s:?}, expected {shape:?}"),
+                });
+            }
+            if d.iter().any(|v| !v.is_finite()) {
+                return Err(PolicyError::Tensor {
+                    name,
+                    why: "non-finite values".into(),
+                });
+            }
+            Ok(d.clone())
+        };
+        let mut p = Params::zeros(layers);
+        for (l, spec) in layers.iter().enumerate() {
+            let (i, o) = (spec.inputs, spec.outputs);
+            let name = &spec.name;
+            p.w[l] = get(format!("{prefix}{name}.weight"), vec![o, i])?;
+            p.b[l] = get(format!("{prefix}{name}.bias"), vec![o])?;
+        }
+        Ok(p)
+    }
+
+    /// Polyak averaging: self ← τ·online + (1 − τ)·self, on `threads`
+    /// threads of the current rayon pool (elementwise: same numbers).
+    pub fn soft_update(&mut self, online: &Params, tau: f32, threads: usize) {
+        let blend = |t: &mut [f32], o: &[f32]| {
+            for (t, &o) in t.iter_mut().zip(o) {
+                *t = *t * (1.0 - tau) + o * tau;
+            }
+        };
+        for (t, o) in self.slices_mut().zip(online.slices()) {
+            if threads > 1 && t.len() > CHUNK {
+                t.par_chunks_mut(CHUNK)
+                    .zip(o.par_chunks(CHUNK))
+                    .for_each(|(t, o)| blend(t, o));
+            } else {
+                blend(t, o);
+            }
         }
     }
 
@@ -138,6 +246,7 @@ impl Params {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Mlp {
     sizes: Vec<usize>,
+    layers: Vec<LayerSpec>,
     /// The parameters.
     pub params: Params,
 }
@@ -181,9 +290,21 @@ impl Tape {
         }
     }
 
+    /// Writes feature-major rows (`cols × batch`) into input features
+    /// `first .. first + cols`.
+    pub fn set_input_features(&mut self, first: usize, rows: &[f32]) {
+        let b = self.batch;
+        self.x[0][first * b..first * b + rows.len()].copy_from_slice(rows);
+    }
+
     /// The network's output after [`Mlp::forward`], `[out × batch]`.
     pub fn output(&self) -> &[f32] {
         self.x.last().map_or(&[], |v| v.as_slice())
+    }
+
+    /// Like [`Tape::input_grad`], feature-major (`rows.len() × batch`).
+    pub fn input_grad_features(&self, rows: Range<usize>) -> &[f32] {
+        &self.d[0][rows.start * self.batch..rows.end * self.batch]
     }
 
     /// Loss gradient with respect to input features `rows` after
@@ -208,7 +329,8 @@ impl Mlp {
     pub fn zeros(sizes: &[usize]) -> Self {
         Self {
             sizes: sizes.to_vec(),
-            params: Params::zeros(sizes),
+            layers: chain(sizes),
+            params: Params::zeros(&chain(sizes)),
         }
     }
 
@@ -313,79 +435,37 @@ impl Mlp {
         }
     }
 
-    /// Polyak averaging: self ← τ·online + (1 − τ)·self.
-    pub fn soft_update(&mut self, online: &Mlp, tau: f32) {
-        for (t, o) in self.params.slices_mut().zip(online.params.slices()) {
-            for (t, &o) in t.iter_mut().zip(o) {
-                *t = *t * (1.0 - tau) + o * tau;
-            }
-        }
+    /// Polyak averaging: self ← τ·online + (1 − τ)·self (see [`Params::soft_update`]).
+    pub fn soft_update(&mut self, online: &Mlp, tau: f32, threads: usize) {
+        self.params.soft_update(&online.params, tau, threads);
+    }
+
+    /// The layers, by name and shape.
+    pub fn layers(&self) -> &[LayerSpec] {
+        &self.layers
     }
 
     /// Parameters by PyTorch `nn.Sequential` names (`model.0`, `model.2`, …:
     /// Linear layers at even indices, ReLUs between).
     pub fn export(&self) -> NamedTensors {
-        export_params(&self.sizes, &self.params, "")
+        self.params.export(&self.layers, "")
     }
 
     /// Gradients (or any [`Params`] of this shape) by the names of [`Mlp::export`].
     pub fn export_grads(&self, grads: &Params) -> NamedTensors {
-        export_params(&self.sizes, grads, "")
+        grads.export(&self.layers, "")
     }
 
     /// A network of widths `sizes` from named tensors in [`Mlp::export`]'s
     /// layout; shapes and finiteness are checked.
     pub fn import(sizes: &[usize], t: &NamedTensors) -> Result<Self, PolicyError> {
+        let layers = chain(sizes);
         Ok(Self {
             sizes: sizes.to_vec(),
-            params: import_params(sizes, t, "")?,
+            params: Params::import(&layers, t, "")?,
+            layers,
         })
     }
-}
-
-fn export_params(sizes: &[usize], p: &Params, prefix: &str) -> NamedTensors {
-    let mut out = NamedTensors::new();
-    for (l, s) in sizes.windows(2).enumerate() {
-        let (i, o) = (s[0], s[1]);
-        out.insert(
-            format!("{prefix}model.{}.weight", 2 * l),
-            (vec![o, i], p.w[l].clone()),
-        );
-        out.insert(
-            format!("{prefix}model.{}.bias", 2 * l),
-            (vec![o], p.b[l].clone()),
-        );
-    }
-    out
-}
-
-fn import_params(sizes: &[usize], t: &NamedTensors, prefix: &str) -> Result<Params, PolicyError> {
-    let get = |name: String, shape: Vec<usize>| -> Result<Vec<f32>, PolicyError> {
-        let (s, d) = t.get(&name).ok_or_else(|| PolicyError::Tensor {
-            name: name.clone(),
-            why: "missing".into(),
-        })?;
-        if *s != shape {
-            return Err(PolicyError::Tensor {
-                name,
-                why: format!("shape {s:?}, expected {shape:?}"),
-            });
-        }
-        if d.iter().any(|v| !v.is_finite()) {
-            return Err(PolicyError::Tensor {
-                name,
-                why: "non-finite values".into(),
-            });
-        }
-        Ok(d.clone())
-    };
-    let mut p = Params::zeros(sizes);
-    for (l, s) in sizes.windows(2).enumerate() {
-        let (i, o) = (s[0], s[1]);
-        p.w[l] = get(format!("{prefix}model.{}.weight", 2 * l), vec![o, i])?;
-        p.b[l] = get(format!("{prefix}model.{}.bias", 2 * l), vec![o])?;
-    }
-    Ok(p)
 }
 
 /// Adam with PyTorch's update (`torch.optim.Adam`, no weight decay, no
@@ -393,6 +473,8 @@ fn import_params(sizes: &[usize], t: &NamedTensors, prefix: &str) -> Result<Para
 /// θ ← θ − lr/(1 − β₁ᵗ) · m / (√v/√(1 − β₂ᵗ) + ε), one fused pass.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Adam {
+    layers: Vec<LayerSpec>,
+    threads: usize,
     /// β₁, β₂.
     pub betas: [f32; 2],
     /// ε.
@@ -404,19 +486,21 @@ pub struct Adam {
 }
 
 impl Adam {
-    /// Fresh moments for a network of widths `sizes`.
-    pub fn new(sizes: &[usize], betas: [f32; 2], eps: f32) -> Self {
+    /// Fresh moments for parameters shaped like `layers`.
+    pub fn new(layers: &[LayerSpec], betas: [f32; 2], eps: f32) -> Self {
         Self {
+            layers: layers.to_vec(),
+            threads: 1,
             betas,
             eps,
             step: 0,
-            m: Params::zeros(sizes),
-            v: Params::zeros(sizes),
+            m: Params::zeros(layers),
+            v: Params::zeros(layers),
         }
     }
 
-    /// One step of `net` along `grads` with learning rate `lr`.
-    pub fn apply(&mut self, net: &mut Mlp, grads: &Params, lr: f64) {
+    /// One step of `params` along `grads` with learning rate `lr`.
+    pub fn apply(&mut self, params: &mut Params, grads: &Params, lr: f64) {
         self.step += 1;
         let [b1, b2] = self.betas;
         let t = self.step.min(i32::MAX as u64) as i32;
@@ -425,43 +509,62 @@ impl Adam {
         let step_size = (lr / bc1) as f32;
         let inv_bc2_sqrt = (1.0 / bc2_sqrt) as f32;
         let eps = self.eps;
-        let params = net.params.slices_mut();
-        let moments = self.m.slices_mut().zip(self.v.slices_mut());
-        for ((p, g), (m, v)) in params.zip(grads.slices()).zip(moments) {
+        let update = |p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]| {
             for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
                 *m = b1 * *m + (1.0 - b1) * g;
                 *v = b2 * *v + (1.0 - b2) * g * g;
                 *p -= step_size * *m / (v.sqrt() * inv_bc2_sqrt + eps);
             }
+        };
+        let params = params.slices_mut();
+        let moments = self.m.slices_mut().zip(self.v.slices_mut());
+        for ((p, g), (m, v)) in params.zip(grads.slices()).zip(moments) {
+            if self.threads > 1 && p.len() > CHUNK {
+                p.par_chunks_mut(CHUNK)
+                    .zip(g.par_chunks(CHUNK))
+                    .zip(m.par_chunks_mut(CHUNK))
+                    .zip(v.par_chunks_mut(CHUNK))
+                    .for_each(|(((p, g), m), v)| update(p, g, m, v));
+            } else {
+                update(p, g, m, v);
+            }
         }
     }
 
+    /// Threads for the update (1: the calling thread; more: the current
+    /// rayon pool's). Elementwise, so the numbers do not depend on it.
+    pub fn set_threads(&mut self, threads: usize) {
+        self.threads = threads.max(1);
+    }
+
     /// The moments by name (`exp_avg.model.0.weight`, `exp_avg_sq.…`) and the step.
-    pub fn export(&self, sizes: &[usize]) -> (NamedTensors, u64) {
-        let mut t = export_params(sizes, &self.m, "exp_avg.");
-        t.extend(export_params(sizes, &self.v, "exp_avg_sq."));
+    pub fn export(&self) -> (NamedTensors, u64) {
+        let mut t = self.m.export(&self.layers, "exp_avg.");
+        t.extend(self.v.export(&self.layers, "exp_avg_sq."));
         (t, self.step)
     }
 
     /// Restores moments saved by [`Adam::export`].
     pub fn import(
-        sizes: &[usize],
+        layers: &[LayerSpec],
         betas: [f32; 2],
         eps: f32,
         t: &NamedTensors,
         step: u64,
     ) -> Result<Self, PolicyError> {
         Ok(Self {
+            layers: layers.to_vec(),
+            threads: 1,
             betas,
             eps,
             step,
-            m: import_params(sizes, t, "exp_avg.")?,
-            v: import_params(sizes, t, "exp_avg_sq.")?,
+            m: Params::import(layers, t, "exp_avg.")?,
+            v: Params::import(layers, t, "exp_avg_sq.")?,
         })
     }
 }
 
-/// Gradient buffers shaped like a network of widths `sizes`.
+/// Gradient buffers shaped like a chain network of widths `sizes`.
 pub fn grads_for(sizes: &[usize]) -> Params {
-    Params::zeros(sizes)
+    Params::zeros(&chain(sizes))
 }

@@ -156,7 +156,7 @@ fn adam_matches_pytorch_equations() {
     net.params.w[0] = vec![0.5, -0.3];
     net.params.b[0] = vec![0.1];
     let (lr, b1, b2, eps) = (0.01f64, 0.9f64, 0.999f64, 1e-8f64);
-    let mut adam = Adam::new(&sizes, [0.9, 0.999], 1e-8);
+    let mut adam = Adam::new(net.layers(), [0.9, 0.999], 1e-8);
     let mut p = [0.5f64, -0.3, 0.1];
     let (mut m, mut v) = ([0.0f64; 3], [0.0f64; 3]);
     for (t, g) in [[1.0f32, 2.0, 1.0], [3.0, -1.0, 0.5]]
@@ -166,7 +166,7 @@ fn adam_matches_pytorch_equations() {
         let mut grads = grads_for(&sizes);
         grads.w[0] = vec![g[0], g[1]];
         grads.b[0] = vec![g[2]];
-        adam.apply(&mut net, &grads, lr);
+        adam.apply(&mut net.params, &grads, lr);
         let t = (t + 1) as i32;
         for k in 0..3 {
             let g = f64::from(g[k]);
@@ -182,8 +182,8 @@ fn adam_matches_pytorch_equations() {
     }
     assert_eq!(adam.step, 2);
     // Saved moments restore the same optimiser.
-    let (t, step) = adam.export(&sizes);
-    let back = Adam::import(&sizes, [0.9, 0.999], 1e-8, &t, step).unwrap();
+    let (t, step) = adam.export();
+    let back = Adam::import(net.layers(), [0.9, 0.999], 1e-8, &t, step).unwrap();
     assert_eq!(back, adam);
 }
 
@@ -195,7 +195,7 @@ fn soft_update_is_polyak_averaging_and_import_checks_shapes() {
     a.params.w[0].iter_mut().for_each(|v| *v = 1.0);
     b.params.w[0].iter_mut().for_each(|v| *v = 3.0);
     b.params.b[1] = vec![2.0];
-    a.soft_update(&b, 0.25);
+    a.soft_update(&b, 0.25, 1);
     assert!(a.params.w[0].iter().all(|&v| v == 1.5));
     assert_eq!(a.params.b[1], vec![0.5]);
 
@@ -208,4 +208,54 @@ fn soft_update_is_polyak_averaging_and_import_checks_shapes() {
     assert!(Mlp::import(&sizes, &t).is_err());
     t.remove("model.0.bias");
     assert!(Mlp::import(&sizes, &t).is_err());
+}
+
+/// The hand-written actor against burn's: the same actions (on the paper's
+/// weights and on random ones) and the same parameter gradients.
+#[test]
+fn actor_matches_burn_autodiff() {
+    use ocular_rl::actor::{ActorNet, ActorTape};
+    use ocular_rl::nets::Actor;
+    use ocular_rl::{store, JEYERL_ACTOR_SAFETENSORS};
+    let dev = device();
+    let mut rng = ChaCha8Rng::seed_from_u64(10);
+    let (paper, _) = store::from_bytes(JEYERL_ACTOR_SAFETENSORS).unwrap();
+    let random = Actor::new(&mut Init::new(&mut rng, 0, &dev)).export();
+    for (what, weights) in [("paper", paper), ("random", random)] {
+        let burn = Actor::import(&weights, &mut Init::new(&mut rng, 0, &dev)).unwrap();
+        let ours = ActorNet::import(&weights).unwrap();
+        assert_eq!(ours.export(), weights, "{what}: export round trip");
+        let n = 16;
+        let obs: Vec<f32> = batch(&mut rng, n, OBS_DIM)
+            .into_iter()
+            .map(|v| 0.3 * v)
+            .collect();
+        let w = batch(&mut rng, n, ACT_DIM);
+        let s_t = Tensor::<2>::from_data(TensorData::new(obs.clone(), [n, OBS_DIM]), &dev);
+        let w_t = Tensor::<2>::from_data(TensorData::new(w.clone(), [n, ACT_DIM]), &dev);
+        let a = burn.forward(s_t);
+        let a_burn = values(a.clone().inner());
+        let grads_burn = burn.export_grads(&(a * w_t).sum().backward());
+
+        let mut tape = ActorTape::default();
+        ours.forward(&obs, &mut tape);
+        let mut rows = Vec::new();
+        tape.actions_rows(&mut rows);
+        close(&rows, &a_burn, 1e-5, &format!("{what}: actions"));
+        // ∂L/∂a = w, feature-major.
+        let mut d = vec![0.0; n * ACT_DIM];
+        for s in 0..n {
+            for j in 0..ACT_DIM {
+                d[j * n + s] = w[s * ACT_DIM + j];
+            }
+        }
+        let mut g = ours.grads();
+        ours.backward(&mut tape, &d, &mut g);
+        let g = ours.export_grads(&g);
+        assert_eq!(g.len(), grads_burn.len());
+        for (name, (shape, v)) in &grads_burn {
+            assert_eq!(&g[name].0, shape, "{name}");
+            close(&g[name].1, v, 1e-4, &format!("{what}: {name}"));
+        }
+    }
 }
