@@ -161,22 +161,36 @@ pub fn run(a: &Args) -> Result<()> {
     }
     let env_rate = a.steps as f64 / t0.elapsed().as_secs_f64();
 
-    // Vector environment on all threads.
+    // Vector environment on all threads, and the same on one thread, timed
+    // in alternating blocks so that drift in the machine's speed cancels
+    // from their ratio (the scaling).
     let probe = VecEnv::new(model.clone(), cfg.clone(), 1, a.threads)?;
     let threads = probe.threads();
     let envs = if a.envs == 0 { 2 * threads } else { a.envs };
-    let mut venv = VecEnv::new(model.clone(), cfg, envs, a.threads)?;
-    let mut streams: Vec<Actions> = (0..envs).map(|i| Actions::new(i as u64, n)).collect();
-    venv.reset(Some(0))?;
-    let mut batch = vec![0.0f32; envs * n];
-    let t0 = Instant::now();
-    for _ in 0..a.steps {
-        for (row, s) in batch.chunks_mut(n).zip(streams.iter_mut()) {
-            row.copy_from_slice(s.next());
-        }
-        venv.step(&batch)?;
+    let mut runs = Vec::new();
+    for t in [threads, 1] {
+        let mut venv = VecEnv::new(model.clone(), cfg.clone(), envs, t)?;
+        venv.reset(Some(0))?;
+        let streams: Vec<Actions> = (0..envs).map(|i| Actions::new(i as u64, n)).collect();
+        runs.push((venv, streams, 0.0f64));
     }
-    let vec_rate = (a.steps * envs) as f64 / t0.elapsed().as_secs_f64();
+    let mut batch = vec![0.0f32; envs * n];
+    let blocks = 8;
+    for _ in 0..blocks {
+        for (venv, streams, secs) in runs.iter_mut() {
+            let t0 = Instant::now();
+            for _ in 0..a.steps.div_ceil(blocks) {
+                for (row, s) in batch.chunks_mut(n).zip(streams.iter_mut()) {
+                    row.copy_from_slice(s.next());
+                }
+                venv.step(&batch)?;
+            }
+            *secs += t0.elapsed().as_secs_f64();
+        }
+    }
+    let done = (a.steps.div_ceil(blocks) * blocks * envs) as f64;
+    let vec_rate = done / runs[0].2;
+    let scaling = runs[1].2 / runs[0].2;
 
     let agent = if a.agent > 0 {
         Some(agent_bench(&model, a.agent)?)
@@ -196,7 +210,7 @@ pub fn run(a: &Args) -> Result<()> {
             )
         });
         println!(
-            "{{\"plant_steps_per_s\": {plant:.1}, \"env_steps_per_s\": {env_rate:.1}, \"vec_env_steps_per_s\": {vec_rate:.1}, \"threads\": {threads}, \"vec_envs\": {envs}, \"evaluations_per_step\": {per_step:.2}, \"integrator\": \"{}\"{agent_json}}}",
+            "{{\"plant_steps_per_s\": {plant:.1}, \"env_steps_per_s\": {env_rate:.1}, \"vec_env_steps_per_s\": {vec_rate:.1}, \"threads\": {threads}, \"vec_envs\": {envs}, \"vec_env_scaling\": {scaling:.3}, \"evaluations_per_step\": {per_step:.2}, \"integrator\": \"{}\"{agent_json}}}",
             a.integrator
         );
     } else {
@@ -210,7 +224,7 @@ pub fn run(a: &Args) -> Result<()> {
             100.0 * env_rate / plant
         );
         println!(
-            "vector env: {vec_rate:>9.0} env steps/s ({envs} envs on {threads} threads; {:.2}× one env)",
+            "vector env: {vec_rate:>9.0} env steps/s ({envs} envs on {threads} threads; {scaling:.2}× the same on one thread, {:.2}× one env)",
             vec_rate / env_rate
         );
         if let Some((u, s, p)) = agent {

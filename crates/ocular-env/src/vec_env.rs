@@ -7,10 +7,10 @@
 //! later autoresets continue each environment's own random stream, so results
 //! do not depend on the number of threads.
 
-use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 
 use ocular_model::Model;
-use rayon::prelude::*;
 
 use crate::{BoxSpace, Env, EnvError, EyeEnv, FixationConfig, Info};
 
@@ -34,11 +34,54 @@ pub struct VecStep {
 }
 
 /// A vector of [`EyeEnv`]s.
+///
+/// Scheduling: the calling thread and `threads − 1` pool workers take
+/// environments one at a time from a shared counter until all are stepped.
+/// The caller works instead of waiting for a hand-off, and the adaptive
+/// integrator's uneven step costs even out; each environment's numbers do not
+/// depend on which thread stepped it.
 #[derive(Debug)]
 pub struct VecEnv {
-    envs: Vec<EyeEnv>,
-    pool: rayon::ThreadPool,
+    envs: Vec<Mutex<EyeEnv>>,
+    obs_dim: usize,
+    act_dim: usize,
+    /// Workers besides the caller (none for one thread).
+    pool: Option<rayon::ThreadPool>,
     threads: usize,
+}
+
+/// Runs `f(i, env)` for every environment, on the caller and the pool.
+fn for_each_env<R: Send>(
+    envs: &[Mutex<EyeEnv>],
+    pool: Option<&rayon::ThreadPool>,
+    threads: usize,
+    f: impl Fn(usize, &mut EyeEnv) -> R + Sync,
+) -> Vec<R> {
+    let slots: Vec<Mutex<Option<R>>> = envs.iter().map(|_| Mutex::new(None)).collect();
+    let next = AtomicUsize::new(0);
+    let work = || loop {
+        let i = next.fetch_add(1, Ordering::Relaxed);
+        let Some(cell) = envs.get(i) else { break };
+        // Each index is taken once, so these locks never contend; a panic
+        // elsewhere poisons nothing that is read afterwards but the env itself.
+        let mut env = cell.lock().unwrap_or_else(|p| p.into_inner());
+        let r = f(i, &mut env);
+        *slots[i].lock().unwrap_or_else(|p| p.into_inner()) = Some(r);
+    };
+    match pool {
+        Some(pool) if envs.len() > 1 => pool.in_place_scope(|s| {
+            for _ in 1..threads.min(envs.len()) {
+                s.spawn(|_| work());
+            }
+            work();
+        }),
+        _ => work(),
+    }
+    slots
+        .into_iter()
+        .map(|s| s.into_inner().unwrap_or_else(|p| p.into_inner()))
+        .collect::<Option<Vec<R>>>()
+        .unwrap_or_default()
 }
 
 impl VecEnv {
@@ -56,18 +99,34 @@ impl VecEnv {
             });
         }
         let envs = (0..n)
-            .map(|_| EyeEnv::new(model.clone(), config.clone()))
+            .map(|_| EyeEnv::new(model.clone(), config.clone()).map(Mutex::new))
             .collect::<Result<Vec<_>, _>>()?;
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .map_err(|e| EnvError::InvalidConfig {
-                field: "threads",
-                why: e.to_string(),
-            })?;
-        let threads = pool.current_num_threads();
+        let threads = if threads == 0 {
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        } else {
+            threads
+        };
+        let pool = if threads > 1 {
+            Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads - 1)
+                    .build()
+                    .map_err(|e| EnvError::InvalidConfig {
+                        field: "threads",
+                        why: e.to_string(),
+                    })?,
+            )
+        } else {
+            None
+        };
+        let (obs_dim, act_dim) = {
+            let e = envs[0].lock().unwrap_or_else(|p| p.into_inner());
+            (e.observation_space().len(), e.action_space().len())
+        };
         Ok(Self {
             envs,
+            obs_dim,
+            act_dim,
             pool,
             threads,
         })
@@ -84,28 +143,24 @@ impl VecEnv {
     }
 
     /// The single environment's observation space.
-    pub fn observation_space(&self) -> &BoxSpace {
-        self.envs[0].observation_space()
+    pub fn observation_space(&self) -> BoxSpace {
+        self.with_env(0, |e| e.observation_space().clone())
     }
 
     /// The single environment's action space.
-    pub fn action_space(&self) -> &BoxSpace {
-        self.envs[0].action_space()
+    pub fn action_space(&self) -> BoxSpace {
+        self.with_env(0, |e| e.action_space().clone())
     }
 
-    /// The environments.
-    pub fn envs(&self) -> &[EyeEnv] {
-        &self.envs
+    /// Runs `f` on environment `i` (panics if `i` is out of range, like indexing).
+    pub fn with_env<R>(&self, i: usize, f: impl FnOnce(&EyeEnv) -> R) -> R {
+        f(&self.envs[i].lock().unwrap_or_else(|p| p.into_inner()))
     }
 
     /// Resets every environment; returns the N × obs_dim observations.
     pub fn reset(&mut self, seed: Option<u64>) -> Result<(Vec<f32>, Vec<Info>), EnvError> {
-        let results: Vec<_> = self.pool.install(|| {
-            self.envs
-                .par_iter_mut()
-                .enumerate()
-                .map(|(i, e)| e.reset(seed.map(|s| s.wrapping_add(i as u64)), None))
-                .collect()
+        let results = for_each_env(&self.envs, self.pool.as_ref(), self.threads, |i, e| {
+            e.reset(seed.map(|s| s.wrapping_add(i as u64)), None)
         });
         let mut obs = Vec::new();
         let mut infos = Vec::new();
@@ -119,31 +174,25 @@ impl VecEnv {
 
     /// Steps every environment with its row of `actions` (N × act_dim).
     pub fn step(&mut self, actions: &[f32]) -> Result<VecStep, EnvError> {
-        let a = self.action_space().len();
+        let a = self.act_dim;
         if actions.len() != a * self.envs.len() {
             return Err(EnvError::ActionLength {
                 expected: a * self.envs.len(),
                 got: actions.len(),
             });
         }
-        let results: Vec<_> = self.pool.install(|| {
-            self.envs
-                .par_iter_mut()
-                .zip(actions.par_chunks(a))
-                .map(|(e, act)| {
-                    let s = e.step(act)?;
-                    if s.terminated || s.truncated {
-                        let (o, i) = e.reset(None, None)?;
-                        Ok::<_, EnvError>((o, i, s, true))
-                    } else {
-                        Ok((s.obs.clone(), s.info.clone(), s, false))
-                    }
-                })
-                .collect()
+        let results = for_each_env(&self.envs, self.pool.as_ref(), self.threads, |k, e| {
+            let s = e.step(&actions[k * a..(k + 1) * a])?;
+            if s.terminated || s.truncated {
+                let (o, i) = e.reset(None, None)?;
+                Ok::<_, EnvError>((o, i, s, true))
+            } else {
+                Ok((s.obs.clone(), s.info.clone(), s, false))
+            }
         });
         let n = self.envs.len();
         let mut out = VecStep {
-            obs: Vec::with_capacity(n * self.observation_space().len()),
+            obs: Vec::with_capacity(n * self.obs_dim),
             rewards: Vec::with_capacity(n),
             terminated: Vec::with_capacity(n),
             truncated: Vec::with_capacity(n),
