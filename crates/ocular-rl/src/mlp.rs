@@ -141,6 +141,32 @@ pub fn chain(sizes: &[usize]) -> Vec<LayerSpec> {
         .collect()
 }
 
+/// `dst = a·b` with the rows of `dst` split evenly over `threads` threads of
+/// the current rayon pool, each running single-threaded gemm. For the weight
+/// gradients (inner dimension = the batch) this beats gemm's own split:
+/// 447 against 570 µs for 512 × 1024 × 64 on the development VM. Each element
+/// is still one single-threaded sum over the batch, so the bits do not change.
+fn matmul_split_rows(dst: &mut [f32], a: View<'_>, b: View<'_>, threads: usize) {
+    let (m, n) = (a.rows, b.cols);
+    if threads < 2 || m < 2 || m * n * a.cols < PARALLEL_MACS {
+        matmul(dst, a, b, false, 1);
+        return;
+    }
+    let parts = threads.min(m);
+    let rows = m.div_ceil(parts);
+    rayon::scope(|s| {
+        for (p, chunk) in dst.chunks_mut(rows * n).enumerate() {
+            let r0 = p * rows;
+            let sub = View {
+                data: &a.data[r0 * a.rs..],
+                rows: chunk.len() / n,
+                ..a
+            };
+            s.spawn(move |_| matmul(chunk, sub, b, false, 1));
+        }
+    });
+}
+
 /// Weights and biases of every layer (also the shape of gradients and of
 /// Adam's moments).
 #[derive(Debug, Clone, PartialEq)]
@@ -396,11 +422,10 @@ impl Mlp {
             let (d_in, d_out) = tape.d.split_at_mut(l + 1);
             let delta = &d_out[0];
             if let Some(g) = grads.as_deref_mut() {
-                matmul(
+                matmul_split_rows(
                     &mut g.w[l],
                     View::row_major(delta, o, b),
                     View::row_major(&tape.x[l], i, b).transposed(),
-                    false,
                     threads,
                 );
                 for (gb, row) in g.b[l].iter_mut().zip(delta.chunks_exact(b)) {
