@@ -12,7 +12,7 @@
 //! [`crate::nets::Actor`] for the architecture).
 
 use crate::mlp::{matmul, LayerSpec, Params, View};
-use crate::nets::{NamedTensors, ACT_DIM, OBS_DIM};
+use crate::nets::{NamedTensors, ACTOR_LINEARS, ACT_DIM, OBS_DIM};
 use crate::PolicyError;
 
 const OBS1: usize = 0;
@@ -20,27 +20,9 @@ const OBS2: usize = 1;
 const HEADS: [usize; 3] = [2, 4, 6]; // first layer of horizontal, coordination, vertical
 const MAPS: [usize; 3] = [8, 10, 12]; // k layer of left, right, vertical maps (x0 follows)
 
-/// The actor's layers: state_dict name, inputs, outputs.
-const LAYERS: [(&str, usize, usize); 14] = [
-    ("aobs.obs.model.1", OBS_DIM, 64),
-    ("aobs.obs.model.3", 64, 64),
-    ("anet.horizontalNN.model.1", 64, 256),
-    ("anet.horizontalNN.model.3", 256, 2),
-    ("anet.hcoordinationNN.model.1", 64, 256),
-    ("anet.hcoordinationNN.model.3", 256, 2),
-    ("anet.verticalNN.model.1", 64, 256),
-    ("anet.verticalNN.model.3", 256, 4),
-    ("anet.LHorzActMap.k", 2, 2),
-    ("anet.LHorzActMap.x0", 2, 2),
-    ("anet.RHorzActMap.k", 2, 2),
-    ("anet.RHorzActMap.x0", 2, 2),
-    ("anet.VertActmap.k", 4, 4),
-    ("anet.VertActmap.x0", 4, 4),
-];
-
 /// The actor's layer specs.
 pub fn actor_layers() -> Vec<LayerSpec> {
-    LAYERS
+    ACTOR_LINEARS
         .iter()
         .map(|&(name, inputs, outputs)| LayerSpec {
             name: name.to_string(),
@@ -87,6 +69,9 @@ pub struct ActorTape {
     d_hidden: Vec<f32>,
     d_head: [Vec<f32>; 3],
     d_map: [Vec<f32>; 3],
+    d_x: [Vec<f32>; 3],
+    d_zk: Vec<f32>,
+    d_x0: Vec<f32>,
 }
 
 impl ActorTape {
@@ -120,6 +105,9 @@ impl ActorTape {
         self.d_hidden = z(256);
         self.d_head = [z(2), z(2), z(4)];
         self.d_map = [z(2), z(2), z(4)];
+        self.d_x = [z(2), z(2), z(4)];
+        self.d_zk = z(4);
+        self.d_x0 = z(4);
     }
 
     /// Actions of the last forward pass, `[12 × batch]` (model muscle order).
@@ -318,11 +306,11 @@ impl ActorNet {
             *d = d_action[2 * b + k] + d_action[8 * b + k];
         }
         // Action maps: out = σ(u), u = k⊙(x − x0), k = σ(zk) + 0.25.
-        let mut d_x: [Vec<f32>; 3] = [vec![0.0; 2 * b], vec![0.0; 2 * b], vec![0.0; 4 * b]];
+        let d_x = &mut tape.d_x;
         for g in 0..3 {
             let m = &tape.maps[g];
             let n = m.x.len();
-            let (mut d_zk, mut d_x0) = (vec![0.0; n], vec![0.0; n]);
+            let (d_zk, d_x0) = (&mut tape.d_zk[..n], &mut tape.d_x0[..n]);
             for e in 0..n {
                 let s = m.out[e];
                 let du = tape.d_map[g][e] * s * (1.0 - s);
@@ -337,7 +325,7 @@ impl ActorNet {
                 &ly[l],
                 l,
                 &m.x,
-                &d_zk,
+                d_zk,
                 grads,
                 Some((&mut d_x[g], true)),
                 b,
@@ -348,7 +336,7 @@ impl ActorNet {
                 &ly[l + 1],
                 l + 1,
                 &m.x,
-                &d_x0,
+                d_x0,
                 grads,
                 Some((&mut d_x[g], true)),
                 b,

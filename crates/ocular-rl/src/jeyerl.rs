@@ -126,19 +126,7 @@ impl JEyeRLActor {
     /// Builds an actor from tensors with jEyeRL's state_dict names.
     pub fn from_tensors(tensors: &crate::nets::NamedTensors) -> Result<Self, PolicyError> {
         let dense = |name: &str, inputs: usize, outputs: usize| -> Result<Dense, PolicyError> {
-            let get = |n: String, shape: Vec<usize>| -> Result<Vec<f32>, PolicyError> {
-                let (s, d) = tensors.get(&n).ok_or_else(|| PolicyError::Tensor {
-                    name: n.clone(),
-                    why: "missing".into(),
-                })?;
-                if *s != shape {
-                    return Err(PolicyError::Tensor {
-                        name: n,
-                        why: format!("shape {s:?}, expected {shape:?}"),
-                    });
-                }
-                Ok(d.clone())
-            };
+            let get = |n, shape| crate::store::tensor(tensors, n, shape, false);
             Ok(Dense {
                 w: get(format!("{name}.weight"), vec![outputs, inputs])?,
                 b: get(format!("{name}.bias"), vec![outputs])?,

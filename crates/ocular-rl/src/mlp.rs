@@ -211,25 +211,7 @@ impl Params {
         t: &NamedTensors,
         prefix: &str,
     ) -> Result<Self, PolicyError> {
-        let get = |name: String, shape: Vec<usize>| -> Result<Vec<f32>, PolicyError> {
-            let (s, d) = t.get(&name).ok_or_else(|| PolicyError::Tensor {
-                name: name.clone(),
-                why: "missing".into(),
-            })?;
-            if *s != shape {
-                return Err(PolicyError::Tensor {
-                    name,
-                    why: format!("shape {s:?}, expected {shape:?}"),
-                });
-            }
-            if d.iter().any(|v| !v.is_finite()) {
-                return Err(PolicyError::Tensor {
-                    name,
-                    why: "non-finite values".into(),
-                });
-            }
-            Ok(d.clone())
-        };
+        let get = |name, shape| crate::store::tensor(t, name, shape, true);
         let mut p = Params::zeros(layers);
         for (l, spec) in layers.iter().enumerate() {
             let (i, o) = (spec.inputs, spec.outputs);

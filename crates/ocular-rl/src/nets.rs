@@ -63,27 +63,8 @@ fn import_linear(
     outputs: usize,
     init: &mut Init<'_>,
 ) -> Result<Linear, PolicyError> {
-    let get = |n: String, shape: Vec<usize>| -> Result<Vec<f32>, PolicyError> {
-        let (s, d) = t.get(&n).ok_or_else(|| PolicyError::Tensor {
-            name: n.clone(),
-            why: "missing".into(),
-        })?;
-        if *s != shape {
-            return Err(PolicyError::Tensor {
-                name: n,
-                why: format!("shape {s:?}, expected {shape:?}"),
-            });
-        }
-        if d.iter().any(|v| !v.is_finite()) {
-            return Err(PolicyError::Tensor {
-                name: n,
-                why: "non-finite values".into(),
-            });
-        }
-        Ok(d.clone())
-    };
-    let w = get(format!("{name}.weight"), vec![outputs, inputs])?;
-    let b = get(format!("{name}.bias"), vec![outputs])?;
+    let w = crate::store::tensor(t, format!("{name}.weight"), vec![outputs, inputs], true)?;
+    let b = crate::store::tensor(t, format!("{name}.bias"), vec![outputs], true)?;
     Ok(init.layer_from(inputs, outputs, w, b))
 }
 
@@ -211,7 +192,8 @@ pub struct Actor {
     vertical_map: ActionMap,
 }
 
-const ACTOR_LINEARS: [(&str, usize, usize); 14] = [
+/// The actor's layers: state_dict name, inputs, outputs.
+pub(crate) const ACTOR_LINEARS: [(&str, usize, usize); 14] = [
     ("aobs.obs.model.1", OBS_DIM, 64),
     ("aobs.obs.model.3", 64, 64),
     ("anet.horizontalNN.model.1", 64, 256),

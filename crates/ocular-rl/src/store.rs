@@ -84,3 +84,30 @@ pub fn write(
 ) -> Result<(), PolicyError> {
     write_atomic(path, &to_bytes(tensors, metadata)?)
 }
+
+/// Tensor `name` of `t`, checked to have `shape` (and, with `finite`, only
+/// finite values): a typed error naming the tensor otherwise.
+pub(crate) fn tensor(
+    t: &NamedTensors,
+    name: String,
+    shape: Vec<usize>,
+    finite: bool,
+) -> Result<Vec<f32>, PolicyError> {
+    let (s, d) = t.get(&name).ok_or_else(|| PolicyError::Tensor {
+        name: name.clone(),
+        why: "missing".into(),
+    })?;
+    if *s != shape {
+        return Err(PolicyError::Tensor {
+            name,
+            why: format!("shape {s:?}, expected {shape:?}"),
+        });
+    }
+    if finite && d.iter().any(|v| !v.is_finite()) {
+        return Err(PolicyError::Tensor {
+            name,
+            why: "non-finite values".into(),
+        });
+    }
+    Ok(d.clone())
+}
