@@ -12,6 +12,16 @@ set with setY, and each PoG marker is checked against the coordinates.
     python3 tools/opensim_golden.py --suite crates/ocular-sim/tests/golden
     python3 tools/opensim_golden.py --excitations IN.csv --out OUT.csv
     python3 tools/opensim_golden.py --write-v4   # models/EyeSkullModel_1_v4.osim
+    python3 tools/opensim_golden.py --compliant-suite crates/ocular-sim/tests/golden/compliant
+
+The compliant suite runs variants of the paper's model with elastic tendons
+(the paper's model has rigid ones): every muscle gets
+ignore_tendon_compliance = false and a skeletal-muscle v_max of 10 l_opt/s
+(the paper's 1000 would make the fibre-length ODE too stiff to integrate in a
+test); "damped" uses OpenSim's default fibre damping 0.1, "undamped" the
+classic Hill model (damping 0, which needs minimum_activation and min_control
+of at least 0.01). Each variant goes to its own directory, its model file as
+model.osim beside the sequences (`ocular validate --golden DIR` uses it).
 """
 import argparse
 import csv
@@ -104,6 +114,36 @@ def simulate(model_path, rows, names, accuracy=1e-8):
     return header, out
 
 
+COMPLIANT_VARIANTS = {
+    "damped": {"fiber_damping": "0.1"},
+    "undamped": {"fiber_damping": "0", "minimum_activation": "0.01", "min_control": "0.01"},
+}
+
+
+def compliant_variant(text, kind):
+    """The paper's model text with elastic tendons (see the module doc)."""
+    import re
+
+    props = {"ignore_tendon_compliance": "false", "max_contraction_velocity": "10"}
+    props.update(COMPLIANT_VARIANTS[kind])
+    for tag, value in props.items():
+        text, n = re.subn(rf"<{tag}>[^<]*</{tag}>", f"<{tag}>{value}</{tag}>", text)
+        if n != 12:
+            sys.exit(f"expected 12 <{tag}> elements, found {n}")
+    return text
+
+
+def compliant_suite():
+    """Short sequences for the compliant variants (excitations >= 0.01)."""
+    full = suite()
+    seqs = {
+        "pulse_step": full["pulse_step"][:30],
+        "random_iid": [[max(0.01, v) for v in r] for r in full["random_iid"][:20]],
+        "pair_vertical": full["pair_vertical"][:30],
+    }
+    return seqs
+
+
 def read_excitations(path):
     with open(path) as f:
         rd = csv.reader(f)
@@ -191,6 +231,8 @@ def main():
     ap.add_argument("--suite", metavar="DIR", help="write the excitation suite and its OpenSim outputs to DIR")
     ap.add_argument("--only", help="comma-separated suite entries to run")
     ap.add_argument("--write-v4", action="store_true", help="write models/EyeSkullModel_1_v4.osim")
+    ap.add_argument("--compliant-suite", metavar="DIR",
+                    help="write the elastic-tendon variants, their suite and OpenSim outputs to DIR")
     a = ap.parse_args()
     if a.write_v4:
         m = osim.Model(a.model)
@@ -211,7 +253,23 @@ def main():
             header, out = simulate(a.model, rows, MUSCLES, a.accuracy)
             write_csv(os.path.join(a.suite, f"{name}.opensim.csv"), header, out)
             print(name, len(rows), "steps", flush=True)
-
+    if a.compliant_suite:
+        only = set(a.only.split(",")) if a.only else None
+        with open(a.model) as f:
+            text = f.read()
+        for kind in COMPLIANT_VARIANTS:
+            d = os.path.join(a.compliant_suite, kind)
+            os.makedirs(d, exist_ok=True)
+            model_path = os.path.join(d, "model.osim")
+            with open(model_path, "w") as f:
+                f.write(compliant_variant(text, kind))
+            for name, rows in compliant_suite().items():
+                if only and f"{kind}/{name}" not in only:
+                    continue
+                write_csv(os.path.join(d, f"{name}.excitations.csv"), MUSCLES, rows)
+                header, out = simulate(model_path, rows, MUSCLES, a.accuracy)
+                write_csv(os.path.join(d, f"{name}.opensim.csv"), header, out)
+                print(kind, name, len(rows), "steps", flush=True)
 
 if __name__ == "__main__":
     main()

@@ -3,6 +3,8 @@
 //! For every `NAME.excitations.csv` beside a `NAME.opensim.csv` (written by
 //! `tools/opensim_golden.py`), runs the excitations from the default state and
 //! compares gaze direction (PoG marker − eye-centre marker) and tendon forces.
+//! The model is the directory's `model.osim` when it has one (the
+//! elastic-tendon variants), else the embedded default model.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -22,6 +24,15 @@ pub struct Args {
     /// Integrator spec (see `simulate --help`).
     #[arg(long, default_value = "default")]
     integrator: String,
+    /// Model file [default: GOLDEN/model.osim if present, else the embedded model].
+    #[arg(long)]
+    model: Option<PathBuf>,
+}
+
+/// The model a golden directory was made with: its `model.osim`, if any.
+pub fn golden_model_path(dir: &Path) -> Option<PathBuf> {
+    let p = dir.join("model.osim");
+    p.exists().then_some(p)
 }
 
 /// Agreement of one sequence.
@@ -164,7 +175,8 @@ pub fn golden_pairs(dir: &Path) -> Result<Vec<(PathBuf, PathBuf)>> {
 
 /// Runs the subcommand.
 pub fn run(a: &Args) -> Result<()> {
-    let model = crate::load_model(None)?;
+    let path = a.model.clone().or_else(|| golden_model_path(&a.golden));
+    let model = crate::load_model(path.as_deref())?;
     let integ = crate::parse_integrator(&a.integrator)?;
     println!(
         "{:<28} {:>5} {:>10} {:>10} {:>12}",

@@ -5,8 +5,8 @@
 
 use std::path::PathBuf;
 
-use ocular_cli::validate::{compare, golden_pairs};
-use ocular_model::default_model;
+use ocular_cli::validate::{compare, golden_model_path, golden_pairs};
+use ocular_model::{default_model, load_osim};
 use ocular_sim::Integrator;
 
 fn golden_dir() -> PathBuf {
@@ -53,4 +53,30 @@ fn opensim_agreement_converges_with_tighter_tolerance() {
     assert!(tight.gaze_max_deg < 0.001, "{}", tight.gaze_max_deg);
     assert!(tight.gaze_max_deg < loose.gaze_max_deg);
     assert!(tight.tendon_max_frac < 1e-4);
+}
+
+#[test]
+fn elastic_tendon_variants_match_opensim_within_the_required_accuracy() {
+    // The paper's model with elastic tendons, damped and classic Hill
+    // (tools/opensim_golden.py --compliant-suite): each directory holds the
+    // model file OpenSim ran.
+    for kind in ["damped", "undamped"] {
+        let dir = golden_dir().join("compliant").join(kind);
+        let path = golden_model_path(&dir).expect("model.osim");
+        let model = load_osim(&path).unwrap();
+        assert!(model.muscles.iter().all(|m| !m.ignore_tendon_compliance));
+        let pairs = golden_pairs(&dir).unwrap();
+        assert_eq!(pairs.len(), 3, "{kind}: golden files missing");
+        for (exc, reference) in pairs {
+            let g = compare(&model, Integrator::default(), &exc, &reference).unwrap();
+            let what = format!("{kind}/{}", g.name);
+            assert!(g.gaze_rms_deg <= 0.05, "{what}: RMS {:.4}°", g.gaze_rms_deg);
+            assert!(g.gaze_max_deg <= 0.2, "{what}: max {:.4}°", g.gaze_max_deg);
+            assert!(
+                g.tendon_max_frac <= 0.01,
+                "{what}: tendon force error {:.3} % Fmax",
+                100.0 * g.tendon_max_frac
+            );
+        }
+    }
 }

@@ -590,6 +590,45 @@ impl Default for ForceVelocityParams {
 
 /// Builds the force–velocity curve f_V(ṽᴹ).
 pub fn force_velocity(name: &str, p: &ForceVelocityParams) -> Result<SmoothCurve, ModelError> {
+    let (corners, ends) = force_velocity_corners(name, p)?;
+    Ok(SmoothCurve::from_corners(name, &corners, ends))
+}
+
+/// Builds the inverse force–velocity curve ṽᴹ(f_V) that OpenSim's
+/// `ForceVelocityInverseCurve` gives an elastic-tendon Millard muscle: the
+/// Bézier sections of [`force_velocity`] with x and y exchanged. Its end
+/// slopes are 1/(slope at v_max), so both slopes at v_max must be positive.
+pub fn force_velocity_inverse(
+    name: &str,
+    p: &ForceVelocityParams,
+) -> Result<SmoothCurve, ModelError> {
+    check(
+        name,
+        p.concentric_slope_at_vmax > SIGNIFICANT_REAL
+            && p.eccentric_slope_at_vmax > SIGNIFICANT_REAL,
+        "the inverse curve needs positive slopes at v_max",
+    )?;
+    let (corners, (x0, x1, y0, y1, d0, d1)) = force_velocity_corners(name, p)?;
+    let swapped: Vec<_> = corners.iter().map(|(px, py)| (*py, *px)).collect();
+    Ok(SmoothCurve::from_corners(
+        name,
+        &swapped,
+        (y0, y1, x0, x1, 1.0 / d0, 1.0 / d1),
+    ))
+}
+
+/// Simbody's `SignificantReal` for f64 (ε^(7/8)).
+const SIGNIFICANT_REAL: f64 = 1.818_989_403_545_856_5e-14;
+
+type Corners = Vec<([f64; 6], [f64; 6])>;
+/// (x0, x1, y0, y1, slope at x0, slope at x1) of a curve's Bézier domain.
+type Ends = (f64, f64, f64, f64, f64, f64);
+
+/// Bézier corners and (x0, x1, y0, y1, slope0, slope1) of the force–velocity curve.
+fn force_velocity_corners(
+    name: &str,
+    p: &ForceVelocityParams,
+) -> Result<(Corners, Ends), ModelError> {
     let fmax_e = p.max_eccentric_velocity_force_multiplier;
     check(
         name,
@@ -641,7 +680,7 @@ pub fn force_velocity(name: &str, p: &ForceVelocityParams) -> Result<SmoothCurve
     let y_near_e = ye
         + 0.5 * p.eccentric_slope_near_vmax * (x_near_e - xe)
         + 0.5 * p.eccentric_slope_at_vmax * (x_near_e - xe);
-    let corners = [
+    let corners = vec![
         corner(
             name,
             (xc, yc, p.concentric_slope_at_vmax),
@@ -667,9 +706,8 @@ pub fn force_velocity(name: &str, p: &ForceVelocityParams) -> Result<SmoothCurve
             ce,
         )?,
     ];
-    Ok(SmoothCurve::from_corners(
-        name,
-        &corners,
+    Ok((
+        corners,
         (
             xc,
             xe,

@@ -253,7 +253,8 @@ pub struct Muscle {
     pub ignore_tendon_compliance: bool,
     /// Activation equals the (clamped) excitation when true.
     pub ignore_activation_dynamics: bool,
-    /// Parallel damping, normalised (β).
+    /// Parallel damping, normalised (β); 0 selects the classic Hill model
+    /// for an elastic tendon (values below 0.001 are read as 0, as OpenSim does).
     pub fiber_damping: f64,
     /// Activation at `initializeState()`.
     pub default_activation: f64,
@@ -273,6 +274,8 @@ pub struct Muscle {
     pub active_force_length: SmoothCurve,
     /// Force–velocity curve.
     pub force_velocity: SmoothCurve,
+    /// Inverse force–velocity curve (elastic tendon only).
+    pub force_velocity_inverse: Option<SmoothCurve>,
     /// Passive fibre force–length curve.
     pub fiber_force_length: SmoothCurve,
     /// Tendon force–length curve.

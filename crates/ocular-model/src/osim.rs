@@ -12,9 +12,9 @@ use glam::{DMat3, DVec3};
 use roxmltree::{Document, Node};
 
 use crate::curves::{
-    active_force_length, fiber_force_length, force_velocity, tendon_force_length,
-    ActiveForceLengthParams, FiberForceLengthParams, ForceVelocityParams, SmoothCurve,
-    TendonForceLengthParams,
+    active_force_length, fiber_force_length, force_velocity, force_velocity_inverse,
+    tendon_force_length, ActiveForceLengthParams, FiberForceLengthParams, ForceVelocityParams,
+    SmoothCurve, TendonForceLengthParams,
 };
 use crate::func::{CubicSpline, Func1, Spline3};
 use crate::model::*;
@@ -140,6 +140,8 @@ const IGNORED_MODEL_CHILDREN: &[&str] = &[
     "ProbeSet",
 ];
 const MUST_BE_EMPTY_SETS: &[&str] = &["ConstraintSet", "ControllerSet", "ComponentSet"];
+/// OpenSim's smallest fibre damping; below it the undamped model is used.
+const MIN_NONZERO_DAMPING: f64 = 0.001;
 
 impl<'d, 'i> Importer<'d, 'i> {
     fn at(&self, n: Node) -> Location {
@@ -965,12 +967,6 @@ impl<'d, 'i> Importer<'d, 'i> {
         let min_act = self.f64_or(m, "minimum_activation", 0.01)?;
         let ignore_tc = self.bool_or(m, "ignore_tendon_compliance", false)?;
         let ignore_ad = self.bool_or(m, "ignore_activation_dynamics", false)?;
-        if !ignore_tc {
-            return Err(self.unsupported(
-                m,
-                "compliant tendons (ignore_tendon_compliance = false) are not supported yet",
-            ));
-        }
         let positive = |field: &'static str, v: f64| -> Result<()> {
             if v > 0.0 && v.is_finite() {
                 Ok(())
@@ -1035,7 +1031,7 @@ impl<'d, 'i> Importer<'d, 'i> {
         let min_control = self.f64_or(m, "min_control", min_act)?;
         let max_control = self.f64_or(m, "max_control", 1.0)?;
 
-        let fal = match child(m, "ActiveForceLengthCurve") {
+        let mut fal = match child(m, "ActiveForceLengthCurve") {
             Some(c) => {
                 let d = ActiveForceLengthParams::default();
                 ActiveForceLengthParams {
@@ -1064,7 +1060,7 @@ impl<'d, 'i> Importer<'d, 'i> {
             }
             None => ActiveForceLengthParams::default(),
         };
-        let fv = match child(m, "ForceVelocityCurve") {
+        let mut fv = match child(m, "ForceVelocityCurve") {
             Some(c) => {
                 let d = ForceVelocityParams::default();
                 ForceVelocityParams {
@@ -1145,6 +1141,51 @@ impl<'d, 'i> Importer<'d, 'i> {
             }
             None => TendonForceLengthParams::default(),
         };
+        // OpenSim switches to the undamped (classic Hill) model below this
+        // damping, and adjusts the curves to the configuration.
+        let damping = if damping < MIN_NONZERO_DAMPING {
+            0.0
+        } else {
+            damping
+        };
+        let classic = !ignore_tc && damping == 0.0;
+        if classic {
+            if min_act < 0.01 {
+                return Err(ModelError::InvalidParameter {
+                    owner: name.clone(),
+                    field: "minimum_activation",
+                    value: min_act,
+                    why: "must be at least 0.01 for an elastic tendon without fiber damping \
+                          (the classic Hill model is singular at zero activation)",
+                });
+            }
+            fal.minimum_value = fal.minimum_value.max(0.1);
+            fv.concentric_slope_at_vmax = fv
+                .concentric_slope_at_vmax
+                .max(0.5 * fv.concentric_slope_near_vmax);
+            fv.eccentric_slope_at_vmax = fv
+                .eccentric_slope_at_vmax
+                .max(0.5 * fv.eccentric_slope_near_vmax);
+        } else {
+            fal.minimum_value = fal.minimum_value.min(0.0);
+            fv.concentric_slope_at_vmax = fv.concentric_slope_at_vmax.min(0.0);
+            fv.eccentric_slope_at_vmax = fv.eccentric_slope_at_vmax.min(0.0);
+        }
+        let fv_inverse = if ignore_tc {
+            None
+        } else {
+            // Finite end slopes: half the near-v_max slopes, whatever the curve's own.
+            let inv = ForceVelocityParams {
+                concentric_slope_at_vmax: 0.5 * fv.concentric_slope_near_vmax,
+                eccentric_slope_at_vmax: 0.5 * fv.eccentric_slope_near_vmax,
+                ..fv
+            };
+            Some(self.curve(
+                format!("{name}.ForceVelocityInverseCurve"),
+                format!("fvinv{inv:?}"),
+                |n| force_velocity_inverse(n, &inv),
+            )?)
+        };
         let fal = self.curve(
             format!("{name}.ActiveForceLengthCurve"),
             format!("fal{fal:?}"),
@@ -1190,7 +1231,8 @@ impl<'d, 'i> Importer<'d, 'i> {
             ignore_activation_dynamics: ignore_ad,
             fiber_damping: damping,
             default_activation,
-            default_fiber_length: self.f64_or(m, "default_fiber_length", lopt)?,
+            // OpenSim's default is the default l_opt (0.1 m), not this muscle's.
+            default_fiber_length: self.f64_or(m, "default_fiber_length", 0.1)?,
             activation_time_constant: tau_act,
             deactivation_time_constant: tau_deact,
             minimum_activation: min_act,
@@ -1198,6 +1240,7 @@ impl<'d, 'i> Importer<'d, 'i> {
             max_control,
             active_force_length: fal,
             force_velocity: fv,
+            force_velocity_inverse: fv_inverse,
             fiber_force_length: fpe,
             tendon_force_length: fse,
             minimum_fiber_length: min_fiber,

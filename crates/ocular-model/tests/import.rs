@@ -187,3 +187,112 @@ fn a_second_wrap_object_on_a_path_is_rejected() {
         Err(ModelError::Unsupported { element, why, .. }) if element == "PathWrap" && why.contains("more than one")
     ));
 }
+
+/// The paper's model with elastic tendons, as tools/opensim_golden.py writes it.
+fn variant(kind: &str) -> String {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../ocular-sim/tests/golden/compliant")
+        .join(kind)
+        .join("model.osim");
+    std::fs::read_to_string(p).unwrap()
+}
+
+#[test]
+fn elastic_tendon_curves_get_opensims_adjustments() {
+    // Reference values printed by OpenSim 4.6 for rLR of each variant
+    // (Millard2012EquilibriumMuscle.getActiveForceLengthCurve().calcValue etc.
+    // after initSystem): the classic Hill model raises the active curve's floor
+    // to 0.1 and the f_V slopes at v_max to half the near slopes; the damped
+    // model keeps (or lowers) them at 0.
+    let cases = [
+        ("damped", 0.0, 0.0, 0.0028515625000000164),
+        (
+            "undamped",
+            0.1,
+            -0.024999999999999994,
+            0.0076757812500000185,
+        ),
+    ];
+    for (kind, fal_04, fv_m12, fv_m095) in cases {
+        let m = parse_osim(&variant(kind)).unwrap();
+        let mu = &m.muscles[0];
+        assert_eq!(mu.name, "rLR");
+        assert!(!mu.ignore_tendon_compliance);
+        assert_eq!(mu.default_fiber_length, 0.1, "OpenSim's default");
+        assert!(
+            (mu.active_force_length.value(0.4) - fal_04).abs() < 1e-12,
+            "{kind}"
+        );
+        assert!(
+            (mu.force_velocity.value(-1.2) - fv_m12).abs() < 1e-12,
+            "{kind}"
+        );
+        assert!(
+            (mu.force_velocity.value(-0.95) - fv_m095).abs() < 1e-10,
+            "{kind}"
+        );
+        assert_eq!(mu.fiber_damping, if kind == "damped" { 0.1 } else { 0.0 });
+    }
+}
+
+#[test]
+fn inverse_force_velocity_curve_equals_opensims() {
+    // OpenSim 4.6: ForceVelocityInverseCurve(0.125, 0.25, 5, 0.075, 0.15, 1.4,
+    // 0.6, 0.9).calcValue / calcDerivative(x, 1) — the curve the undamped
+    // variant's muscles build.
+    let m = parse_osim(&variant("undamped")).unwrap();
+    let inv = m.muscles[0].force_velocity_inverse.as_ref().unwrap();
+    let reference = [
+        (-0.1, -1.8, 8.0),
+        (0.0, -1.0, 8.000000000000009),
+        (0.02, -0.8950001618528395, 3.9996102178299835),
+        (0.3, -0.33340490864679473, 1.0032729660239192),
+        (0.9, -0.020293478824283097, 0.20940370007575917),
+        (1.0, 0.0, 0.20000000000000004),
+        (1.2, 0.07273845711678531, 0.9857784722800133),
+        (1.39, 0.9083370087008298, 6.676102594591865),
+        (1.5, 2.333333333333335, 13.333333333333334),
+    ];
+    for (x, y, dy) in reference {
+        let c = inv.eval(x);
+        assert!(
+            (c.value - y).abs() < 1e-9,
+            "f_V⁻¹({x}) = {} vs {y}",
+            c.value
+        );
+        assert!(
+            (c.slope - dy).abs() < 1e-6 * dy.abs().max(1.0),
+            "slope at {x}"
+        );
+    }
+    // And it inverts the muscle's own curve between the near-v_max points.
+    let fv = &m.muscles[0].force_velocity;
+    for k in 0..=36 {
+        let v = -0.9 + 0.05 * k as f64;
+        assert!((inv.value(fv.value(v)) - v).abs() < 1e-9, "v = {v}");
+    }
+    // Rigid tendons need no inverse.
+    assert!(default_model().unwrap().muscles[0]
+        .force_velocity_inverse
+        .is_none());
+}
+
+#[test]
+fn classic_hill_model_below_minimum_activation_001_is_invalid() {
+    // OpenSim refuses it: the fibre-velocity equation is singular at a = 0.
+    let xml = variant("undamped").replace(
+        "<minimum_activation>0.01</minimum_activation>",
+        "<minimum_activation>0.001</minimum_activation>",
+    );
+    match parse_osim(&xml) {
+        Err(ModelError::InvalidParameter { owner, field, .. }) => {
+            assert_eq!(owner, "rLR");
+            assert_eq!(field, "minimum_activation");
+        }
+        other => panic!("expected InvalidParameter, got {other:?}"),
+    }
+    // With damping the same floor is fine.
+    let damped = variant("damped");
+    assert!(damped.contains("<minimum_activation>0.001</minimum_activation>"));
+    parse_osim(&damped).unwrap();
+}

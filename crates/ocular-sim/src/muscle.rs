@@ -5,9 +5,14 @@
 //!
 //! Rigid tendon: l_f = √(h² + (l_MT − l_ts)²) clamped below at l_min,
 //! v_f = v_MT·cos φ, F_T = F_max (a·f_L(l̃)·f_V(ṽ) + f_PE(l̃) + β·ṽ)·cos φ ≥ 0.
+//! Elastic tendon: l_f is a state; its derivative is the fibre velocity that
+//! balances fibre and tendon, F_max (a·f_L·f_V(ṽ) + f_PE + β·ṽ)·cos φ =
+//! F_max·f_T(l̃_T) — from the inverse f_V curve when β = 0 (classic Hill
+//! model), by Newton's method when β > 0 (Millard's damped model).
 //! Activation: ȧ = (u − â)/τ, â = clamp(a, a_min, 1),
 //! τ = τ_act (0.5 + 1.5 â) when u > â, else τ_deact / (0.5 + 1.5 â).
 
+use ocular_model::curves::SmoothCurve;
 use ocular_model::Muscle;
 
 /// Simbody's `SignificantReal` for f64 (ε^(7/8)).
@@ -117,5 +122,104 @@ pub fn rigid_tendon(m: &Muscle, lmt: f64, vmt: f64, a: f64) -> MuscleState {
         cos_pennation: cos_phi,
         fiber_force: fm,
         tendon_force: fm * cos_phi,
+    }
+}
+
+/// Pennation cosine of a fibre of length `lf` (already clamped).
+#[inline]
+fn cos_pennation(m: &Muscle, lf: f64) -> f64 {
+    let h = m.parallelogram_height;
+    if h == 0.0 {
+        return 1.0;
+    }
+    let sin_phi = (h / lf).min(m.maximum_pennation_angle.sin());
+    (1.0 - sin_phi * sin_phi).sqrt()
+}
+
+/// Evaluates an elastic-tendon muscle with fibre-length state `lf_state` (m)
+/// for path length `lmt` (m) and activation `a` (already clamped), with its
+/// inverse force–velocity curve `fv_inv`. The returned `fiber_velocity` is the
+/// state's derivative; it is NaN when the damped model's velocity solve does
+/// not converge (OpenSim stops there), which makes the step fail cleanly.
+pub fn elastic_tendon(
+    m: &Muscle,
+    fv_inv: &SmoothCurve,
+    lmt: f64,
+    a: f64,
+    lf_state: f64,
+) -> MuscleState {
+    let lopt = m.optimal_fiber_length;
+    let fmax = m.max_isometric_force;
+    let lf = lf_state.max(m.minimum_fiber_length);
+    let cos_phi = cos_pennation(m, lf);
+    let nl = lf / lopt;
+    let tendon_length = lmt - lf * cos_phi;
+    let fse = m
+        .tendon_force_length
+        .value(tendon_length / m.tendon_slack_length);
+    let fal = m.active_force_length.value(nl);
+    let fpe = m.fiber_force_length.value(nl);
+    let beta = m.fiber_damping;
+    let (nv, fv) = if beta == 0.0 {
+        let fv = (fse / cos_phi - fpe) / (a * fal);
+        (fv_inv.value(fv), fv)
+    } else {
+        damped_velocity(m, fv_inv, a, fal, fpe, fse, cos_phi)
+    };
+    let dlce = nv * m.max_contraction_velocity * lopt;
+    let clamped = (lf <= m.minimum_fiber_length && dlce <= 0.0) || lf < m.minimum_fiber_length;
+    // A clamped fibre neither moves nor pulls; the tendon still does.
+    let (dlce, fiber_force) = if clamped {
+        (0.0, 0.0)
+    } else {
+        (dlce, fmax * (a * fal * fv + fpe + beta * nv))
+    };
+    MuscleState {
+        activation: a,
+        fiber_length: lf,
+        fiber_velocity: dlce,
+        cos_pennation: cos_phi,
+        fiber_force,
+        tendon_force: fse * fmax,
+    }
+}
+
+/// Normalised fibre velocity and f_V of the damped model by Newton's method
+/// on the equilibrium, from the undamped solution (OpenSim's iteration: 20
+/// steps, tolerance 1e-10·F_max); NaN velocity if it does not converge.
+fn damped_velocity(
+    m: &Muscle,
+    fv_inv: &SmoothCurve,
+    a: f64,
+    fal: f64,
+    fpe: f64,
+    fse: f64,
+    cos_phi: f64,
+) -> (f64, f64) {
+    let fmax = m.max_isometric_force;
+    let beta = m.fiber_damping;
+    let tol = (1e-10 * fmax).max(100.0 * SIGNIFICANT_REAL);
+    let guess = (fse / cos_phi.max(0.01) - fpe) / (a.max(0.01) * fal.max(0.01));
+    let mut nv = fv_inv.value(guess).clamp(-1.0, 1.0);
+    let mut fv = 0.0;
+    let mut err = f64::INFINITY;
+    for _ in 0..20 {
+        if err.abs() <= tol {
+            break;
+        }
+        let c = m.force_velocity.eval(nv);
+        fv = c.value;
+        err = fmax * (a * fal * fv + fpe + beta * nv) * cos_phi - fse * fmax;
+        let derr = fmax * (a * fal * c.slope + beta) * cos_phi;
+        if err.abs() > tol && derr.abs() > SIGNIFICANT_REAL {
+            nv -= err / derr;
+        } else if derr.abs() <= SIGNIFICANT_REAL {
+            break;
+        }
+    }
+    if err.abs() <= tol {
+        (nv, fv)
+    } else {
+        (f64::NAN, fv)
     }
 }

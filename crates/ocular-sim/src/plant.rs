@@ -4,7 +4,9 @@ use glam::{DMat3, DVec3};
 use ocular_model::{BodyMotion, Model, MotionType};
 use thiserror::Error;
 
-use crate::muscle::{activation_derivative, effective_activation, rigid_tendon, MuscleState};
+use crate::muscle::{
+    activation_derivative, effective_activation, elastic_tendon, rigid_tendon, MuscleState,
+};
 use crate::path::{accumulate_tension, compute_path, BodyKin, CoordValue, Node, PathState};
 
 /// The paper's control interval, s.
@@ -125,7 +127,8 @@ pub struct DataState {
 ///
 /// State layout: `q` (3 per rotating joint, rad), `u` (3 per joint, rad/s,
 /// angular velocity in the parent joint frame), `activation` (one per muscle,
-/// the raw state; force uses it clamped to [a_min, 1]).
+/// the raw state; force uses it clamped to [a_min, 1]), then `fiber_length`
+/// (m, one per elastic-tendon muscle, in muscle order; none for rigid ones).
 #[derive(Debug, Clone)]
 pub struct Data {
     /// Time, s.
@@ -141,6 +144,13 @@ pub struct Data {
     state: Vec<f64>,
     excitation: Vec<f64>,
     n_dof: usize,
+    /// State index of each muscle's fibre length (elastic tendons only).
+    fiber_state: Vec<Option<usize>>,
+    /// Per state: (absolute, relative) weights of the adaptive integrator's
+    /// error scale, tol·(abs + rel·|y|): (1, 1) for angles, speeds and
+    /// activations; (the tendon's toe stretch, 0) for fibre lengths, whose
+    /// errors matter on the tendon's scale, not the fibre's.
+    error_scale: Vec<(f64, f64)>,
     // Per-evaluation caches (preallocated; the step allocates nothing).
     bodies: Vec<BodyKin>,
     paths: Vec<PathState>,
@@ -163,7 +173,18 @@ impl Data {
     pub fn new(model: &Model) -> Self {
         let n_dof = model.dof_count();
         let nm = model.muscles.len();
-        let mut state = vec![0.0; 2 * n_dof + nm];
+        let mut fiber_state = Vec::with_capacity(nm);
+        let mut next = 2 * n_dof + nm;
+        for m in &model.muscles {
+            if m.ignore_tendon_compliance {
+                fiber_state.push(None);
+            } else {
+                fiber_state.push(Some(next));
+                next += 1;
+            }
+        }
+        let mut state = vec![0.0; next];
+        let mut error_scale = vec![(1.0, 1.0); next];
         for c in &model.coordinates {
             if let Some(d) = c.dof {
                 state[d] = c.default_value;
@@ -172,6 +193,12 @@ impl Data {
         }
         for (i, m) in model.muscles.iter().enumerate() {
             state[2 * n_dof + i] = m.default_activation;
+            if let Some(k) = fiber_state[i] {
+                // OpenSim's setFiberLength clamps to the minimum.
+                state[k] = m.default_fiber_length.max(m.minimum_fiber_length);
+                let toe = m.tendon_force_length.domain().1 - 1.0;
+                error_scale[k] = ((toe * m.tendon_slack_length).max(1e-9), 0.0);
+            }
         }
         let n = state.len();
         let max_nodes = model
@@ -189,6 +216,8 @@ impl Data {
             excitation: model.muscles.iter().map(|m| m.default_activation).collect(),
             state,
             n_dof,
+            fiber_state,
+            error_scale,
             bodies: vec![BodyKin::FIXED; model.bodies.len()],
             paths: vec![PathState::default(); nm],
             muscles: vec![MuscleState::default(); nm],
@@ -273,7 +302,17 @@ impl Data {
 
     /// Raw activation states.
     pub fn activation_state(&self) -> &[f64] {
-        &self.state[2 * self.n_dof..]
+        &self.state[2 * self.n_dof..2 * self.n_dof + self.excitation.len()]
+    }
+
+    /// Fibre-length state of muscle `i`, m (`None` for a rigid tendon, whose
+    /// fibre length follows from the path).
+    pub fn fiber_length_state(&self, i: usize) -> Option<f64> {
+        self.fiber_state
+            .get(i)
+            .copied()
+            .flatten()
+            .map(|k| self.state[k])
     }
 
     /// Current excitations.
@@ -336,6 +375,17 @@ impl Data {
             self.k[0] = deriv;
             self.outputs_valid = true;
         }
+    }
+
+    /// The state derivative at the current state and excitations, in the
+    /// layout of [`Data::state`] (rad/s, rad/s², 1/s). Also refreshes the
+    /// output caches.
+    pub fn state_derivative(&mut self, model: &Model) -> Vec<f64> {
+        let s = self.state.clone();
+        let mut out = vec![0.0; s.len()];
+        evaluate(model, self, &s, &mut out);
+        self.outputs_valid = true;
+        out
     }
 
     /// Path state of muscle `i` (call [`Data::refresh`] first).
@@ -418,6 +468,7 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
     let nd = d.n_dof;
     let (q, rest) = s.split_at(nd);
     let (u, act) = rest.split_at(nd);
+    let act = &act[..model.muscles.len()];
 
     // Stage 1: body kinematics.
     for (j, joint) in model.joints.iter().enumerate() {
@@ -446,7 +497,14 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
     for (i, m) in model.muscles.iter().enumerate() {
         compute_path(model, i, bodies, &coord, &mut d.nodes, &mut d.paths[i]);
         let a = effective_activation(m, act[i], d.excitation[i]);
-        let ms = rigid_tendon(m, d.paths[i].length, d.paths[i].speed, a);
+        let ms = match (d.fiber_state[i], &m.force_velocity_inverse) {
+            (Some(k), Some(fv_inv)) => {
+                let ms = elastic_tendon(m, fv_inv, d.paths[i].length, a, s[k]);
+                out[k] = ms.fiber_velocity;
+                ms
+            }
+            _ => rigid_tendon(m, d.paths[i].length, d.paths[i].speed, a),
+        };
         d.muscles[i] = ms;
         out[2 * nd + i] = activation_derivative(m, act[i], d.excitation[i]);
         if ms.tendon_force != 0.0 {
@@ -705,7 +763,8 @@ fn step_dp5(model: &Model, data: &mut Data, dt: f64, tol: f64) -> Result<(), Sim
             for (j, kj) in k.iter().enumerate() {
                 e += E[j] * kj[i];
             }
-            let sc = tol * (1.0 + x[i].abs().max(y[i].abs()));
+            let (abs, rel) = data.error_scale[i];
+            let sc = tol * (abs + rel * x[i].abs().max(y[i].abs()));
             let r = h * e / sc;
             if !r.is_finite() || !y[i].is_finite() {
                 finite = false;

@@ -316,6 +316,70 @@ fn default_state_is_opensims_initial_state() {
     assert!((pog - DVec3::new(1.08, 1.05, 0.03)).length() < 1e-12);
 }
 
+/// The paper's model with elastic tendons (tests/golden/compliant).
+fn elastic_model(kind: &str) -> Model {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/golden/compliant")
+        .join(kind)
+        .join("model.osim");
+    ocular_model::load_osim(&p).unwrap()
+}
+
+#[test]
+fn elastic_tendons_add_a_fibre_length_state_whose_derivative_is_the_fibre_velocity() {
+    for kind in ["damped", "undamped"] {
+        let model = elastic_model(kind);
+        let rigid = Data::new(&default_model().unwrap());
+        let mut d = Data::new(&model);
+        assert_eq!(d.state().len(), rigid.state().len() + 12);
+        assert_eq!(d.activation_state().len(), 12);
+        for i in 0..12 {
+            // OpenSim's initializeState(): default_fiber_length, clamped.
+            assert_eq!(d.fiber_length_state(i), Some(0.1));
+        }
+        assert_eq!(rigid.fiber_length_state(0), None);
+        d.set_excitations(&model, &[0.3; 12]).unwrap();
+        for _ in 0..5 {
+            step(&model, &mut d).unwrap();
+        }
+        let f = d.state_derivative(&model);
+        let n = rigid.state().len();
+        for i in 0..12 {
+            let ms = d.muscle(i);
+            assert_eq!(f[n + i], ms.fiber_velocity, "{kind} muscle {i}");
+            assert_eq!(Some(ms.fiber_length), d.fiber_length_state(i));
+            assert!(ms.tendon_force > 0.0, "{kind}: tendon taut after 50 ms");
+        }
+    }
+}
+
+#[test]
+fn elastic_tendon_equilibrium_holds_along_a_run() {
+    // Fibre force along the tendon equals tendon force at every evaluation
+    // (the fibre velocity is chosen to make it so), unless the fibre is clamped.
+    let model = elastic_model("damped");
+    let mut d = Data::new(&model);
+    for k in 0..10 {
+        let u: Vec<f64> = (0..12)
+            .map(|i| 0.1 + 0.08 * ((i + k) % 10) as f64)
+            .collect();
+        d.set_excitations(&model, &u).unwrap();
+        step(&model, &mut d).unwrap();
+        d.refresh(&model);
+        for i in 0..12 {
+            let ms = d.muscle(i);
+            if ms.fiber_force > 0.0 {
+                let along = ms.fiber_force * ms.cos_pennation;
+                assert!(
+                    (along - ms.tendon_force).abs() < 1e-9 * model.muscles[i].max_isometric_force,
+                    "step {k}, muscle {i}: {along} vs {}",
+                    ms.tendon_force
+                );
+            }
+        }
+    }
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 24, .. ProptestConfig::default() })]
     #[test]
@@ -329,6 +393,19 @@ proptest! {
             // Mix in exact 0/1 rails on some muscles.
             let u: Vec<f64> = r.iter().zip(&extremes).map(|(&x, &e)| if e && k % 2 == 0 { x.round() } else { x }).collect();
             d.set_excitations(&model, &u).unwrap();
+            step(&model, &mut d).unwrap();
+            prop_assert!(d.state().iter().all(|v| v.is_finite()));
+        }
+    }
+
+    #[test]
+    fn any_excitations_in_range_keep_an_elastic_tendon_state_finite(
+        rows in prop::collection::vec(prop::collection::vec(0.0f64..=1.0, 12), 1..8),
+    ) {
+        let model = elastic_model("undamped");
+        let mut d = Data::new(&model);
+        for r in &rows {
+            d.set_excitations(&model, r).unwrap();
             step(&model, &mut d).unwrap();
             prop_assert!(d.state().iter().all(|v| v.is_finite()));
         }
