@@ -21,7 +21,9 @@ ignore_tendon_compliance = false and a skeletal-muscle v_max of 10 l_opt/s
 test); "damped" uses OpenSim's default fibre damping 0.1, "undamped" the
 classic Hill model (damping 0, which needs minimum_activation and min_control
 of at least 0.01). Each variant goes to its own directory, its model file as
-model.osim beside the sequences (`ocular validate --golden DIR` uses it).
+model.osim beside the sequences (`ocular validate --golden DIR` uses it), with
+equilibrium.csv: the fibre lengths Model.equilibrateMuscles gives at the
+default state and at one posed, activated state.
 """
 import argparse
 import csv
@@ -144,6 +146,35 @@ def compliant_suite():
     return seqs
 
 
+EQUILIBRIUM_POSES = {
+    # case: (coordinate values, rad; activation of muscle i)
+    "default": ({}, None),
+    "posed": ({"rab_ad_duction": 0.3, "rinfra_supra_duction": -0.2, "lab_ad_duction": -0.25,
+               "lin_ex_cyclotorsion": 0.1}, lambda i: 0.3 + 0.05 * i),
+}
+
+
+def equilibrium(model_path):
+    """Fibre lengths after Model.equilibrateMuscles (as osim-rl's reset calls it)."""
+    model = osim.Model(model_path)
+    rows = []
+    for case, (coords, act) in EQUILIBRIUM_POSES.items():
+        state = model.initSystem()
+        for name, v in coords.items():
+            model.getCoordinateSet().get(name).setValue(state, v)
+        mus = model.getMuscles()
+        if act is not None:
+            for i in range(mus.getSize()):
+                mus.get(i).setActivation(state, act(i))
+        model.equilibrateMuscles(state)
+        model.realizeDynamics(state)
+        for i in range(mus.getSize()):
+            m = mus.get(i)
+            rows.append([case, m.getName(), m.getActivation(state), m.getLength(state),
+                         m.getFiberLength(state), m.getTendonForce(state)])
+    return rows
+
+
 def read_excitations(path):
     with open(path) as f:
         rd = csv.reader(f)
@@ -263,6 +294,12 @@ def main():
             model_path = os.path.join(d, "model.osim")
             with open(model_path, "w") as f:
                 f.write(compliant_variant(text, kind))
+            if not only:
+                with open(os.path.join(d, "equilibrium.csv"), "w", newline="") as f:
+                    w = csv.writer(f)
+                    w.writerow(["case", "muscle", "activation", "length", "fiber_length", "tendon_force"])
+                    for r in equilibrium(model_path):
+                        w.writerow(r[:2] + [f"{v:.15g}" for v in r[2:]])
             for name, rows in compliant_suite().items():
                 if only and f"{kind}/{name}" not in only:
                     continue

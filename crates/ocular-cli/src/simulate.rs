@@ -23,6 +23,11 @@ pub struct Args {
     /// Integrator: "default" (dp5:5e-5), dp5:TOL, rk4:N or rk3:N (N substeps per 10 ms).
     #[arg(long, default_value = "default")]
     integrator: String,
+    /// Start with elastic-tendon fibres in equilibrium (OpenSim's
+    /// equilibrateMuscles, as osim-rl does at reset) instead of at
+    /// default_fiber_length (initializeState); no effect on rigid tendons.
+    #[arg(long)]
+    equilibrate: bool,
 }
 
 /// Reads an excitation file into rows ordered as the model's muscles.
@@ -134,6 +139,9 @@ pub fn run(a: &Args) -> Result<()> {
     let rows = read_excitations(&model, &a.excitations)?;
     let mut d = Data::new(&model);
     d.integrator = crate::parse_integrator(&a.integrator)?;
+    if a.equilibrate {
+        d.equilibrate_muscles(&model)?;
+    }
     let out = simulate(&model, &mut d, &rows)?;
     let tmp = a.out.with_extension("csv.partial");
     {

@@ -169,3 +169,39 @@ fn render_writes_a_gif_and_a_png_and_rejects_bad_policies() {
         .unwrap();
     assert!(!o.status.success());
 }
+
+#[test]
+fn equilibrate_starts_elastic_fibres_at_opensims_equilibrium() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../ocular-sim/tests/golden/compliant/damped");
+    let input = tmp("eq.csv");
+    let row = "0.05,".repeat(11) + "0.05";
+    write(&input, &format!("{HEADER}\n{row}\n"));
+    let col = |text: &str, name: &str| -> f64 {
+        let lines: Vec<&str> = text.lines().collect();
+        let i = lines[0].split(',').position(|h| h == name).unwrap();
+        lines[1].split(',').nth(i).unwrap().parse().unwrap()
+    };
+    let mut runs = Vec::new();
+    for eq in [false, true] {
+        let out = tmp(&format!("eq{eq}.out.csv"));
+        let mut cmd = ocular();
+        cmd.args(["simulate", "--excitations"])
+            .arg(&input)
+            .arg("--model")
+            .arg(dir.join("model.osim"))
+            .arg("--out")
+            .arg(&out);
+        if eq {
+            cmd.arg("--equilibrate");
+        }
+        let o = cmd.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        runs.push(std::fs::read_to_string(&out).unwrap());
+    }
+    // Without: initializeState's default_fiber_length; with: OpenSim's
+    // equilibrateMuscles (equilibrium.csv, case "default", rLR).
+    assert_eq!(col(&runs[0], "rLR.fiber_length"), 0.1);
+    let opensim = 0.04287816028039443;
+    assert!((col(&runs[1], "rLR.fiber_length") - opensim).abs() < 1e-9);
+}

@@ -430,3 +430,17 @@ fn render_returns_an_rgb_frame_of_the_current_state() {
     assert!(ocular_render::pupil_position(&s, 0).x > ocular_render::front_centres()[0].x + 10);
     assert_ne!(e.render(), a);
 }
+
+#[test]
+fn reset_equilibrates_elastic_tendons_as_osim_rl_does() {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../ocular-sim/tests/golden/compliant/undamped/model.osim");
+    let model = Arc::new(ocular_model::load_osim(&path).unwrap());
+    let mut e = EyeEnv::new(model.clone(), FixationConfig::default()).unwrap();
+    e.reset(Some(3), None).unwrap();
+    // OpenSim's equilibrateMuscles at the default state (equilibrium.csv).
+    let lf = e.data().fiber_length_state(0).unwrap();
+    assert!((lf - 0.04287816028039443).abs() < 1e-9, "{lf}");
+    let s = e.step(&[0.2; 12]).unwrap();
+    assert!(s.obs.iter().all(|v| v.is_finite()));
+}

@@ -629,14 +629,16 @@ impl Plant {
     }
 
     /// Runs excitations [T, n_muscles] (10 ms rows, model muscle order) from the
-    /// default state; returns {column: array of T + 1 values} with the columns
-    /// of `ocular simulate`.
-    #[pyo3(signature = (excitations, tolerance=5e-5))]
+    /// default state (with `equilibrate`, elastic-tendon fibres first set to
+    /// equilibrium, as OpenSim's `equilibrateMuscles`); returns {column: array
+    /// of T + 1 values} with the columns of `ocular simulate`.
+    #[pyo3(signature = (excitations, tolerance=5e-5, equilibrate=false))]
     fn simulate<'py>(
         &self,
         py: Python<'py>,
         excitations: PyArrayLike2<'py, f64, AllowTypeChange>,
         tolerance: f64,
+        equilibrate: bool,
     ) -> PyResult<Bound<'py, PyDict>> {
         let x = excitations.as_array();
         let nm = self.model.muscles.len();
@@ -651,6 +653,9 @@ impl Plant {
         let result = py.allow_threads(move || -> Result<(Vec<String>, Vec<Vec<f64>>), String> {
             let mut d = Data::new(&model);
             d.integrator = Integrator::Dp5 { tolerance };
+            if equilibrate {
+                d.equilibrate_muscles(&model).map_err(|e| e.to_string())?;
+            }
             let mut out = vec![output::row(&model, &mut d)];
             for (k, r) in rows.iter().enumerate() {
                 d.set_excitations(&model, r)

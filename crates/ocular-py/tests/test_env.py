@@ -116,6 +116,16 @@ def test_plant_simulate_equals_the_cli() -> None:
         np.testing.assert_allclose(ours[name], [float(r[name]) for r in table], rtol=0, atol=1e-9)
 
 
+def test_plant_with_elastic_tendons_equilibrates_like_opensim() -> None:
+    damped = GOLDEN / "compliant" / "damped"
+    plant = ocular.Plant(str(damped / "model.osim"))
+    exc = np.loadtxt(damped / "pulse_step.excitations.csv", delimiter=",", skiprows=1)[:3]
+    start = plant.simulate(exc)["rLR.fiber_length"][0]
+    assert start == 0.1  # initializeState(): default_fiber_length
+    eq = plant.simulate(exc, equilibrate=True)["rLR.fiber_length"][0]
+    assert eq == pytest.approx(0.04287816028039443, abs=1e-9)  # OpenSim's equilibrateMuscles
+
+
 def test_bad_inputs_raise_typed_errors() -> None:
     env = ocular.FixationEnv()
     with pytest.raises(ocular.ResetNeeded):

@@ -223,3 +223,125 @@ fn damped_velocity(
         (f64::NAN, fv)
     }
 }
+
+/// Why a fibre-tendon equilibrium could not be found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NoEquilibrium {
+    /// Remaining force error, N.
+    pub error: f64,
+    /// Fibre length reached, m.
+    pub fiber_length: f64,
+}
+
+/// The fibre length (m) at which an elastic-tendon muscle of path length
+/// `lmt` (m) and activation `a` (clamped) is in static equilibrium — fibre
+/// and tendon at rest, fibre force along the tendon equal to tendon force —
+/// by OpenSim's damped Newton iteration (`estimateMuscleFiberState` with a
+/// static solution: 200 iterations, tolerance 1e-8·F_max, step halving).
+/// A fibre driven to its minimum length returns that length, as OpenSim does.
+pub fn static_equilibrium(m: &Muscle, lmt: f64, a: f64) -> Result<f64, NoEquilibrium> {
+    const SQRT_EPS: f64 = 1.490_116_119_384_765_6e-8;
+    let fmax = m.max_isometric_force;
+    let lopt = m.optimal_fiber_length;
+    let tsl = m.tendon_slack_length;
+    let h = m.parallelogram_height;
+    let lmin = m.minimum_fiber_length;
+    let tol = (1e-8 * fmax).max(10.0 * SIGNIFICANT_REAL);
+
+    // Position-level quantities at fibre length `lce`.
+    struct At {
+        cos: f64,
+        sin: f64,
+        ferr: f64,
+        fm: f64,
+    }
+    let at = |lce: f64| -> At {
+        let cos = cos_pennation(m, lce);
+        let sin = if h == 0.0 {
+            0.0
+        } else {
+            (h / lce).min(m.maximum_pennation_angle.sin())
+        };
+        let nl = lce / lopt;
+        let fal = m.active_force_length.value(nl);
+        let fpe = m.fiber_force_length.value(nl);
+        let fse = m.tendon_force_length.value((lmt - lce * cos) / tsl);
+        let fm = fmax * (a * fal + fpe);
+        At {
+            cos,
+            sin,
+            ferr: fm * cos - fse * fmax,
+            fm,
+        }
+    };
+    // d(force error)/d(fibre length).
+    let slope = |lce: f64, p: &At| -> f64 {
+        let nl = lce / lopt;
+        let dfal = m.active_force_length.eval(nl).slope;
+        let dfpe = m.fiber_force_length.eval(nl).slope;
+        let dfse = m.tendon_force_length.eval((lmt - lce * p.cos) / tsl).slope;
+        let dphi = if h == 0.0 || lce <= h {
+            0.0
+        } else {
+            let r = h / lce;
+            (-r / lce) / (1.0 - r * r).sqrt()
+        };
+        let dfm = fmax * (a * dfal + dfpe) / lopt;
+        let dfm_at = dfm * p.cos - p.fm * p.sin * dphi;
+        let dft = dfse * fmax / tsl * (lce * p.sin * dphi - p.cos);
+        dfm_at - dft
+    };
+
+    // Start from a tendon stretched by 1 %.
+    let along = lmt - 1.01 * tsl;
+    let mut lce = if along >= 0.0 {
+        (h * h + along * along).sqrt()
+    } else {
+        0.0
+    }
+    .max(lmin);
+    let mut p = at(lce);
+    let mut d = slope(lce, &p);
+    let (mut ferr_prev, mut lce_prev) = (p.ferr, lce);
+    let mut iter = 0;
+    while p.ferr.abs() > tol && iter < 200 {
+        let mut step = 1.0;
+        while p.ferr.abs() >= ferr_prev.abs() {
+            let delta = -step * ferr_prev / d;
+            if delta.abs() > SIGNIFICANT_REAL {
+                lce = lce_prev + delta;
+            } else {
+                // Stalled: nudge from the other side, then re-linearise.
+                let sign = if delta > 0.0 {
+                    1.0
+                } else if delta < 0.0 {
+                    -1.0
+                } else {
+                    0.0
+                };
+                lce = lce_prev - sign * SQRT_EPS;
+                step = 0.0;
+            }
+            lce = lce.max(lmin);
+            p = at(lce);
+            if step <= SQRT_EPS {
+                break;
+            }
+            step *= 0.5;
+        }
+        ferr_prev = p.ferr;
+        lce_prev = lce;
+        d = slope(lce, &p);
+        iter += 1;
+    }
+    if p.ferr.abs() < tol {
+        Ok(lce.max(lmin))
+    } else if lce <= lmin {
+        Ok(lmin)
+    } else {
+        Err(NoEquilibrium {
+            error: p.ferr,
+            fiber_length: lce,
+        })
+    }
+}

@@ -5,7 +5,8 @@ use ocular_model::{BodyMotion, Model, MotionType};
 use thiserror::Error;
 
 use crate::muscle::{
-    activation_derivative, effective_activation, elastic_tendon, rigid_tendon, MuscleState,
+    activation_derivative, effective_activation, elastic_tendon, rigid_tendon, static_equilibrium,
+    MuscleState,
 };
 use crate::path::{accumulate_tension, compute_path, BodyKin, CoordValue, Node, PathState};
 
@@ -61,6 +62,17 @@ pub enum SimError {
     /// A step length that is not positive and finite.
     #[error("invalid step length {0} s")]
     InvalidStep(f64),
+    /// No fibre length puts an elastic-tendon muscle in equilibrium
+    /// ([`Data::equilibrate_muscles`]); the state is unchanged.
+    #[error("{muscle}: no fibre-tendon equilibrium (force error {error} N at fibre length {fiber_length} m)")]
+    NoMuscleEquilibrium {
+        /// Muscle name.
+        muscle: String,
+        /// Remaining force error, N.
+        error: f64,
+        /// Fibre length reached, m.
+        fiber_length: f64,
+    },
     /// The adaptive integrator could not meet its tolerance.
     #[error("integrator step size fell below {h} s at t = {time} s")]
     StepTooSmall {
@@ -386,6 +398,39 @@ impl Data {
         evaluate(model, self, &s, &mut out);
         self.outputs_valid = true;
         out
+    }
+
+    /// Sets every elastic-tendon muscle's fibre length to its static
+    /// equilibrium at the current pose and activation, as OpenSim's
+    /// `Model::equilibrateMuscles` does (osim-rl calls it at each reset; the
+    /// default state of [`Data::new`] is `initializeState()`'s, before it).
+    /// Rigid-tendon muscles are untouched. On error nothing changes.
+    pub fn equilibrate_muscles(&mut self, model: &Model) -> Result<(), SimError> {
+        self.outputs_valid = false;
+        self.refresh(model);
+        let nd = self.n_dof;
+        let mut found = Vec::new();
+        for (i, m) in model.muscles.iter().enumerate() {
+            let Some(k) = self.fiber_state[i] else {
+                continue;
+            };
+            let a = effective_activation(m, self.state[2 * nd + i], self.excitation[i]);
+            match static_equilibrium(m, self.paths[i].length, a) {
+                Ok(lf) => found.push((k, lf)),
+                Err(e) => {
+                    return Err(SimError::NoMuscleEquilibrium {
+                        muscle: m.name.clone(),
+                        error: e.error,
+                        fiber_length: e.fiber_length,
+                    })
+                }
+            }
+        }
+        for (k, lf) in found {
+            self.state[k] = lf;
+        }
+        self.outputs_valid = false;
+        Ok(())
     }
 
     /// Path state of muscle `i` (call [`Data::refresh`] first).

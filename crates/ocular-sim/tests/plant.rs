@@ -380,6 +380,70 @@ fn elastic_tendon_equilibrium_holds_along_a_run() {
     }
 }
 
+#[test]
+fn equilibrated_fibre_lengths_equal_opensims() {
+    // equilibrium.csv: Model.equilibrateMuscles in OpenSim 4.6 at the default
+    // state and at a posed, activated one (tools/opensim_golden.py).
+    let poses: [(&str, &[(&str, f64)]); 2] = [
+        ("default", &[]),
+        (
+            "posed",
+            &[
+                ("rab_ad_duction", 0.3),
+                ("rinfra_supra_duction", -0.2),
+                ("lab_ad_duction", -0.25),
+                ("lin_ex_cyclotorsion", 0.1),
+            ],
+        ),
+    ];
+    for kind in ["damped", "undamped"] {
+        let model = elastic_model(kind);
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/golden/compliant")
+            .join(kind)
+            .join("equilibrium.csv");
+        let mut rd = csv::Reader::from_path(path).unwrap();
+        let rows: Vec<csv::StringRecord> = rd.records().map(|r| r.unwrap()).collect();
+        assert_eq!(rows.len(), 24);
+        for (case, coords) in poses {
+            let mut d = Data::new(&model);
+            let mut s = d.state().to_vec();
+            let nd = d.q().len();
+            for (name, v) in coords {
+                let c = model.coordinates.iter().find(|c| c.name == *name).unwrap();
+                s[c.dof.unwrap()] = *v;
+            }
+            if case == "posed" {
+                for i in 0..12 {
+                    s[2 * nd + i] = 0.3 + 0.05 * i as f64;
+                }
+            }
+            d.set_state(&s).unwrap();
+            d.equilibrate_muscles(&model).unwrap();
+            d.refresh(&model);
+            for r in rows.iter().filter(|r| &r[0] == case) {
+                let i = model.muscles.iter().position(|m| m.name == r[1]).unwrap();
+                let v = |k: usize| r[k].parse::<f64>().unwrap();
+                let fmax = model.muscles[i].max_isometric_force;
+                assert!((d.muscle(i).activation - v(2)).abs() < 1e-12);
+                assert!(
+                    (d.path(i).length - v(3)).abs() < 1e-12,
+                    "{kind}/{case} {}",
+                    &r[1]
+                );
+                let lf = d.fiber_length_state(i).unwrap();
+                assert!(
+                    (lf - v(4)).abs() < 1e-9,
+                    "{kind}/{case} {}: fibre {lf} vs OpenSim {}",
+                    &r[1],
+                    v(4)
+                );
+                assert!((d.muscle(i).tendon_force - v(5)).abs() < 1e-6 * fmax);
+            }
+        }
+    }
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 24, .. ProptestConfig::default() })]
     #[test]
