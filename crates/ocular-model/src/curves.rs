@@ -126,9 +126,11 @@ pub struct SmoothCurve {
     /// coordinate s ∈ [0, 1) of the quintic Hermite interpolant of the exact
     /// (y, dy/dx, d²y/dx²) at uniform nodes; nodes fall on section joins,
     /// where higher derivatives jump.
+    /// Intervals where the interpolant would miss TABLE_TOL hold NaN.
     table: Arc<Vec<[f64; 6]>>,
-    /// Per table interval: whether the Hermite interpolant is within TABLE_TOL.
-    table_ok: Arc<Vec<bool>>,
+    /// Per section: [x_start, x_end, table intervals per unit x], compact so
+    /// that the lookup touches one cache line.
+    index: Arc<Vec<[f64; 3]>>,
     x0: f64,
     x1: f64,
     y0: f64,
@@ -162,7 +164,7 @@ impl SmoothCurve {
                     .collect(),
             ),
             table: Arc::new(Vec::new()),
-            table_ok: Arc::new(Vec::new()),
+            index: Arc::new(Vec::new()),
             x0,
             x1,
             y0,
@@ -221,7 +223,22 @@ impl SmoothCurve {
                 ok[k * (TABLE_INTERVALS + 1) + i] = worst <= TABLE_TOL;
             }
         }
-        c.table_ok = Arc::new(ok);
+        let mut table = (*c.table).clone();
+        for (entry, ok) in table.iter_mut().zip(&ok) {
+            if !ok {
+                *entry = [f64::NAN; 6];
+            }
+        }
+        c.table = Arc::new(table);
+        c.index = Arc::new(
+            c.sections
+                .iter()
+                .map(|s| {
+                    let inv_h = TABLE_INTERVALS as f64 * s.inv_width / GUESS_SAMPLES as f64;
+                    [s.x_start, s.x_end, inv_h]
+                })
+                .collect(),
+        );
         c
     }
 
@@ -246,19 +263,33 @@ impl SmoothCurve {
 
     /// Whether the table serves `x` (false: it is evaluated exactly).
     pub fn is_tabulated_at(&self, x: f64) -> bool {
+        self.locate(x).is_some()
+    }
+
+    /// The table interval serving `x`: its coefficients, the local
+    /// coordinate in it and dx→ds scale; `None` where `x` is evaluated exactly.
+    #[inline]
+    fn locate(&self, x: f64) -> Option<(&[f64; 6], f64, f64)> {
         if !(x >= self.x0 && x <= self.x1) {
-            return false;
+            return None;
         }
-        let k = self
-            .sections
-            .iter()
-            .position(|s| x < s.x_end)
-            .unwrap_or(self.sections.len() - 1);
-        let sec = &self.sections[k];
-        let s = ((x - sec.x_start) * TABLE_INTERVALS as f64 * sec.inv_width / GUESS_SAMPLES as f64)
-            .max(0.0);
+        let index = &self.index;
+        let mut k = index.len() - 1;
+        for (i, sec) in index.iter().enumerate() {
+            if x < sec[1] {
+                k = i;
+                break;
+            }
+        }
+        let [x_start, _, inv_h] = index[k];
+        let s = ((x - x_start) * inv_h).max(0.0);
+        // Truncation is floor here (s >= 0) and avoids a libm call.
         let i = (s as usize).min(TABLE_INTERVALS - 1);
-        self.table_ok[k * (TABLE_INTERVALS + 1) + i]
+        let c = &self.table[k * (TABLE_INTERVALS + 1) + i];
+        if c[0].is_nan() {
+            return None;
+        }
+        Some((c, s - i as f64, inv_h))
     }
 
     /// The curve's name (for messages).
@@ -276,25 +307,13 @@ impl SmoothCurve {
     /// see the tests; intervals where it would not are evaluated exactly). Four times faster than inverting the Bézier.
     #[inline]
     pub fn eval(&self, x: f64) -> CurvePoint {
-        if !(x >= self.x0 && x <= self.x1) {
-            return self.eval_exact(x);
+        match self.locate(x) {
+            Some((c, t, inv_h)) => CurvePoint {
+                value: poly(c, t),
+                slope: dpoly(c, t) * inv_h,
+            },
+            None => self.eval_exact(x),
         }
-        let n = self.sections.len();
-        let mut k = n - 1;
-        for (i, sec) in self.sections.iter().enumerate() {
-            if x < sec.x_end {
-                k = i;
-                break;
-            }
-        }
-        let sec = &self.sections[k];
-        let inv_h = TABLE_INTERVALS as f64 * sec.inv_width / GUESS_SAMPLES as f64;
-        let s = ((x - sec.x_start) * inv_h).max(0.0);
-        let i = (s as usize).min(TABLE_INTERVALS - 1);
-        if !self.table_ok[k * (TABLE_INTERVALS + 1) + i] {
-            return self.eval_exact(x);
-        }
-        self.hermite(k, i, s - i as f64)
     }
 
     /// Value and slope at `x` by Newton inversion of the quintic Bézier
@@ -329,10 +348,13 @@ impl SmoothCurve {
         }
     }
 
-    /// Value at `x`.
+    /// Value at `x` (as [`SmoothCurve::eval`], without the slope).
     #[inline]
     pub fn value(&self, x: f64) -> f64 {
-        self.eval(x).value
+        match self.locate(x) {
+            Some((c, t, _)) => poly(c, t),
+            None => self.eval_exact(x).value,
+        }
     }
 }
 

@@ -232,8 +232,9 @@ impl CubicSpline {
     }
 }
 
-/// Three splines with common knots evaluated together: the x, y, z of a
-/// moving path point. Same results as evaluating each [`CubicSpline`].
+/// Three splines evaluated together on common knots: the x, y, z of a
+/// moving path point. Same results as evaluating each [`CubicSpline`] (to
+/// round-off where knots were inserted).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Spline3 {
     x: Vec<f64>,
@@ -244,26 +245,55 @@ pub struct Spline3 {
 }
 
 impl Spline3 {
-    /// Packs three functions if all are splines over the same knots.
+    /// Packs three splines that share their end knots, re-expressing each on
+    /// the union of their knots (a cubic piece re-centred at an inserted knot
+    /// is the same polynomial, so values agree to round-off); `None` for
+    /// other functions.
     pub fn pack(f: &[Func1; 3]) -> Option<Self> {
         let [Func1::Spline(a), Func1::Spline(b), Func1::Spline(c)] = f else {
             return None;
         };
-        if a.x != b.x || a.x != c.x {
+        let ends = |s: &CubicSpline| (s.x[0], s.x[s.x.len() - 1]);
+        if ends(a) != ends(b) || ends(a) != ends(c) {
             return None;
         }
-        let v = |get: fn(&CubicSpline) -> &Vec<f64>| -> Vec<DVec3> {
-            (0..a.x.len())
-                .map(|i| DVec3::new(get(a)[i], get(b)[i], get(c)[i]))
-                .collect()
+        let mut x: Vec<f64> = [a, b, c].iter().flat_map(|s| s.x.iter().copied()).collect();
+        x.sort_by(f64::total_cmp);
+        x.dedup();
+        let n = x.len();
+        // Coefficients of spline `s` at union knot `i`: its own where the knot
+        // is its own (always at the ends), else its piece Taylor-shifted.
+        let at = |s: &CubicSpline, i: usize| -> [f64; 4] {
+            let xi = x[i];
+            if let Some(k) = s.x.iter().position(|&v| v == xi) {
+                return [s.y[k], s.b[k], s.c[k], s.d[k]];
+            }
+            let k = s.interval(xi);
+            let h = xi - s.x[k];
+            let (y, b, c, d) = (s.y[k], s.b[k], s.c[k], s.d[k]);
+            [
+                y + h * (b + h * (c + h * d)),
+                b + h * (2.0 * c + 3.0 * h * d),
+                c + 3.0 * h * d,
+                d,
+            ]
         };
-        Some(Self {
-            x: a.x.clone(),
-            y: v(|s| &s.y),
-            b: v(|s| &s.b),
-            c: v(|s| &s.c),
-            d: v(|s| &s.d),
-        })
+        let mut out = Self {
+            x: x.clone(),
+            y: Vec::with_capacity(n),
+            b: Vec::with_capacity(n),
+            c: Vec::with_capacity(n),
+            d: Vec::with_capacity(n),
+        };
+        for i in 0..n {
+            let (ca, cb, cc) = (at(a, i), at(b, i), at(c, i));
+            let v = |j: usize| DVec3::new(ca[j], cb[j], cc[j]);
+            out.y.push(v(0));
+            out.b.push(v(1));
+            out.c.push(v(2));
+            out.d.push(v(3));
+        }
+        Some(out)
     }
 
     /// Values at `xv` and derivatives at `xd`.
@@ -374,6 +404,49 @@ mod tests {
                 assert!((d[k] - fk.derivative(q)).abs() < 1e-15, "{q}");
             }
         }
+    }
+
+    #[test]
+    fn splines_with_different_interior_knots_pack_onto_their_union() {
+        // As the paper's pulleys: a 3-knot x(q) with 2-knot y(q), z(q).
+        let f = [
+            Func1::Spline(
+                CubicSpline::new(
+                    "x",
+                    vec![-0.698132, 0.0, 0.698132],
+                    vec![0.0668, 0.0698, 0.0718],
+                )
+                .unwrap(),
+            ),
+            Func1::Spline(
+                CubicSpline::new("y", vec![-0.698132, 0.698132], vec![0.0521, 0.0493]).unwrap(),
+            ),
+            Func1::Spline(
+                CubicSpline::new(
+                    "z",
+                    vec![-0.698132, 0.2, 0.698132],
+                    vec![0.0416, 0.0422, 0.0428],
+                )
+                .unwrap(),
+            ),
+        ];
+        let p = Spline3::pack(&f).unwrap();
+        for i in 0..=400 {
+            let q = -1.0 + 2.0 * i as f64 / 400.0;
+            let qc = q.clamp(-0.698132, 0.698132);
+            let (v, d) = p.eval(qc, q);
+            for (k, fk) in f.iter().enumerate() {
+                assert!((v[k] - fk.value(qc)).abs() < 1e-16, "{q}");
+                assert!((d[k] - fk.derivative(q)).abs() < 1e-15, "{q}");
+            }
+        }
+        // Different end knots do not pack.
+        let g = [
+            f[0].clone(),
+            f[1].clone(),
+            Func1::Spline(CubicSpline::new("z", vec![-0.5, 0.698132], vec![0.0, 1.0]).unwrap()),
+        ];
+        assert!(Spline3::pack(&g).is_none());
     }
 
     #[test]

@@ -39,6 +39,29 @@ impl BodyKin {
     }
 }
 
+/// Pose of one wrap sphere at the current state: rotation of its frame in
+/// ground, its transpose, and its centre, m.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct SphereKin {
+    pub rotation: DMat3,
+    pub rotation_t: DMat3,
+    pub centre: DVec3,
+}
+
+impl SphereKin {
+    /// The pose of `sphere` on its body's current pose `kb`.
+    pub fn new(model: &Model, sphere: usize, bodies: &[BodyKin]) -> Self {
+        let s = &model.wrap_spheres[sphere];
+        let kb = &bodies[s.body];
+        let rotation = kb.rotation * s.pose.rotation;
+        SphereKin {
+            rotation,
+            rotation_t: rotation.transpose(),
+            centre: kb.point(s.pose.translation),
+        }
+    }
+}
+
 /// One point of the current (wrapped) path.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Node {
@@ -79,6 +102,7 @@ pub(crate) fn compute_path(
     model: &Model,
     muscle: usize,
     bodies: &[BodyKin],
+    spheres: &[SphereKin],
     coord: &impl Fn(usize) -> CoordValue,
     nodes: &mut Vec<Node>,
     state: &mut PathState,
@@ -92,24 +116,43 @@ pub(crate) fn compute_path(
     if let Some(w) = path.wraps.first() {
         let sphere = &model.wrap_spheres[w.sphere];
         let kb = &bodies[sphere.body];
-        let rot = kb.rotation * sphere.pose.rotation;
-        let centre = kb.point(sphere.pose.translation);
-        let to_sphere = |p: DVec3| rot.transpose() * (p - centre);
+        let SphereKin {
+            rotation: rot,
+            rotation_t: rot_t,
+            centre,
+        } = spheres[w.sphere];
+        let to_sphere = |p: DVec3| rot_t * (p - centre);
+        // Usually one segment wraps; the shortest detour decides otherwise.
         let mut best: Option<(usize, DVec3, DVec3, f64)> = None;
         let mut best_change = f64::INFINITY;
+        let mut candidates = 0;
+        let mut a_local = to_sphere(nodes[w.start].pos);
         for i in w.start..w.end {
-            let (a, b) = (nodes[i].pos, nodes[i + 1].pos);
+            let b_local = to_sphere(nodes[i + 1].pos);
             if let WrapOutcome::Wrapped { r1, r2, arc } =
-                wrap_sphere(to_sphere(a), to_sphere(b), sphere.radius, state.previous)
+                wrap_sphere(a_local, b_local, sphere.radius, state.previous)
             {
-                let g1 = rot * r1 + centre;
-                let g2 = rot * r2 + centre;
-                let change = (g1 - a).length() + arc + (b - g2).length() - (b - a).length();
-                if change < best_change {
-                    best_change = change;
+                candidates += 1;
+                if candidates == 1 {
                     best = Some((i, r1, r2, arc));
+                } else {
+                    let change = |(j, r1, r2, arc): (usize, DVec3, DVec3, f64)| {
+                        let (a, b) = (nodes[j].pos, nodes[j + 1].pos);
+                        let g1 = rot * r1 + centre;
+                        let g2 = rot * r2 + centre;
+                        (g1 - a).length() + arc + (b - g2).length() - (b - a).length()
+                    };
+                    if candidates == 2 {
+                        best_change = best.map_or(f64::INFINITY, change);
+                    }
+                    let c = change((i, r1, r2, arc));
+                    if c < best_change {
+                        best_change = c;
+                        best = Some((i, r1, r2, arc));
+                    }
                 }
             }
+            a_local = b_local;
         }
         if let Some((i, r1, r2, _)) = best {
             state.previous = Some((r1, r2));
@@ -180,7 +223,11 @@ fn point_node(
             Node {
                 body: p.body,
                 pos,
-                vel: kb.velocity_of(pos),
+                vel: if kb.joint.is_some() {
+                    kb.velocity_of(pos)
+                } else {
+                    DVec3::ZERO
+                },
                 moving: None,
                 wrap: None,
                 dir: DVec3::ZERO,

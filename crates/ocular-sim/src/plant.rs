@@ -8,7 +8,9 @@ use crate::muscle::{
     activation_derivative, effective_activation, elastic_tendon, rigid_tendon, static_equilibrium,
     MuscleState,
 };
-use crate::path::{accumulate_tension, compute_path, BodyKin, CoordValue, Node, PathState};
+use crate::path::{
+    accumulate_tension, compute_path, BodyKin, CoordValue, Node, PathState, SphereKin,
+};
 
 /// The paper's control interval, s.
 pub const CONTROL_STEP: f64 = 0.01;
@@ -165,6 +167,7 @@ pub struct Data {
     error_scale: Vec<(f64, f64)>,
     // Per-evaluation caches (preallocated; the step allocates nothing).
     bodies: Vec<BodyKin>,
+    spheres: Vec<SphereKin>,
     paths: Vec<PathState>,
     muscles: Vec<MuscleState>,
     nodes: Vec<Node>,
@@ -231,6 +234,7 @@ impl Data {
             fiber_state,
             error_scale,
             bodies: vec![BodyKin::FIXED; model.bodies.len()],
+            spheres: Vec::with_capacity(model.wrap_spheres.len()),
             paths: vec![PathState::default(); nm],
             muscles: vec![MuscleState::default(); nm],
             nodes: Vec::with_capacity(max_nodes),
@@ -465,7 +469,15 @@ impl Data {
         let coord = |ci: usize| coordinate_at(model, &q, &u, ci);
         let mut nodes = Vec::new();
         let mut path = self.paths[i].clone();
-        compute_path(model, i, &self.bodies, &coord, &mut nodes, &mut path);
+        compute_path(
+            model,
+            i,
+            &self.bodies,
+            &self.spheres,
+            &coord,
+            &mut nodes,
+            &mut path,
+        );
         let mut out = vec![0.0; nd];
         let mut torque = vec![DVec3::ZERO; model.joints.len()];
         let mut gen = vec![0.0; nd];
@@ -536,11 +548,24 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
         *g = 0.0;
     }
 
+    d.spheres.clear();
+    for k in 0..model.wrap_spheres.len() {
+        d.spheres.push(SphereKin::new(model, k, &d.bodies));
+    }
+
     // Stages 2–4: paths, muscles, forces.
     let bodies = &d.bodies;
     let torque = &mut d.torque;
     for (i, m) in model.muscles.iter().enumerate() {
-        compute_path(model, i, bodies, &coord, &mut d.nodes, &mut d.paths[i]);
+        compute_path(
+            model,
+            i,
+            bodies,
+            &d.spheres,
+            &coord,
+            &mut d.nodes,
+            &mut d.paths[i],
+        );
         let a = effective_activation(m, act[i], d.excitation[i]);
         let ms = match (d.fiber_state[i], &m.force_velocity_inverse) {
             (Some(k), Some(fv_inv)) => {
