@@ -179,6 +179,10 @@ pub struct Data {
     tmp: Vec<f64>,
     start: Vec<f64>,
     outputs_valid: bool,
+    /// Whether `k[0]` holds the derivative at the current state (with the
+    /// excitations of its time in the activation entries): the adaptive
+    /// integrator's last stage, reused as the next control step's first.
+    fsal_valid: bool,
 }
 
 impl Data {
@@ -244,6 +248,7 @@ impl Data {
             tmp: vec![0.0; n],
             start: vec![0.0; n],
             outputs_valid: false,
+            fsal_valid: false,
         };
         d.init_fixed_bodies(model);
         d
@@ -303,6 +308,7 @@ impl Data {
         }
         self.state.copy_from_slice(state);
         self.outputs_valid = false;
+        self.fsal_valid = false;
         Ok(())
     }
 
@@ -390,6 +396,7 @@ impl Data {
             self.tmp = s;
             self.k[0] = deriv;
             self.outputs_valid = true;
+            self.fsal_valid = true;
         }
     }
 
@@ -434,6 +441,7 @@ impl Data {
             self.state[k] = lf;
         }
         self.outputs_valid = false;
+        self.fsal_valid = false;
         Ok(())
     }
 
@@ -664,6 +672,7 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
     }
     let n = data.state.len();
     let steps = data.integrator.substeps();
+    data.fsal_valid = false;
     let h = dt / steps as f64;
     let mut start = std::mem::take(&mut data.start);
     start.copy_from_slice(&data.state);
@@ -802,7 +811,16 @@ fn step_dp5(model: &Model, data: &mut Data, dt: f64, tol: f64) -> Result<(), Sim
     };
     let h_min = dt * 1e-9;
     // k[0] holds f(x) at the current point (first-same-as-last afterwards).
-    evaluate(model, data, &x, &mut k[0]);
+    // A new control step changes only the excitations, which only the
+    // activation derivatives read — unless a muscle's force takes them directly.
+    if data.fsal_valid && model.muscles.iter().all(|m| !m.ignore_activation_dynamics) {
+        let nd = data.n_dof;
+        for (i, m) in model.muscles.iter().enumerate() {
+            k[0][2 * nd + i] = activation_derivative(m, x[2 * nd + i], data.excitation[i]);
+        }
+    } else {
+        evaluate(model, data, &x, &mut k[0]);
+    }
     let mut result = Ok(());
     let mut count = 0;
     while t < dt {
@@ -874,11 +892,13 @@ fn step_dp5(model: &Model, data: &mut Data, dt: f64, tol: f64) -> Result<(), Sim
             data.state = x;
             data.start = start;
             data.time += dt;
+            data.fsal_valid = true;
             Ok(())
         }
         Err(e) => {
             data.state = start;
             data.start = x;
+            data.fsal_valid = false;
             Err(e)
         }
     }

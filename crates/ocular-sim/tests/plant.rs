@@ -265,6 +265,29 @@ fn same_inputs_give_bit_identical_outputs() {
 }
 
 #[test]
+fn reusing_the_last_stage_across_control_steps_is_bit_identical() {
+    // The adaptive integrator starts each control step from the previous
+    // step's last stage (only the activation derivatives see the new
+    // excitations); set_state forces a fresh evaluation instead.
+    let model = default_model().unwrap();
+    let rows = pattern(40);
+    let (mut reused, mut fresh) = (Data::new(&model), Data::new(&model));
+    for r in &rows {
+        reused.set_excitations(&model, r).unwrap();
+        step(&model, &mut reused).unwrap();
+        let s = fresh.state().to_vec();
+        fresh.set_state(&s).unwrap();
+        fresh.set_excitations(&model, r).unwrap();
+        step(&model, &mut fresh).unwrap();
+        assert_eq!(reused.state(), fresh.state());
+    }
+    assert_eq!(
+        reused.evaluations + rows.len() as u64 - 1,
+        fresh.evaluations
+    );
+}
+
+#[test]
 fn bad_excitations_are_typed_errors_and_leave_the_state_untouched() {
     let model = default_model().unwrap();
     let mut d = run(&model, &pattern(5));
