@@ -24,7 +24,8 @@ pub struct Args {
     /// Integrator spec (see `simulate --help`).
     #[arg(long, default_value = "default")]
     integrator: String,
-    /// Model file [default: GOLDEN/model.osim if present, else the embedded model].
+    /// Model file for GOLDEN alone [default: each directory's model.osim if
+    /// present, else the embedded model; subdirectories are validated too].
     #[arg(long)]
     model: Option<PathBuf>,
 }
@@ -173,19 +174,52 @@ pub fn golden_pairs(dir: &Path) -> Result<Vec<(PathBuf, PathBuf)>> {
     Ok(out)
 }
 
-/// Runs the subcommand.
+/// Runs the subcommand: the golden directory, then every subdirectory
+/// holding golden pairs (each with its own `model.osim`), unless `--model`
+/// pins one model to the top directory.
 pub fn run(a: &Args) -> Result<()> {
-    let path = a.model.clone().or_else(|| golden_model_path(&a.golden));
-    let model = crate::load_model(path.as_deref())?;
     let integ = crate::parse_integrator(&a.integrator)?;
+    let mut dirs = vec![a.golden.clone()];
+    if a.model.is_none() {
+        let mut k = 0;
+        while k < dirs.len() {
+            let mut subs: Vec<PathBuf> = std::fs::read_dir(&dirs[k])
+                .with_context(|| format!("listing {}", dirs[k].display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.is_dir())
+                .collect();
+            subs.sort();
+            dirs.extend(subs);
+            k += 1;
+        }
+    }
+    for dir in dirs {
+        let pairs = golden_pairs(&dir)?;
+        if pairs.is_empty() {
+            continue;
+        }
+        let path = a.model.clone().or_else(|| golden_model_path(&dir));
+        let model = crate::load_model(path.as_deref())?;
+        println!(
+            "{} (model: {})",
+            dir.display(),
+            path.as_deref()
+                .map_or("embedded default".to_owned(), |p| p.display().to_string())
+        );
+        report(&model, integ, &pairs)?;
+    }
+    Ok(())
+}
+
+fn report(model: &Model, integ: Integrator, pairs: &[(PathBuf, PathBuf)]) -> Result<()> {
     println!(
         "{:<28} {:>5} {:>10} {:>10} {:>12}",
         "sequence", "steps", "gaze RMS°", "gaze max°", "F_T max %Fmax"
     );
     let (mut worst_rms, mut worst_max, mut worst_t, mut secs, mut steps) =
         (0.0f64, 0.0f64, 0.0f64, 0.0, 0);
-    for (e, r) in golden_pairs(&a.golden)? {
-        let g = compare(&model, integ, &e, &r)?;
+    for (e, r) in pairs {
+        let g = compare(model, integ, e, r)?;
         println!(
             "{:<28} {:>5} {:>10.5} {:>10.5} {:>12.4}",
             g.name,
