@@ -126,6 +126,17 @@ def test_plant_with_elastic_tendons_equilibrates_like_opensim() -> None:
     assert eq == pytest.approx(0.04287816028039443, abs=1e-9)  # OpenSim's equilibrateMuscles
 
 
+def test_fixation_env_runs_a_model_with_elastic_tendons() -> None:
+    from gymnasium.utils.env_checker import check_env
+
+    env = ocular.FixationEnv(model=str(GOLDEN / "compliant" / "undamped" / "model.osim"))
+    check_env(env, skip_render_check=True)
+    env.reset(seed=1)
+    for _ in range(5):
+        obs, reward, terminated, truncated, _ = env.step(np.full(12, 0.3, dtype=np.float32))
+    assert np.all(np.isfinite(obs)) and np.isfinite(reward)
+
+
 def test_bad_inputs_raise_typed_errors() -> None:
     env = ocular.FixationEnv()
     with pytest.raises(ocular.ResetNeeded):
