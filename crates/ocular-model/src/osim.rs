@@ -982,12 +982,16 @@ impl<'d, 'i> Importer<'d, 'i> {
         positive("optimal_fiber_length", lopt)?;
         positive("max_isometric_force", fmax)?;
         positive("max_contraction_velocity", vmax)?;
-        if lts < 0.0 {
+        if lts < 0.0 || (!ignore_tc && lts <= 0.0) {
             return Err(ModelError::InvalidParameter {
                 owner: name.clone(),
                 field: "tendon_slack_length",
                 value: lts,
-                why: "must be non-negative",
+                why: if ignore_tc {
+                    "must be non-negative"
+                } else {
+                    "must be positive for an elastic tendon (its strain is relative to it)"
+                },
             });
         }
         if !(0.0..std::f64::consts::FRAC_PI_2).contains(&alpha) {

@@ -291,7 +291,20 @@ fn classic_hill_model_below_minimum_activation_001_is_invalid() {
         }
         other => panic!("expected InvalidParameter, got {other:?}"),
     }
-    // With damping the same floor is fine.
+    // An elastic tendon needs a slack length to measure its strain against.
+    let xml = variant("damped").replacen(
+        "<tendon_slack_length>0.0084</tendon_slack_length>",
+        "<tendon_slack_length>0</tendon_slack_length>",
+        1,
+    );
+    assert!(matches!(
+        parse_osim(&xml),
+        Err(ModelError::InvalidParameter {
+            field: "tendon_slack_length",
+            ..
+        })
+    ));
+    // With damping the same activation floor is fine.
     let damped = variant("damped");
     assert!(damped.contains("<minimum_activation>0.001</minimum_activation>"));
     parse_osim(&damped).unwrap();
