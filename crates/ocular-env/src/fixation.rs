@@ -692,15 +692,8 @@ impl Env for EyeEnv {
         }
         let mut data = Data::new(&self.model);
         data.integrator = self.config.integrator;
-        if self
-            .model
-            .muscles
-            .iter()
-            .any(|m| !m.ignore_tendon_compliance)
-        {
-            // As osim-rl's reset does (a no-op for rigid tendons).
-            data.equilibrate_muscles(&self.model)?;
-        }
+        // As osim-rl's reset does (a no-op for rigid tendons).
+        data.equilibrate_muscles(&self.model)?;
         self.rng = rng;
         self.target = target;
         self.data = data;

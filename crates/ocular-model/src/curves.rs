@@ -155,25 +155,12 @@ impl SmoothCurve {
         ends: (f64, f64, f64, f64, f64, f64),
     ) -> Self {
         let (x0, x1, y0, y1, dydx0, dydx1) = ends;
-        let mut c = Self {
-            name: name.to_owned(),
-            sections: Arc::new(
-                corners
-                    .iter()
-                    .map(|(px, py)| Section::new(*px, *py))
-                    .collect(),
-            ),
-            table: Arc::new(Vec::new()),
-            index: Arc::new(Vec::new()),
-            x0,
-            x1,
-            y0,
-            y1,
-            dydx0,
-            dydx1,
-        };
-        let mut table = Vec::with_capacity(c.sections.len() * (TABLE_INTERVALS + 1));
-        for s in c.sections.iter() {
+        let sections: Vec<Section> = corners
+            .iter()
+            .map(|(px, py)| Section::new(*px, *py))
+            .collect();
+        let mut table = Vec::with_capacity(sections.len() * (TABLE_INTERVALS + 1));
+        for s in &sections {
             let h = (s.x_end - s.x_start) / TABLE_INTERVALS as f64;
             // Exact y, h·y', h²·y'' at the nodes of this section.
             let node = |i: usize| -> [f64; 3] {
@@ -207,49 +194,42 @@ impl SmoothCurve {
             }
             table.push([0.0; 6]);
         }
-        c.table = Arc::new(table);
-        let mut ok = vec![true; c.sections.len() * (TABLE_INTERVALS + 1)];
-        for (k, sec) in c.sections.iter().enumerate() {
+        // Intervals whose interpolant misses the exact curve at its eighth
+        // points are marked NaN and evaluated exactly.
+        for (k, sec) in sections.iter().enumerate() {
             let h = (sec.x_end - sec.x_start) / TABLE_INTERVALS as f64;
             for i in 0..TABLE_INTERVALS {
+                let entry = &mut table[k * (TABLE_INTERVALS + 1) + i];
                 let worst = [0.125, 0.25, 0.5, 0.75, 0.875]
                     .iter()
                     .map(|f| {
                         let x = sec.x_start + h * (i as f64 + f);
-                        let t = sec.solve_t(x);
-                        (c.hermite(k, i, f * 1.0).value - poly(&sec.ay, t)).abs()
+                        (poly(entry, *f) - poly(&sec.ay, sec.solve_t(x))).abs()
                     })
                     .fold(0.0, f64::max);
-                ok[k * (TABLE_INTERVALS + 1) + i] = worst <= TABLE_TOL;
+                if worst > TABLE_TOL {
+                    *entry = [f64::NAN; 6];
+                }
             }
         }
-        let mut table = (*c.table).clone();
-        for (entry, ok) in table.iter_mut().zip(&ok) {
-            if !ok {
-                *entry = [f64::NAN; 6];
-            }
-        }
-        c.table = Arc::new(table);
-        c.index = Arc::new(
-            c.sections
-                .iter()
-                .map(|s| {
-                    let inv_h = TABLE_INTERVALS as f64 * s.inv_width / GUESS_SAMPLES as f64;
-                    [s.x_start, s.x_end, inv_h]
-                })
-                .collect(),
-        );
-        c
-    }
-
-    #[inline]
-    fn hermite(&self, k: usize, i: usize, t: f64) -> CurvePoint {
-        let c = &self.table[k * (TABLE_INTERVALS + 1) + i];
-        let sec = &self.sections[k];
-        let inv_h = TABLE_INTERVALS as f64 * sec.inv_width / GUESS_SAMPLES as f64;
-        CurvePoint {
-            value: poly(c, t),
-            slope: dpoly(c, t) * inv_h,
+        let index = sections
+            .iter()
+            .map(|s| {
+                let inv_h = TABLE_INTERVALS as f64 * s.inv_width / GUESS_SAMPLES as f64;
+                [s.x_start, s.x_end, inv_h]
+            })
+            .collect();
+        Self {
+            name: name.to_owned(),
+            sections: Arc::new(sections),
+            table: Arc::new(table),
+            index: Arc::new(index),
+            x0,
+            x1,
+            y0,
+            y1,
+            dydx0,
+            dydx1,
         }
     }
 

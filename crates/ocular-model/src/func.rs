@@ -394,9 +394,15 @@ mod tests {
             Func1::Spline(CubicSpline::new("y", xs.clone(), vec![0.0521, 0.0503, 0.0493]).unwrap()),
             Func1::Spline(CubicSpline::new("z", xs, vec![0.0416, 0.042, 0.0428]).unwrap()),
         ];
-        let p = Spline3::pack(&f).unwrap();
-        for i in 0..=300 {
-            let q = -1.0 + 2.0 * i as f64 / 300.0;
+        assert_packs_exactly(&f, 300);
+    }
+
+    /// Packed values (at the range-clamped q) and slopes (at the raw q) equal
+    /// the separate splines' over q ∈ [−1, 1].
+    fn assert_packs_exactly(f: &[Func1; 3], samples: usize) {
+        let p = Spline3::pack(f).unwrap();
+        for i in 0..=samples {
+            let q = -1.0 + 2.0 * i as f64 / samples as f64;
             let qc = q.clamp(-0.698132, 0.698132);
             let (v, d) = p.eval(qc, q);
             for (k, fk) in f.iter().enumerate() {
@@ -430,16 +436,7 @@ mod tests {
                 .unwrap(),
             ),
         ];
-        let p = Spline3::pack(&f).unwrap();
-        for i in 0..=400 {
-            let q = -1.0 + 2.0 * i as f64 / 400.0;
-            let qc = q.clamp(-0.698132, 0.698132);
-            let (v, d) = p.eval(qc, q);
-            for (k, fk) in f.iter().enumerate() {
-                assert!((v[k] - fk.value(qc)).abs() < 1e-16, "{q}");
-                assert!((d[k] - fk.derivative(q)).abs() < 1e-15, "{q}");
-            }
-        }
+        assert_packs_exactly(&f, 400);
         // Different end knots do not pack.
         let g = [
             f[0].clone(),

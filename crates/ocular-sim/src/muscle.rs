@@ -82,12 +82,7 @@ pub fn rigid_tendon(m: &Muscle, lmt: f64, vmt: f64, a: f64) -> MuscleState {
         0.0
     };
     let lf = raw.max(m.minimum_fiber_length);
-    let cos_phi = if h == 0.0 {
-        1.0
-    } else {
-        let sin_phi = (h / lf).min(m.maximum_pennation_angle.sin());
-        (1.0 - sin_phi * sin_phi).sqrt()
-    };
+    let (cos_phi, _) = pennation(m, lf);
     let tendon_length = lmt - lf * cos_phi;
     let (dlce, fv) = if tendon_length < m.tendon_slack_length - SIGNIFICANT_REAL {
         (0.0, 1.0)
@@ -125,15 +120,16 @@ pub fn rigid_tendon(m: &Muscle, lmt: f64, vmt: f64, a: f64) -> MuscleState {
     }
 }
 
-/// Pennation cosine of a fibre of length `lf` (already clamped).
+/// Pennation (cos φ, sin φ) of a fibre of length `lf` (already clamped),
+/// fixed-width parallelogram capped at the maximum angle.
 #[inline]
-fn cos_pennation(m: &Muscle, lf: f64) -> f64 {
+fn pennation(m: &Muscle, lf: f64) -> (f64, f64) {
     let h = m.parallelogram_height;
     if h == 0.0 {
-        return 1.0;
+        return (1.0, 0.0);
     }
     let sin_phi = (h / lf).min(m.maximum_pennation_angle.sin());
-    (1.0 - sin_phi * sin_phi).sqrt()
+    ((1.0 - sin_phi * sin_phi).sqrt(), sin_phi)
 }
 
 /// Evaluates an elastic-tendon muscle with fibre-length state `lf_state` (m)
@@ -151,7 +147,7 @@ pub fn elastic_tendon(
     let lopt = m.optimal_fiber_length;
     let fmax = m.max_isometric_force;
     let lf = lf_state.max(m.minimum_fiber_length);
-    let cos_phi = cos_pennation(m, lf);
+    let (cos_phi, _) = pennation(m, lf);
     let nl = lf / lopt;
     let tendon_length = lmt - lf * cos_phi;
     let fse = m
@@ -256,12 +252,7 @@ pub fn static_equilibrium(m: &Muscle, lmt: f64, a: f64) -> Result<f64, NoEquilib
         fm: f64,
     }
     let at = |lce: f64| -> At {
-        let cos = cos_pennation(m, lce);
-        let sin = if h == 0.0 {
-            0.0
-        } else {
-            (h / lce).min(m.maximum_pennation_angle.sin())
-        };
+        let (cos, sin) = pennation(m, lce);
         let nl = lce / lopt;
         let fal = m.active_force_length.value(nl);
         let fpe = m.fiber_force_length.value(nl);

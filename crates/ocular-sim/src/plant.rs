@@ -417,6 +417,9 @@ impl Data {
     /// default state of [`Data::new`] is `initializeState()`'s, before it).
     /// Rigid-tendon muscles are untouched. On error nothing changes.
     pub fn equilibrate_muscles(&mut self, model: &Model) -> Result<(), SimError> {
+        if self.fiber_state.iter().all(Option::is_none) {
+            return Ok(());
+        }
         self.outputs_valid = false;
         self.refresh(model);
         let nd = self.n_dof;
