@@ -20,6 +20,9 @@ pub struct Args {
     /// Integrator spec (dp5:TOL, rk4:N, rk3:N) or "default".
     #[arg(long, default_value = "default")]
     integrator: String,
+    /// Muscle paths: exact, table or table:N (see `simulate --help`).
+    #[arg(long, default_value = "exact")]
+    paths: String,
     /// Threads for the vector env (0: all cores).
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -119,8 +122,12 @@ impl Actions {
 /// Runs the subcommand.
 pub fn run(a: &Args) -> Result<()> {
     let model = Arc::new(crate::load_model(None)?);
-    let integrator = crate::parse_integrator(&a.integrator)?;
+    let setup = crate::PlantSetup::parse(&a.integrator, &a.paths)?;
+    let integrator = setup.integrator;
     let n = model.muscles.len();
+    let mut tabulated = 0u64;
+    // Built (and cached) before the clock starts.
+    setup.paths.table(&model)?;
 
     // Bare plant.
     let mut d = Data::new(&model);
@@ -131,8 +138,9 @@ pub fn run(a: &Args) -> Result<()> {
     for k in 0..a.steps {
         if k % 100 == 0 {
             evals += d.evaluations;
+            tabulated += d.tabulated_paths;
             d = Data::new(&model);
-            d.integrator = integrator;
+            setup.apply(&model, &mut d)?;
         }
         for (x, y) in u.iter_mut().zip(acts.next()) {
             *x = *y as f64;
@@ -142,11 +150,14 @@ pub fn run(a: &Args) -> Result<()> {
     }
     let plant = a.steps as f64 / t0.elapsed().as_secs_f64();
     evals += d.evaluations;
+    tabulated += d.tabulated_paths;
     let per_step = evals as f64 / a.steps as f64;
+    let tabulated_share = tabulated as f64 / (evals as f64 * n as f64);
 
     // One environment.
     let cfg = FixationConfig {
         integrator,
+        paths: setup.paths,
         ..Default::default()
     };
     let mut env = EyeEnv::new(model.clone(), cfg.clone())?;
@@ -210,13 +221,16 @@ pub fn run(a: &Args) -> Result<()> {
             )
         });
         println!(
-            "{{\"plant_steps_per_s\": {plant:.1}, \"env_steps_per_s\": {env_rate:.1}, \"vec_env_steps_per_s\": {vec_rate:.1}, \"threads\": {threads}, \"vec_envs\": {envs}, \"vec_env_scaling\": {scaling:.3}, \"evaluations_per_step\": {per_step:.2}, \"integrator\": \"{}\"{agent_json}}}",
-            a.integrator
+            "{{\"plant_steps_per_s\": {plant:.1}, \"env_steps_per_s\": {env_rate:.1}, \"vec_env_steps_per_s\": {vec_rate:.1}, \"threads\": {threads}, \"vec_envs\": {envs}, \"vec_env_scaling\": {scaling:.3}, \"evaluations_per_step\": {per_step:.2}, \"integrator\": \"{}\", \"paths\": \"{}\", \"tabulated_share\": {tabulated_share:.4}{agent_json}}}",
+            a.integrator,
+            a.paths
         );
     } else {
         println!(
-            "integrator {} ({per_step:.1} plant evaluations per 10 ms step)",
-            a.integrator
+            "integrator {} ({per_step:.1} plant evaluations per 10 ms step), paths {} ({:.1} % of path evaluations from the table)",
+            a.integrator,
+            a.paths,
+            100.0 * tabulated_share
         );
         println!("plant:      {plant:>9.0} control steps/s (one thread)");
         println!(

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use anyhow::{bail, Context, Result};
 use ocular_model::{default_model, load_osim, Model};
-use ocular_sim::Integrator;
+use ocular_sim::{Data, Integrator, Paths};
 
 pub mod bench;
 pub mod eval;
@@ -68,4 +68,44 @@ pub fn parse_integrator(s: &str) -> Result<Integrator> {
         }
         _ => bail!("unknown integrator '{name}' (rk4:N, rk3:N or dp5:TOL)"),
     })
+}
+
+/// How the plant is run: its integrator and how muscle paths are evaluated.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PlantSetup {
+    /// Integrator of each control step.
+    pub integrator: Integrator,
+    /// Exact or tabulated paths.
+    pub paths: Paths,
+}
+
+impl PlantSetup {
+    /// Exact paths with `integrator`.
+    pub fn exact(integrator: Integrator) -> Self {
+        PlantSetup {
+            integrator,
+            paths: Paths::Exact,
+        }
+    }
+
+    /// Parses `--integrator` and `--paths` specs.
+    pub fn parse(integrator: &str, paths: &str) -> Result<Self> {
+        Ok(PlantSetup {
+            integrator: parse_integrator(integrator)?,
+            paths: paths.parse()?,
+        })
+    }
+
+    /// Configures `d` (a `Data` of `model`) this way (a path table is built
+    /// once per model and shared).
+    pub fn apply(&self, model: &Model, d: &mut Data) -> Result<()> {
+        d.integrator = self.integrator;
+        d.set_paths(model, self.paths)?;
+        Ok(())
+    }
+
+    /// Short description, e.g. `Dp5 { tolerance: 5e-5 }, paths table:25`.
+    pub fn describe(&self) -> String {
+        format!("{:?}, paths {}", self.integrator, self.paths)
+    }
 }

@@ -23,6 +23,12 @@ pub struct Args {
     /// Integrator: "default" (dp5:5e-5), dp5:TOL, rk4:N or rk3:N (N substeps per 10 ms).
     #[arg(long, default_value = "default")]
     integrator: String,
+    /// Muscle paths: "exact" (the geometry every evaluation, as OpenSim), or
+    /// "table" / "table:N" (interpolated from a grid of N nodes per
+    /// coordinate range sampled from the exact geometry, default N = 25;
+    /// exact where a cell straddles a wrapping change or the grid ends).
+    #[arg(long, default_value = "exact")]
+    paths: String,
     /// Start with elastic-tendon fibres in equilibrium (OpenSim's
     /// equilibrateMuscles, as osim-rl does at reset) instead of at
     /// default_fiber_length (initializeState); no effect on rigid tendons.
@@ -138,7 +144,7 @@ pub fn run(a: &Args) -> Result<()> {
     let model = crate::load_model(a.model.as_deref())?;
     let rows = read_excitations(&model, &a.excitations)?;
     let mut d = Data::new(&model);
-    d.integrator = crate::parse_integrator(&a.integrator)?;
+    crate::PlantSetup::parse(&a.integrator, &a.paths)?.apply(&model, &mut d)?;
     if a.equilibrate {
         d.equilibrate_muscles(&model)?;
     }

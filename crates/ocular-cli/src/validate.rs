@@ -11,7 +11,9 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use ocular_model::Model;
-use ocular_sim::{Data, Integrator};
+use ocular_sim::Data;
+
+use crate::PlantSetup;
 
 use crate::simulate::{header, read_excitations, simulate};
 
@@ -24,6 +26,9 @@ pub struct Args {
     /// Integrator spec (see `simulate --help`).
     #[arg(long, default_value = "default")]
     integrator: String,
+    /// Muscle paths: exact, table or table:N (see `simulate --help`).
+    #[arg(long, default_value = "exact")]
+    paths: String,
     /// Model file for GOLDEN alone [default: each directory's model.osim if
     /// present, else the embedded model; subdirectories are validated too].
     #[arg(long)]
@@ -92,7 +97,7 @@ fn gaze(h: &[String], row: &[f64], eye: &str) -> Result<glam::DVec3> {
 /// Runs one golden pair.
 pub fn compare(
     model: &Model,
-    integrator: Integrator,
+    setup: &PlantSetup,
     exc: &Path,
     reference: &Path,
 ) -> Result<Agreement> {
@@ -103,7 +108,7 @@ pub fn compare(
         bail!("{}: columns differ from ocular's", reference.display());
     }
     let mut d = Data::new(model);
-    d.integrator = integrator;
+    setup.apply(model, &mut d)?;
     let t0 = Instant::now();
     let ours = simulate(model, &mut d, &rows)?;
     let seconds = t0.elapsed().as_secs_f64();
@@ -178,7 +183,7 @@ pub fn golden_pairs(dir: &Path) -> Result<Vec<(PathBuf, PathBuf)>> {
 /// holding golden pairs (each with its own `model.osim`), unless `--model`
 /// pins one model to the top directory.
 pub fn run(a: &Args) -> Result<()> {
-    let integ = crate::parse_integrator(&a.integrator)?;
+    let setup = PlantSetup::parse(&a.integrator, &a.paths)?;
     let mut dirs = vec![a.golden.clone()];
     if a.model.is_none() {
         let mut k = 0;
@@ -206,12 +211,12 @@ pub fn run(a: &Args) -> Result<()> {
             path.as_deref()
                 .map_or("embedded default".to_owned(), |p| p.display().to_string())
         );
-        report(&model, integ, &pairs)?;
+        report(&model, &setup, &pairs)?;
     }
     Ok(())
 }
 
-fn report(model: &Model, integ: Integrator, pairs: &[(PathBuf, PathBuf)]) -> Result<()> {
+fn report(model: &Model, setup: &PlantSetup, pairs: &[(PathBuf, PathBuf)]) -> Result<()> {
     println!(
         "{:<28} {:>5} {:>10} {:>10} {:>12}",
         "sequence", "steps", "gaze RMS°", "gaze max°", "F_T max %Fmax"
@@ -219,7 +224,7 @@ fn report(model: &Model, integ: Integrator, pairs: &[(PathBuf, PathBuf)]) -> Res
     let (mut worst_rms, mut worst_max, mut worst_t, mut secs, mut steps) =
         (0.0f64, 0.0f64, 0.0f64, 0.0, 0);
     for (e, r) in pairs {
-        let g = compare(model, integ, e, r)?;
+        let g = compare(model, setup, e, r)?;
         println!(
             "{:<28} {:>5} {:>10.5} {:>10.5} {:>12.4}",
             g.name,
@@ -235,9 +240,10 @@ fn report(model: &Model, integ: Integrator, pairs: &[(PathBuf, PathBuf)]) -> Res
         steps += g.steps;
     }
     println!(
-        "worst: gaze RMS {worst_rms:.5}°, gaze max {worst_max:.5}°, tendon {:.4} % Fmax; {:.0} steps/s incl. outputs ({integ:?})",
+        "worst: gaze RMS {worst_rms:.5}°, gaze max {worst_max:.5}°, tendon {:.4} % Fmax; {:.0} steps/s incl. outputs ({})",
         100.0 * worst_t,
-        steps as f64 / secs
+        steps as f64 / secs,
+        setup.describe()
     );
     Ok(())
 }

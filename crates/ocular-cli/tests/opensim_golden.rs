@@ -6,8 +6,20 @@
 use std::path::PathBuf;
 
 use ocular_cli::validate::{compare, golden_model_path, golden_pairs};
+use ocular_cli::PlantSetup;
 use ocular_model::{default_model, load_osim};
-use ocular_sim::Integrator;
+use ocular_sim::{Integrator, Paths};
+
+/// Both ways of computing paths: exact geometry and the default table.
+fn setups() -> [PlantSetup; 2] {
+    [
+        PlantSetup::exact(Integrator::default()),
+        PlantSetup {
+            integrator: Integrator::default(),
+            paths: Paths::TABLE,
+        },
+    ]
+}
 
 fn golden_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../ocular-sim/tests/golden")
@@ -18,26 +30,26 @@ fn every_sequence_matches_opensim_within_the_required_accuracy() {
     let model = default_model().unwrap();
     let pairs = golden_pairs(&golden_dir()).unwrap();
     assert!(pairs.len() >= 15, "golden files missing: {}", pairs.len());
-    for (exc, reference) in pairs {
-        let g = compare(&model, Integrator::default(), &exc, &reference).unwrap();
-        assert!(
-            g.gaze_rms_deg <= 0.05,
-            "{}: gaze RMS {:.4}°",
-            g.name,
-            g.gaze_rms_deg
-        );
-        assert!(
-            g.gaze_max_deg <= 0.2,
-            "{}: gaze max {:.4}°",
-            g.name,
-            g.gaze_max_deg
-        );
-        assert!(
-            g.tendon_max_frac <= 0.01,
-            "{}: tendon force error {:.3} % Fmax",
-            g.name,
-            100.0 * g.tendon_max_frac
-        );
+    for setup in setups() {
+        for (exc, reference) in &pairs {
+            let g = compare(&model, &setup, exc, reference).unwrap();
+            let what = format!("{} ({})", g.name, setup.describe());
+            assert!(
+                g.gaze_rms_deg <= 0.05,
+                "{what}: gaze RMS {:.4}°",
+                g.gaze_rms_deg
+            );
+            assert!(
+                g.gaze_max_deg <= 0.2,
+                "{what}: gaze max {:.4}°",
+                g.gaze_max_deg
+            );
+            assert!(
+                g.tendon_max_frac <= 0.01,
+                "{what}: tendon force error {:.3} % Fmax",
+                100.0 * g.tendon_max_frac
+            );
+        }
     }
 }
 
@@ -48,8 +60,20 @@ fn opensim_agreement_converges_with_tighter_tolerance() {
     let dir = golden_dir();
     let e = dir.join("single_rLR.excitations.csv");
     let r = dir.join("single_rLR.opensim.csv");
-    let loose = compare(&model, Integrator::Dp5 { tolerance: 1e-4 }, &e, &r).unwrap();
-    let tight = compare(&model, Integrator::Rk4 { substeps: 32 }, &e, &r).unwrap();
+    let loose = compare(
+        &model,
+        &PlantSetup::exact(Integrator::Dp5 { tolerance: 1e-4 }),
+        &e,
+        &r,
+    )
+    .unwrap();
+    let tight = compare(
+        &model,
+        &PlantSetup::exact(Integrator::Rk4 { substeps: 32 }),
+        &e,
+        &r,
+    )
+    .unwrap();
     assert!(tight.gaze_max_deg < 0.001, "{}", tight.gaze_max_deg);
     assert!(tight.gaze_max_deg < loose.gaze_max_deg);
     assert!(tight.tendon_max_frac < 1e-4);
@@ -67,9 +91,12 @@ fn elastic_tendon_variants_match_opensim_within_the_required_accuracy() {
         assert!(model.muscles.iter().all(|m| !m.ignore_tendon_compliance));
         let pairs = golden_pairs(&dir).unwrap();
         assert_eq!(pairs.len(), 3, "{kind}: golden files missing");
-        for (exc, reference) in pairs {
-            let g = compare(&model, Integrator::default(), &exc, &reference).unwrap();
-            let what = format!("{kind}/{}", g.name);
+        for (setup, (exc, reference)) in setups()
+            .iter()
+            .flat_map(|s| pairs.iter().map(move |p| (s, p)))
+        {
+            let g = compare(&model, setup, exc, reference).unwrap();
+            let what = format!("{kind}/{} ({})", g.name, setup.describe());
             assert!(g.gaze_rms_deg <= 0.05, "{what}: RMS {:.4}°", g.gaze_rms_deg);
             assert!(g.gaze_max_deg <= 0.2, "{what}: max {:.4}°", g.gaze_max_deg);
             assert!(

@@ -5,7 +5,7 @@ use std::sync::Arc;
 use glam::DVec3;
 use ocular_model::{BodyMotion, Model};
 use ocular_sim::actions::eye_angles;
-use ocular_sim::{step_for, Data, Integrator};
+use ocular_sim::{step_for, Data, Integrator, Paths};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -87,6 +87,9 @@ pub struct FixationConfig {
     pub normalized_actions: bool,
     /// Plant integrator.
     pub integrator: Integrator,
+    /// How the plant computes muscle paths: exact geometry, or a shared
+    /// [`ocular_sim::PathTable`] (faster). Default exact.
+    pub paths: Paths,
 }
 
 impl Default for FixationConfig {
@@ -102,6 +105,7 @@ impl Default for FixationConfig {
             weights: RewardWeights::default(),
             normalized_actions: false,
             integrator: Integrator::default(),
+            paths: Paths::Exact,
         }
     }
 }
@@ -418,6 +422,8 @@ impl EyeEnv {
         };
         let mut data = Data::new(&model);
         data.integrator = config.integrator;
+        data.set_paths(&model, config.paths)
+            .map_err(|e| bad("paths", &e.to_string()))?;
         let seed = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map(|d| d.as_nanos() as u64)
@@ -692,6 +698,7 @@ impl Env for EyeEnv {
         }
         let mut data = Data::new(&self.model);
         data.integrator = self.config.integrator;
+        data.set_path_table(&self.model, self.data.path_table().cloned())?;
         // As osim-rl's reset does (a no-op for rigid tendons).
         data.equilibrate_muscles(&self.model)?;
         self.rng = rng;

@@ -1,9 +1,13 @@
 //! Repeated single evaluations, for profiling the step pipeline.
 //!
-//!     cargo run --release -p ocular-sim --example profile_eval [-- N]
+//!     cargo run --release -p ocular-sim --example profile_eval [-- N [table]]
+//!
+//! With `table`, paths come from a [`PathTable`] of 33 nodes per axis.
+
+use std::sync::Arc;
 
 use ocular_model::default_model;
-use ocular_sim::{step, Data};
+use ocular_sim::{step, Data, PathTable};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let n: usize = std::env::args()
@@ -13,6 +17,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .unwrap_or(100_000);
     let model = default_model()?;
     let mut d = Data::new(&model);
+    if std::env::args().nth(2).as_deref() == Some("table") {
+        d.set_path_table(&model, Some(Arc::new(PathTable::build(&model, 33)?)))?;
+    }
     let u: Vec<f64> = (0..12).map(|i| 0.2 + 0.05 * i as f64).collect();
     d.set_excitations(&model, &u)?;
     for _ in 0..10 {
@@ -25,8 +32,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         d.refresh(&model);
     }
     println!(
-        "{:.3} µs per evaluation",
-        t0.elapsed().as_secs_f64() * 1e6 / n as f64
+        "{:.3} µs per evaluation, {} of {} paths tabulated",
+        t0.elapsed().as_secs_f64() * 1e6 / n as f64,
+        d.tabulated_paths,
+        d.evaluations * model.muscles.len() as u64
     );
+    println!("q = {:?}", &d.state()[..6]);
     Ok(())
 }

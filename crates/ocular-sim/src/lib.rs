@@ -19,11 +19,13 @@ pub mod actions;
 mod muscle;
 pub mod output;
 mod path;
+mod path_table;
 mod plant;
 pub mod wrap;
 
 pub use muscle::MuscleState;
 pub use path::PathState;
+pub use path_table::{PathTable, Paths, SharedPathTable};
 pub use plant::{step, step_for};
 pub use plant::{Data, DataState, Integrator, SimError, CONTROL_STEP};
 

@@ -11,6 +11,7 @@ use crate::muscle::{
 use crate::path::{
     accumulate_tension, compute_path, BodyKin, CoordValue, Node, PathState, SphereKin,
 };
+use crate::path_table::{SharedPathTable, PER_MUSCLE};
 
 /// The paper's control interval, s.
 pub const CONTROL_STEP: f64 = 0.01;
@@ -75,6 +76,9 @@ pub enum SimError {
         /// Fibre length reached, m.
         fiber_length: f64,
     },
+    /// A path table that cannot be built, or was built for another model.
+    #[error("path table: {0}")]
+    InvalidPathTable(String),
     /// The adaptive integrator could not meet its tolerance.
     #[error("integrator step size fell below {h} s at t = {time} s")]
     StepTooSmall {
@@ -151,6 +155,9 @@ pub struct Data {
     pub integrator: Integrator,
     /// Derivative evaluations so far (for cost accounting).
     pub evaluations: u64,
+    /// Muscle paths evaluated from the path table so far (the rest of
+    /// `evaluations × muscles` used the exact geometry).
+    pub tabulated_paths: u64,
     /// Adaptive steps accepted so far.
     pub steps_accepted: u64,
     /// Adaptive steps rejected so far.
@@ -179,6 +186,12 @@ pub struct Data {
     tmp: Vec<f64>,
     start: Vec<f64>,
     outputs_valid: bool,
+    /// Tabulated paths, when enabled ([`Data::set_path_table`]).
+    path_table: Option<SharedPathTable>,
+    /// Interpolated table values of the current evaluation.
+    table_values: Vec<f32>,
+    /// Per joint table: (smooth, wrapped) slot masks of the current cell.
+    table_masks: Vec<(u64, u64)>,
     /// Whether `k[0]` holds the derivative at the current state (with the
     /// excitations of its time in the activation entries): the adaptive
     /// integrator's last stage, reused as the next control step's first.
@@ -230,6 +243,7 @@ impl Data {
             time: 0.0,
             integrator: Integrator::default(),
             evaluations: 0,
+            tabulated_paths: 0,
             steps_accepted: 0,
             steps_rejected: 0,
             excitation: model.muscles.iter().map(|m| m.default_activation).collect(),
@@ -248,6 +262,9 @@ impl Data {
             tmp: vec![0.0; n],
             start: vec![0.0; n],
             outputs_valid: false,
+            path_table: None,
+            table_values: Vec::new(),
+            table_masks: Vec::new(),
             fsal_valid: false,
         };
         d.init_fixed_bodies(model);
@@ -288,6 +305,41 @@ impl Data {
         self.time = s.time;
         self.h_last = s.h_last;
         Ok(())
+    }
+
+    /// Uses tabulated paths ([`crate::PathTable`]) in every later evaluation,
+    /// or the exact geometry again with `None`. The table must have been
+    /// built for `model`.
+    pub fn set_path_table(
+        &mut self,
+        model: &Model,
+        table: Option<SharedPathTable>,
+    ) -> Result<(), SimError> {
+        if let Some(t) = &table {
+            if !t.fits(model) {
+                return Err(SimError::InvalidPathTable(
+                    "built for a different model".into(),
+                ));
+            }
+            self.table_values = vec![0.0; t.scratch_len];
+            self.table_masks = vec![(0, 0); t.joints.len()];
+        }
+        self.path_table = table;
+        self.outputs_valid = false;
+        self.fsal_valid = false;
+        Ok(())
+    }
+
+    /// Uses `paths` in every later evaluation (a table comes from
+    /// [`crate::PathTable::shared`]).
+    pub fn set_paths(&mut self, model: &Model, paths: crate::Paths) -> Result<(), SimError> {
+        let table = paths.table(model)?;
+        self.set_path_table(model, table)
+    }
+
+    /// The path table in use, if any.
+    pub fn path_table(&self) -> Option<&SharedPathTable> {
+        self.path_table.as_ref()
     }
 
     /// The full state vector [q, u, activation].
@@ -564,19 +616,52 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
         d.spheres.push(SphereKin::new(model, k, &d.bodies));
     }
 
+    let table = d.path_table.as_deref();
+    if let Some(t) = table {
+        for (ti, jt) in t.joints.iter().enumerate() {
+            let b = jt.first_dof;
+            let off = t.offset[ti];
+            d.table_masks[ti] = jt
+                .interpolate(
+                    [q[b], q[b + 1], q[b + 2]],
+                    &mut d.table_values[off..off + jt.stride],
+                )
+                .unwrap_or((0, 0));
+        }
+    }
+
     // Stages 2–4: paths, muscles, forces.
     let bodies = &d.bodies;
     let torque = &mut d.torque;
     for (i, m) in model.muscles.iter().enumerate() {
-        compute_path(
-            model,
-            i,
-            bodies,
-            &d.spheres,
-            &coord,
-            &mut d.nodes,
-            &mut d.paths[i],
-        );
+        let tabulated = table.and_then(|t| {
+            let (ti, s) = t.slot[i]?;
+            let (smooth, wrapped) = d.table_masks[ti];
+            (smooth >> s & 1 == 1).then(|| {
+                let off = t.offset[ti] + s * PER_MUSCLE;
+                let v: [f64; PER_MUSCLE] =
+                    std::array::from_fn(|c| f64::from(d.table_values[off + c]));
+                let jt = &t.joints[ti];
+                (jt.first_dof, v, jt.length_ref[s], wrapped >> s & 1 == 1)
+            })
+        });
+        if let Some((b, v, length_ref, wrapped)) = tabulated {
+            d.tabulated_paths += 1;
+            let p = &mut d.paths[i];
+            p.length = length_ref + v[0];
+            p.speed = v[1] * u[b] + v[2] * u[b + 1] + v[3] * u[b + 2];
+            p.wrapped = wrapped;
+        } else {
+            compute_path(
+                model,
+                i,
+                bodies,
+                &d.spheres,
+                &coord,
+                &mut d.nodes,
+                &mut d.paths[i],
+            );
+        }
         let a = effective_activation(m, act[i], d.excitation[i]);
         let ms = match (d.fiber_state[i], &m.force_velocity_inverse) {
             (Some(k), Some(fv_inv)) => {
@@ -588,7 +673,12 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
         };
         d.muscles[i] = ms;
         out[2 * nd + i] = activation_derivative(m, act[i], d.excitation[i]);
-        if ms.tendon_force != 0.0 {
+        if let Some((b, v, _, _)) = tabulated {
+            let t = ms.tendon_force;
+            out[nd + b] += t * v[4];
+            out[nd + b + 1] += t * v[5];
+            out[nd + b + 2] += t * v[6];
+        } else if ms.tendon_force != 0.0 {
             accumulate_tension(
                 model,
                 bodies,

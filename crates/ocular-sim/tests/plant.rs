@@ -6,7 +6,7 @@ use glam::{DMat3, DVec3};
 use ocular_model::func::{CubicSpline, Func1};
 use ocular_model::{default_model, Model, PointLocation};
 use ocular_sim::actions::{is_right, single_muscle_action};
-use ocular_sim::{step, Data, SimError};
+use ocular_sim::{step, Data, PathTable, Paths, SimError};
 use proptest::prelude::*;
 
 fn run(model: &Model, rows: &[Vec<f64>]) -> Data {
@@ -497,4 +497,96 @@ proptest! {
             prop_assert!(d.state().iter().all(|v| v.is_finite()));
         }
     }
+}
+
+/// Gaze direction of both eyes (PoG marker − centre), from the refreshed data.
+fn gazes(model: &Model, d: &mut Data) -> Vec<DVec3> {
+    d.refresh(model);
+    let pos = |name: &str| {
+        let i = model.markers.iter().position(|m| m.name == name).unwrap();
+        d.marker_position(model, i)
+    };
+    ["R", "L"]
+        .iter()
+        .map(|e| (pos(&format!("{e}POG")) - pos(&format!("{e}Eye"))).normalize())
+        .collect()
+}
+
+#[test]
+fn tabulated_paths_follow_the_exact_plant() {
+    // Random excitations held for 5 steps, 100 steps from rest, integrated
+    // tightly so that the difference is the table's, not the integrator's:
+    // it must be far inside the OpenSim limits (0.05°, 1 % F_max).
+    let model = default_model().unwrap();
+    let mut exact = Data::new(&model);
+    let mut table = Data::new(&model);
+    table.set_paths(&model, Paths::TABLE).unwrap();
+    for d in [&mut exact, &mut table] {
+        d.integrator = ocular_sim::Integrator::Dp5 { tolerance: 1e-8 };
+    }
+    let mut x = 0x2545_f491_4f6c_dd1du64;
+    let mut u = vec![0.0; 12];
+    let (mut worst_gaze, mut worst_force) = (0.0f64, 0.0f64);
+    for k in 0..100 {
+        if k % 5 == 0 {
+            for v in u.iter_mut() {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                *v = (x >> 11) as f64 / (1u64 << 53) as f64;
+            }
+        }
+        for d in [&mut exact, &mut table] {
+            d.set_excitations(&model, &u).unwrap();
+            step(&model, d).unwrap();
+        }
+        for (a, b) in gazes(&model, &mut exact)
+            .iter()
+            .zip(gazes(&model, &mut table))
+        {
+            worst_gaze = worst_gaze.max(a.dot(b).clamp(-1.0, 1.0).acos().to_degrees());
+        }
+        for (i, m) in model.muscles.iter().enumerate() {
+            let df = exact.muscle(i).tendon_force - table.muscle(i).tendon_force;
+            worst_force = worst_force.max(df.abs() / m.max_isometric_force);
+        }
+    }
+    assert!(worst_gaze < 0.01, "gaze differs by {worst_gaze}°");
+    assert!(
+        worst_force < 1e-3,
+        "tendon force differs by {worst_force} F_max"
+    );
+    let share = table.tabulated_paths as f64 / (table.evaluations as f64 * 12.0);
+    assert!(share > 0.5, "only {share} of paths from the table");
+    assert_eq!(exact.tabulated_paths, 0);
+}
+
+#[test]
+fn tabulated_paths_give_bit_identical_runs() {
+    let model = default_model().unwrap();
+    let rows = pattern(50);
+    let run_table = || {
+        let mut d = Data::new(&model);
+        d.set_paths(&model, Paths::TABLE).unwrap();
+        for r in &rows {
+            d.set_excitations(&model, r).unwrap();
+            step(&model, &mut d).unwrap();
+        }
+        d
+    };
+    let (a, b) = (run_table(), run_table());
+    assert_eq!(a.state(), b.state());
+    assert!(a.tabulated_paths > 0);
+}
+
+#[test]
+fn a_path_table_of_another_model_is_refused() {
+    let model = default_model().unwrap();
+    let table = std::sync::Arc::new(PathTable::build(&model, 9).unwrap());
+    let mut other = model.clone();
+    other.muscles[0].max_isometric_force *= 2.0;
+    let mut d = Data::new(&other);
+    let err = d.set_path_table(&other, Some(table)).unwrap_err();
+    assert!(matches!(err, SimError::InvalidPathTable(_)), "{err}");
+    assert!(d.path_table().is_none());
 }

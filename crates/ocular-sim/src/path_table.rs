@@ -1,0 +1,881 @@
+//! Tabulated muscle paths: each path's length, its lengthening speed per unit
+//! globe angular velocity and its generalised force per newton of tension, as
+//! functions of its globe's three angles — sampled from the exact geometry
+//! ([`crate::path`]) on a grid over the coordinates' ranges and interpolated
+//! tricubically (Catmull–Rom, C¹ across cells).
+//!
+//! Why: the exact path (moving pulley points, sphere wrapping, segments) is
+//! about 70 % of an evaluation, while a path of this model depends only on its
+//! globe's pose, a smooth function of three angles away from the surfaces
+//! where its wrapping starts or stops. Where a cell's stencil straddles such a
+//! surface, or the globe leaves the grid (beyond the coordinate ranges, where
+//! clamped pulleys put a kink in the geometry), that muscle's path is computed
+//! exactly, so a table never interpolates across a kink. OpenSim has the same
+//! idea as `FunctionBasedPath`; here the functions are sampled, not fitted.
+
+use std::fmt;
+use std::str::FromStr;
+use std::sync::{Arc, Mutex};
+
+use glam::DVec3;
+use ocular_model::{BodyMotion, Model, PointLocation};
+
+use crate::path::{
+    accumulate_tension, compute_path, BodyKin, CoordValue, Node, PathState, SphereKin,
+};
+use crate::plant::SimError;
+
+/// Values per muscle and grid node: length (m), speed per unit angular
+/// velocity (3, m/rad), generalised force per unit tension (3, m).
+pub(crate) const PER_MUSCLE: usize = 7;
+
+/// How far the grid reaches beyond each coordinate's range, rad (20°): the
+/// paper's model integrates past its ±40° ranges (OpenSim does not enforce
+/// them), and random excitations drive the globes there.
+const MARGIN: f64 = 20.0 * std::f64::consts::PI / 180.0;
+
+/// Largest interpolation error a cell may show at its centre: path length,
+/// m (0.0025 % of a 40 mm path) ...
+const LENGTH_TOLERANCE: f64 = 1e-6;
+/// ... and speed per angular velocity or force per tension, m (0.1 % of a
+/// 10 mm moment arm).
+const ARM_TOLERANCE: f64 = 1e-5;
+
+/// Most muscles one globe's table holds (one bit each in a cell mask).
+const MAX_SLOTS: usize = 64;
+
+/// Tabulated paths of a [`Model`] (see the module docs). Build it once with
+/// [`PathTable::build`] and share it between [`crate::Data`]s of that model
+/// with [`crate::Data::set_path_table`].
+#[derive(Debug, PartialEq)]
+pub struct PathTable {
+    pub(crate) joints: Vec<JointTable>,
+    /// Per muscle: (joint table, slot), when its path is tabulated.
+    pub(crate) slot: Vec<Option<(usize, usize)>>,
+    /// Offset of each joint table's interpolated values in a scratch buffer.
+    pub(crate) offset: Vec<usize>,
+    /// Total scratch length.
+    pub(crate) scratch_len: usize,
+    /// The model it was built for.
+    model: Model,
+    nodes_per_axis: usize,
+}
+
+/// How each evaluation computes the muscle paths.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Paths {
+    /// The exact geometry (OpenSim's computation), every evaluation.
+    #[default]
+    Exact,
+    /// A [`PathTable`] with this many grid nodes along each coordinate range.
+    Table {
+        /// Nodes along each coordinate's range (4..=200).
+        nodes_per_axis: usize,
+    },
+}
+
+impl Paths {
+    /// The table ocular uses by default for speed: 25 nodes over ±40°
+    /// (3.3° spacing).
+    pub const TABLE: Paths = Paths::Table {
+        nodes_per_axis: Paths::DEFAULT_NODES,
+    };
+    /// Nodes per axis of [`Paths::TABLE`].
+    pub const DEFAULT_NODES: usize = 25;
+
+    /// The shared table this setting needs for `model` (`None` for exact).
+    pub fn table(&self, model: &Model) -> Result<Option<SharedPathTable>, SimError> {
+        match *self {
+            Paths::Exact => Ok(None),
+            Paths::Table { nodes_per_axis } => PathTable::shared(model, nodes_per_axis).map(Some),
+        }
+    }
+}
+
+impl fmt::Display for Paths {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Paths::Exact => write!(f, "exact"),
+            Paths::Table { nodes_per_axis } => write!(f, "table:{nodes_per_axis}"),
+        }
+    }
+}
+
+impl FromStr for Paths {
+    type Err = SimError;
+
+    /// `exact`, `table` ([`Paths::TABLE`]) or `table:N`.
+    fn from_str(s: &str) -> Result<Self, SimError> {
+        let bad =
+            || SimError::InvalidPathTable(format!("unknown paths '{s}' (exact, table or table:N)"));
+        match s.split_once(':') {
+            None if s == "exact" => Ok(Paths::Exact),
+            None if s == "table" => Ok(Paths::TABLE),
+            Some(("table", n)) => {
+                let nodes_per_axis: usize = n.parse().map_err(|_| bad())?;
+                if !(4..=200).contains(&nodes_per_axis) {
+                    return Err(SimError::InvalidPathTable(format!(
+                        "nodes per axis must be in 4..=200, got {nodes_per_axis}"
+                    )));
+                }
+                Ok(Paths::Table { nodes_per_axis })
+            }
+            _ => Err(bad()),
+        }
+    }
+}
+
+/// The table of one rotating joint's muscles.
+#[derive(Debug, PartialEq)]
+pub(crate) struct JointTable {
+    pub first_dof: usize,
+    lo: [f64; 3],
+    inv_h: [f64; 3],
+    /// Nodes per axis (the stored grid adds one extrapolated node at each end).
+    n: [usize; 3],
+    /// Values per node: `PER_MUSCLE` per slot, padded to whole `LANES`.
+    pub stride: usize,
+    /// Per slot: the length at the grid's centre node, m; the table stores
+    /// lengths relative to it so that f32 keeps ~1e-9 m.
+    pub length_ref: Vec<f64>,
+    /// Node-major values on the extended grid, f32: half the memory traffic
+    /// and twice the SIMD width of f64, at ~1e-7 relative rounding, far below
+    /// the interpolation error.
+    values: Vec<f32>,
+    /// Per cell, bit s: slot s wraps the same way over the cell's whole stencil.
+    smooth: Vec<u64>,
+    /// Per cell, bit s: slot s wraps there.
+    wrapped: Vec<u64>,
+}
+
+/// SIMD width of the interpolation kernel, f32 lanes.
+pub(crate) const LANES: usize = 16;
+
+/// Weighted sum of the 64 stencil nodes' values: `rows` are the offsets of
+/// the 16 runs of 4 consecutive nodes. Plain multiply-then-add in a fixed
+/// order, so every target gives the same bits.
+#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2", "x86_64+avx"))]
+fn contract(values: &[f32], rows: &[usize; 16], w: &[f32; 64], stride: usize, out: &mut [f32]) {
+    // A known chunk count keeps the accumulators in registers.
+    match stride / LANES {
+        1 => contract_chunks::<1>(values, rows, w, stride, out),
+        2 => contract_chunks::<2>(values, rows, w, stride, out),
+        3 => contract_chunks::<3>(values, rows, w, stride, out),
+        4 => contract_chunks::<4>(values, rows, w, stride, out),
+        _ => {
+            for c in (0..stride).step_by(LANES) {
+                let mut acc = [0f32; LANES];
+                for (r, &row) in rows.iter().enumerate() {
+                    for k in 0..4 {
+                        let wk = w[4 * r + k];
+                        let v = &values[row + k * stride + c..][..LANES];
+                        for (a, x) in acc.iter_mut().zip(v) {
+                            *a += wk * x;
+                        }
+                    }
+                }
+                out[c..c + LANES].copy_from_slice(&acc);
+            }
+        }
+    }
+}
+
+#[inline(always)]
+fn contract_chunks<const C: usize>(
+    values: &[f32],
+    rows: &[usize; 16],
+    w: &[f32; 64],
+    stride: usize,
+    out: &mut [f32],
+) {
+    let mut acc = [[0f32; LANES]; C];
+    for (r, &row) in rows.iter().enumerate() {
+        let block = &values[row..row + 4 * stride];
+        for k in 0..4 {
+            let wk = w[4 * r + k];
+            let node = &block[k * stride..k * stride + C * LANES];
+            for (a, v) in acc.iter_mut().zip(node.chunks_exact(LANES)) {
+                for (a, x) in a.iter_mut().zip(v) {
+                    *a += wk * x;
+                }
+            }
+        }
+    }
+    for (o, a) in out.chunks_exact_mut(LANES).zip(&acc) {
+        o.copy_from_slice(a);
+    }
+}
+
+/// Which rotating joint a muscle's path depends on, if it depends on one only
+/// (points and wrap spheres on fixed bodies or that joint's body, moving
+/// points driven by that joint's coordinates).
+fn path_joint(model: &Model, muscle: usize) -> Option<usize> {
+    let path = &model.muscles[muscle].path;
+    let mut joint = None;
+    let mut on = |body: usize| -> bool {
+        match model.bodies[body].motion {
+            BodyMotion::Ground | BodyMotion::Fixed(_) => true,
+            BodyMotion::Rotating(j) => *joint.get_or_insert(j) == j,
+        }
+    };
+    for p in &path.points {
+        if !on(p.body) {
+            return None;
+        }
+    }
+    for w in &path.wraps {
+        if !on(model.wrap_spheres[w.sphere].body) {
+            return None;
+        }
+    }
+    let joint = joint?;
+    for p in &path.points {
+        if let PointLocation::Moving {
+            coordinate: Some(ci),
+            ..
+        } = &p.location
+        {
+            if model.coordinates[*ci].joint != joint || model.coordinates[*ci].dof.is_none() {
+                return None;
+            }
+        }
+    }
+    Some(joint)
+}
+
+/// Catmull–Rom weights of the four stencil nodes at fraction `t` of a cell.
+#[inline]
+fn weights(t: f64) -> [f64; 4] {
+    let t2 = t * t;
+    let t3 = t2 * t;
+    [
+        0.5 * (-t3 + 2.0 * t2 - t),
+        0.5 * (3.0 * t3 - 5.0 * t2 + 2.0),
+        0.5 * (-3.0 * t3 + 4.0 * t2 + t),
+        0.5 * (t3 - t2),
+    ]
+}
+
+/// One exact sample: per slot the `PER_MUSCLE` values and the wrap flag
+/// (0: not wrapped, otherwise 1 + the index of the first tangent node).
+struct Sampler<'a> {
+    model: &'a Model,
+    joint: usize,
+    muscles: &'a [usize],
+    bodies: Vec<BodyKin>,
+    spheres: Vec<SphereKin>,
+    nodes: Vec<Node>,
+    torque: Vec<DVec3>,
+    gen: Vec<f64>,
+}
+
+impl<'a> Sampler<'a> {
+    fn new(model: &'a Model, joint: usize, muscles: &'a [usize]) -> Self {
+        let mut bodies = vec![BodyKin::FIXED; model.bodies.len()];
+        for (i, b) in model.bodies.iter().enumerate() {
+            if let BodyMotion::Fixed(x) = &b.motion {
+                bodies[i] = BodyKin {
+                    rotation: x.rotation,
+                    origin: x.translation,
+                    omega: DVec3::ZERO,
+                    pivot: x.translation,
+                    joint: None,
+                };
+            }
+        }
+        Sampler {
+            model,
+            joint,
+            muscles,
+            bodies,
+            spheres: Vec::with_capacity(model.wrap_spheres.len()),
+            nodes: Vec::new(),
+            torque: vec![DVec3::ZERO; model.joints.len()],
+            gen: vec![0.0; model.dof_count()],
+        }
+    }
+
+    fn sample(&mut self, q: [f64; 3], out: &mut [f64], flags: &mut [u8]) {
+        let model = self.model;
+        let jt = &model.joints[self.joint];
+        let b = jt.first_dof;
+        let pose = jt.body_pose(DVec3::from_array(q));
+        self.spheres.clear();
+        let mut kin = BodyKin {
+            rotation: pose.rotation,
+            origin: pose.translation,
+            omega: DVec3::ZERO,
+            pivot: jt.center(),
+            joint: Some(self.joint),
+        };
+        self.bodies[jt.body] = kin;
+        for k in 0..model.wrap_spheres.len() {
+            self.spheres.push(SphereKin::new(model, k, &self.bodies));
+        }
+        for (s, &m) in self.muscles.iter().enumerate() {
+            let v = &mut out[s * PER_MUSCLE..(s + 1) * PER_MUSCLE];
+            let mut path = PathState::default();
+            for axis in 0..3 {
+                let mut u = [0.0; 3];
+                u[axis] = 1.0;
+                kin.omega = jt.ground_to_f.rotation * DVec3::from_array(u);
+                self.bodies[jt.body] = kin;
+                let coord = |ci: usize| {
+                    let c = &model.coordinates[ci];
+                    match c.dof {
+                        Some(d) if d >= b && d < b + 3 => CoordValue {
+                            q: q[d - b],
+                            u: u[d - b],
+                        },
+                        _ => CoordValue {
+                            q: c.default_value,
+                            u: 0.0,
+                        },
+                    }
+                };
+                path.previous = None;
+                compute_path(
+                    model,
+                    m,
+                    &self.bodies,
+                    &self.spheres,
+                    &coord,
+                    &mut self.nodes,
+                    &mut path,
+                );
+                v[0] = path.length;
+                v[1 + axis] = path.speed;
+            }
+            flags[s] = if path.wrapped {
+                let first = self.nodes.iter().position(|n| n.wrap.is_some());
+                first.map_or(1, |i| (i + 1).min(255) as u8)
+            } else {
+                0
+            };
+            self.torque.iter_mut().for_each(|t| *t = DVec3::ZERO);
+            self.gen.iter_mut().for_each(|g| *g = 0.0);
+            accumulate_tension(
+                model,
+                &self.bodies,
+                &self.nodes,
+                1.0,
+                &mut self.torque,
+                &mut self.gen,
+            );
+            let t = jt.ground_to_f.rotation.transpose() * self.torque[self.joint];
+            for k in 0..3 {
+                v[4 + k] = t[k] + self.gen[b + k];
+            }
+        }
+    }
+}
+
+impl PathTable {
+    /// Samples every path that depends on one globe only, on a grid of
+    /// `nodes_per_axis` nodes along each of that globe's coordinate ranges
+    /// (at least 4). Costs `nodes_per_axis³` exact path evaluations per
+    /// globe, spread over up to one thread per globe.
+    pub fn build(model: &Model, nodes_per_axis: usize) -> Result<PathTable, SimError> {
+        if !(4..=200).contains(&nodes_per_axis) {
+            return Err(SimError::InvalidPathTable(format!(
+                "nodes per axis must be in 4..=200, got {nodes_per_axis}"
+            )));
+        }
+        let mut per_joint: Vec<Vec<usize>> = vec![Vec::new(); model.joints.len()];
+        for m in 0..model.muscles.len() {
+            if let Some(j) = path_joint(model, m) {
+                if per_joint[j].len() < MAX_SLOTS {
+                    per_joint[j].push(m);
+                }
+            }
+        }
+        let mut ranges = Vec::new();
+        for (j, jt) in model.joints.iter().enumerate() {
+            let mut lo = [0.0; 3];
+            let mut hi = [0.0; 3];
+            for a in 0..3 {
+                let c = &model.coordinates[jt.rotation_coords[a]];
+                lo[a] = c.range[0];
+                hi[a] = c.range[1];
+                if !(lo[a].is_finite() && hi[a].is_finite() && hi[a] > lo[a]) {
+                    per_joint[j].clear();
+                }
+            }
+            ranges.push((lo, hi));
+        }
+        let built: Vec<Option<JointTable>> = std::thread::scope(|scope| {
+            let handles: Vec<_> = per_joint
+                .iter()
+                .enumerate()
+                .map(|(j, muscles)| {
+                    let (lo, hi) = ranges[j];
+                    scope.spawn(move || {
+                        (!muscles.is_empty())
+                            .then(|| JointTable::build(model, j, muscles, lo, hi, nodes_per_axis))
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().unwrap_or(None))
+                .collect()
+        });
+        let mut joints = Vec::new();
+        let mut slot = vec![None; model.muscles.len()];
+        let mut offset = Vec::new();
+        let mut scratch_len = 0;
+        for (j, t) in built.into_iter().enumerate() {
+            let Some(t) = t else { continue };
+            for (s, &m) in per_joint[j].iter().enumerate() {
+                slot[m] = Some((joints.len(), s));
+            }
+            offset.push(scratch_len);
+            scratch_len += t.stride;
+            joints.push(t);
+        }
+        Ok(PathTable {
+            joints,
+            slot,
+            offset,
+            scratch_len,
+            model: model.clone(),
+            nodes_per_axis,
+        })
+    }
+
+    /// The table of `model` at `nodes_per_axis`, built once per process and
+    /// shared (environments created one by one, e.g. from Python, share one
+    /// table). The process keeps the last few tables it built.
+    pub fn shared(model: &Model, nodes_per_axis: usize) -> Result<SharedPathTable, SimError> {
+        const KEEP: usize = 4;
+        static CACHE: Mutex<Vec<SharedPathTable>> = Mutex::new(Vec::new());
+        let mut cache = CACHE.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(i) = cache
+            .iter()
+            .position(|t| t.nodes_per_axis == nodes_per_axis && t.model == *model)
+        {
+            let t = cache.remove(i);
+            cache.push(t.clone());
+            return Ok(t);
+        }
+        let t = Arc::new(PathTable::build(model, nodes_per_axis)?);
+        if cache.len() >= KEEP {
+            cache.remove(0);
+        }
+        cache.push(t.clone());
+        Ok(t)
+    }
+
+    /// Nodes per axis of the grid.
+    pub fn nodes_per_axis(&self) -> usize {
+        self.nodes_per_axis
+    }
+
+    /// How many muscle paths are tabulated.
+    pub fn tabulated_muscles(&self) -> usize {
+        self.slot.iter().filter(|s| s.is_some()).count()
+    }
+
+    /// Whether this table was built for `model`.
+    pub(crate) fn fits(&self, model: &Model) -> bool {
+        self.model == *model
+    }
+}
+
+impl JointTable {
+    fn build(
+        model: &Model,
+        joint: usize,
+        muscles: &[usize],
+        lo: [f64; 3],
+        hi: [f64; 3],
+        nodes: usize,
+    ) -> JointTable {
+        let ns = muscles.len();
+        let used = ns * PER_MUSCLE;
+        let stride = used.div_ceil(LANES) * LANES;
+        let jt = &model.joints[joint];
+        // Grid: `nodes` over each range, extended by MARGIN on each side with
+        // a node on each range end, where clamped pulleys kink the paths.
+        let mut start = [0.0; 3];
+        let mut h = [0.0; 3];
+        let mut n = [0usize; 3];
+        for a in 0..3 {
+            h[a] = (hi[a] - lo[a]) / (nodes - 1) as f64;
+            let extra = (MARGIN / h[a]).ceil() as usize;
+            start[a] = lo[a] - extra as f64 * h[a];
+            n[a] = nodes + 2 * extra;
+        }
+        // Axes whose coordinate drives a moving point of each slot.
+        let moving: Vec<[bool; 3]> = muscles
+            .iter()
+            .map(|&m| {
+                let mut axes = [false; 3];
+                for p in &model.muscles[m].path.points {
+                    if let PointLocation::Moving {
+                        coordinate: Some(ci),
+                        ..
+                    } = &p.location
+                    {
+                        if let Some(a) = jt.rotation_coords.iter().position(|c| c == ci) {
+                            axes[a] = true;
+                        }
+                    }
+                }
+                axes
+            })
+            .collect();
+        let total = n[0] * n[1] * n[2];
+        let index = |i: usize, j: usize, k: usize| (i * n[1] + j) * n[2] + k;
+        let mut real = vec![0.0; total * used];
+        let mut flags = vec![0u16; total * ns];
+        let mut wrap = vec![0u8; ns];
+        let mut sampler = Sampler::new(model, joint, muscles);
+        for i in 0..n[0] {
+            for j in 0..n[1] {
+                for k in 0..n[2] {
+                    let node = index(i, j, k);
+                    let q = [
+                        start[0] + i as f64 * h[0],
+                        start[1] + j as f64 * h[1],
+                        start[2] + k as f64 * h[2],
+                    ];
+                    sampler.sample(q, &mut real[node * used..(node + 1) * used], &mut wrap);
+                    // Flag: the wrapping, and the side of each range its
+                    // moving points are clamped to (tolerant of the node
+                    // that sits on the range end).
+                    for s in 0..ns {
+                        let mut f = u16::from(wrap[s]);
+                        for a in 0..3 {
+                            if moving[s][a] {
+                                let tol = 1e-9 * h[a];
+                                let side = if q[a] < lo[a] - tol {
+                                    1
+                                } else if q[a] > hi[a] + tol {
+                                    2
+                                } else {
+                                    0
+                                };
+                                f |= side << (8 + 2 * a);
+                            }
+                        }
+                        flags[node * ns + s] = f;
+                    }
+                }
+            }
+        }
+        let centre = index(n[0] / 2, n[1] / 2, n[2] / 2) * used;
+        let length_ref: Vec<f64> = (0..ns).map(|s| real[centre + s * PER_MUSCLE]).collect();
+        for node in 0..total {
+            for (s, l) in length_ref.iter().enumerate() {
+                real[node * used + s * PER_MUSCLE] -= l;
+            }
+        }
+        // Ghost nodes extend each axis by cubic extrapolation, so the end
+        // cells use one-sided cubic stencils.
+        let m = [n[0] + 2, n[1] + 2, n[2] + 2];
+        let taps = |a: usize, g: usize| -> Vec<(f64, usize)> {
+            let na = n[a];
+            if g == 0 {
+                vec![(3.0, 0), (-3.0, 1), (1.0, 2)]
+            } else if g == na + 1 {
+                vec![(3.0, na - 1), (-3.0, na - 2), (1.0, na - 3)]
+            } else {
+                vec![(1.0, g - 1)]
+            }
+        };
+        let mut values = vec![0f32; m[0] * m[1] * m[2] * stride];
+        let mut acc = vec![0.0f64; used];
+        for gi in 0..m[0] {
+            for gj in 0..m[1] {
+                for gk in 0..m[2] {
+                    acc.iter_mut().for_each(|a| *a = 0.0);
+                    for &(ci, ri) in &taps(0, gi) {
+                        for &(cj, rj) in &taps(1, gj) {
+                            for &(ck, rk) in &taps(2, gk) {
+                                let c = ci * cj * ck;
+                                let src = index(ri, rj, rk) * used;
+                                for (a, r) in acc.iter_mut().zip(&real[src..src + used]) {
+                                    *a += c * r;
+                                }
+                            }
+                        }
+                    }
+                    let dst = ((gi * m[1] + gj) * m[2] + gk) * stride;
+                    for (v, a) in values[dst..dst + used].iter_mut().zip(&acc) {
+                        *v = *a as f32;
+                    }
+                }
+            }
+        }
+        let cells = [n[0] - 1, n[1] - 1, n[2] - 1];
+        let n_cells = cells[0] * cells[1] * cells[2];
+        let mut smooth = vec![0u64; n_cells];
+        let mut wrapped = vec![0u64; n_cells];
+        let span = |a: usize, c: usize| c.saturating_sub(1)..=(c + 2).min(n[a] - 1);
+        for ci in 0..cells[0] {
+            for cj in 0..cells[1] {
+                for ck in 0..cells[2] {
+                    let cell = (ci * cells[1] + cj) * cells[2] + ck;
+                    let first = index(ci, cj, ck) * ns;
+                    let mut same = u64::MAX >> (64 - ns);
+                    for i in span(0, ci) {
+                        for j in span(1, cj) {
+                            for k in span(2, ck) {
+                                let node = index(i, j, k) * ns;
+                                for s in 0..ns {
+                                    if flags[node + s] != flags[first + s] {
+                                        same &= !(1u64 << s);
+                                    }
+                                }
+                            }
+                        }
+                    }
+                    smooth[cell] = same;
+                    for s in 0..ns {
+                        if flags[first + s] & 0xff != 0 {
+                            wrapped[cell] |= 1u64 << s;
+                        }
+                    }
+                }
+            }
+        }
+        let mut table = JointTable {
+            first_dof: jt.first_dof,
+            lo: start,
+            inv_h: std::array::from_fn(|a| 1.0 / h[a]),
+            n,
+            stride,
+            length_ref,
+            values,
+            smooth,
+            wrapped,
+        };
+        // Check each cell at its centre, where the interpolation error of a
+        // smooth function peaks; where it exceeds the tolerance (large
+        // curvature, e.g. long wraps at extreme poses) that muscle is computed
+        // exactly in that cell.
+        let mut exact = vec![0.0; used];
+        let mut interp = vec![0f32; stride];
+        for ci in 0..cells[0] {
+            for cj in 0..cells[1] {
+                for ck in 0..cells[2] {
+                    let cell = (ci * cells[1] + cj) * cells[2] + ck;
+                    if table.smooth[cell] == 0 {
+                        continue;
+                    }
+                    let q = [
+                        start[0] + (ci as f64 + 0.5) * h[0],
+                        start[1] + (cj as f64 + 0.5) * h[1],
+                        start[2] + (ck as f64 + 0.5) * h[2],
+                    ];
+                    sampler.sample(q, &mut exact, &mut wrap);
+                    if table.interpolate(q, &mut interp).is_none() {
+                        table.smooth[cell] = 0;
+                        continue;
+                    }
+                    for s in 0..ns {
+                        let off = s * PER_MUSCLE;
+                        let bad = (0..PER_MUSCLE).any(|c| {
+                            let r = if c == 0 { table.length_ref[s] } else { 0.0 };
+                            let e = (exact[off + c] - r - f64::from(interp[off + c])).abs();
+                            e > if c == 0 {
+                                LENGTH_TOLERANCE
+                            } else {
+                                ARM_TOLERANCE
+                            }
+                        });
+                        if bad {
+                            table.smooth[cell] &= !(1u64 << s);
+                        }
+                    }
+                }
+            }
+        }
+        table
+    }
+
+    /// Interpolates every slot's values at angles `q` into `out` (`stride`
+    /// long). Returns the cell's (smooth, wrapped) slot masks, or `None`
+    /// outside the grid (or for non-finite angles).
+    #[inline]
+    pub fn interpolate(&self, q: [f64; 3], out: &mut [f32]) -> Option<(u64, u64)> {
+        let n = self.n;
+        let mut base = [0usize; 3];
+        let mut w = [[0.0; 4]; 3];
+        for a in 0..3 {
+            let x = (q[a] - self.lo[a]) * self.inv_h[a];
+            if !(0.0..=(n[a] - 1) as f64).contains(&x) {
+                return None;
+            }
+            let c = (x as usize).min(n[a] - 2);
+            base[a] = c;
+            w[a] = weights(x - c as f64);
+        }
+        let cell = (base[0] * (n[1] - 1) + base[1]) * (n[2] - 1) + base[2];
+        let m = [n[0] + 2, n[1] + 2, n[2] + 2];
+        let stride = self.stride;
+        let mut rows = [0usize; 16];
+        let mut wt = [0f32; 64];
+        for i in 0..4 {
+            for j in 0..4 {
+                let r = 4 * i + j;
+                rows[r] = (((base[0] + i) * m[1] + base[1] + j) * m[2] + base[2]) * stride;
+                let wij = w[0][i] * w[1][j];
+                for k in 0..4 {
+                    wt[4 * r + k] = (wij * w[2][k]) as f32;
+                }
+            }
+        }
+        contract(&self.values, &rows, &wt, stride, &mut out[..stride]);
+        Some((self.smooth[cell], self.wrapped[cell]))
+    }
+}
+
+/// A shared table, as [`crate::Data`] holds it.
+pub type SharedPathTable = Arc<PathTable>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn paper_model() -> Model {
+        ocular_model::default_model().expect("embedded model")
+    }
+
+    /// Largest interpolation errors over random poses in smooth cells:
+    /// (length m, speed gradient m/rad, force per tension m), and the share
+    /// of (pose, muscle) pairs that fell back to the exact path.
+    fn errors(model: &Model, table: &PathTable, samples: usize, reach: f64) -> ([f64; 3], f64) {
+        let mut worst = [0.0f64; 3];
+        let mut exact_share = 0usize;
+        let mut total = 0usize;
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut rnd = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for (ti, jt) in table.joints.iter().enumerate() {
+            let joint = (0..model.joints.len())
+                .find(|&j| model.joints[j].first_dof == jt.first_dof)
+                .unwrap();
+            let muscles: Vec<usize> = (0..model.muscles.len())
+                .filter(|&m| table.slot[m].map(|s| s.0) == Some(ti))
+                .collect();
+            let mut sampler = Sampler::new(model, joint, &muscles);
+            let mut exact = vec![0.0; muscles.len() * PER_MUSCLE];
+            let mut flags = vec![0u8; muscles.len()];
+            let mut interp = vec![0f32; jt.stride];
+            for _ in 0..samples {
+                let q: [f64; 3] = std::array::from_fn(|a| {
+                    let c = &model.coordinates[model.joints[joint].rotation_coords[a]];
+                    reach * (c.range[0] + rnd() * (c.range[1] - c.range[0]))
+                });
+                sampler.sample(q, &mut exact, &mut flags);
+                let Some((smooth, _)) = jt.interpolate(q, &mut interp) else {
+                    exact_share += muscles.len();
+                    total += muscles.len();
+                    continue;
+                };
+                for s in 0..muscles.len() {
+                    total += 1;
+                    if smooth >> s & 1 == 0 {
+                        exact_share += 1;
+                        continue;
+                    }
+                    for c in 0..PER_MUSCLE {
+                        let r = if c == 0 { jt.length_ref[s] } else { 0.0 };
+                        let e =
+                            (exact[s * PER_MUSCLE + c] - r - f64::from(interp[s * PER_MUSCLE + c]))
+                                .abs();
+                        let g = match c {
+                            0 => 0,
+                            1..=3 => 1,
+                            _ => 2,
+                        };
+                        worst[g] = worst[g].max(e);
+                    }
+                }
+            }
+        }
+        (worst, exact_share as f64 / total as f64)
+    }
+
+    #[test]
+    fn interpolated_paths_match_the_exact_geometry() {
+        // The build checks cell centres against LENGTH_TOLERANCE and
+        // ARM_TOLERANCE; random poses anywhere on the grid must meet them too
+        // (with a little room: the centre is where the error usually peaks).
+        let model = paper_model();
+        let table = PathTable::build(&model, Paths::DEFAULT_NODES).unwrap();
+        assert_eq!(table.tabulated_muscles(), 12);
+        let ([length, speed, force], exact_share) = errors(&model, &table, 3000, 1.5);
+        assert!(length < 2.0 * LENGTH_TOLERANCE, "length error {length:e} m");
+        assert!(
+            speed < 2.0 * ARM_TOLERANCE,
+            "speed gradient error {speed:e} m"
+        );
+        assert!(
+            force < 2.0 * ARM_TOLERANCE,
+            "force per tension error {force:e} m"
+        );
+        assert!(exact_share < 0.5, "exact share {exact_share}");
+        // A finer grid meets the same bounds.
+        let fine = PathTable::build(&model, 33).unwrap();
+        let ([l2, s2, f2], fine_share) = errors(&model, &fine, 3000, 1.5);
+        assert!(
+            l2 < 2.0 * LENGTH_TOLERANCE && s2 < 2.0 * ARM_TOLERANCE && f2 < 2.0 * ARM_TOLERANCE
+        );
+        // Finer grids fall back to the exact path less often.
+        assert!(fine_share < exact_share, "{fine_share} ≥ {exact_share}");
+    }
+
+    #[test]
+    fn poses_off_the_grid_or_non_finite_are_not_interpolated() {
+        let model = paper_model();
+        let table = PathTable::build(&model, 9).unwrap();
+        let jt = &table.joints[0];
+        let mut out = vec![0f32; jt.stride];
+        assert!(jt.interpolate([0.1, 0.0, 0.0], &mut out).is_some());
+        assert!(jt.interpolate([f64::NAN, 0.0, 0.0], &mut out).is_none());
+        assert!(jt.interpolate([0.0, 1.5, 0.0], &mut out).is_none());
+        assert!(jt.interpolate([0.0, 0.0, -1.5], &mut out).is_none());
+    }
+
+    #[test]
+    fn paths_specs_parse_and_print() {
+        assert_eq!("exact".parse::<Paths>().unwrap(), Paths::Exact);
+        assert_eq!("table".parse::<Paths>().unwrap(), Paths::TABLE);
+        let t: Paths = "table:17".parse().unwrap();
+        assert_eq!(t, Paths::Table { nodes_per_axis: 17 });
+        assert_eq!(t.to_string(), "table:17");
+        for bad in [
+            "",
+            "tabel",
+            "table:",
+            "table:x",
+            "table:3",
+            "table:1000",
+            "exact:2",
+        ] {
+            assert!(bad.parse::<Paths>().is_err(), "{bad}");
+        }
+        assert!(PathTable::build(&paper_model(), 3).is_err());
+    }
+
+    #[test]
+    fn shared_tables_are_built_once_per_model() {
+        let model = paper_model();
+        let a = PathTable::shared(&model, 9).unwrap();
+        let b = PathTable::shared(&model, 9).unwrap();
+        assert!(Arc::ptr_eq(&a, &b));
+        let c = PathTable::shared(&model, 10).unwrap();
+        assert!(!Arc::ptr_eq(&a, &c));
+        let mut other = model.clone();
+        other.muscles[0].path.points.pop();
+        assert!(!a.fits(&other));
+        assert!(a.fits(&model));
+    }
+}
