@@ -117,6 +117,8 @@ pub fn run(a: &Args) -> Result<()> {
     // Training (resumed if a previous reproduce was interrupted).
     let t0 = Instant::now();
     let train_args = crate::train::Args {
+        num_envs: None,
+        paths: None,
         config: (!train_dir.join("checkpoint").exists()).then(|| config_path.clone()),
         episodes: Some(episodes),
         seed: None,

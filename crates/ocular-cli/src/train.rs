@@ -20,6 +20,13 @@ pub struct Args {
     /// Seed (overrides the config).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Environments feeding the learner in lockstep (overrides the config's
+    /// `num_envs`; paper: 1).
+    #[arg(long)]
+    pub num_envs: Option<usize>,
+    /// Muscle paths: exact, table or table:N (overrides `task.paths`).
+    #[arg(long)]
+    pub paths: Option<String>,
     /// Output directory (log.jsonl, milestones/, checkpoint/, actor.safetensors).
     #[arg(long)]
     pub out: PathBuf,
@@ -39,8 +46,10 @@ pub fn run(a: &Args) -> Result<Trainer> {
     ocular_rl::flush_denormals();
     let model = Arc::new(crate::load_model(a.model.as_deref())?);
     let mut trainer = if a.resume {
-        if a.config.is_some() || a.seed.is_some() {
-            anyhow::bail!("--resume takes the run's own config.toml; drop --config and --seed");
+        if a.config.is_some() || a.seed.is_some() || a.num_envs.is_some() || a.paths.is_some() {
+            anyhow::bail!(
+                "--resume takes the run's own config.toml; drop --config, --seed, --num-envs and --paths"
+            );
         }
         Trainer::resume(model, &a.out, a.episodes)
             .with_context(|| format!("resuming {}", a.out.display()))?
@@ -54,6 +63,16 @@ pub fn run(a: &Args) -> Result<Trainer> {
         }
         if let Some(s) = a.seed {
             config.seed = s;
+        }
+        if let Some(n) = a.num_envs {
+            config.num_envs = n;
+            if a.config.is_none() {
+                // Keep the default cadence whole.
+                config.checkpoint_every = config.checkpoint_every.div_ceil(n) * n;
+            }
+        }
+        if let Some(p) = &a.paths {
+            config.task.paths = p.clone();
         }
         Trainer::start(config, model, &a.out)?
     };
@@ -76,7 +95,8 @@ pub fn run(a: &Args) -> Result<Trainer> {
     );
     bar.set_position(trainer.episodes_done() as u64);
     while !trainer.finished() {
-        let log = trainer.run_episode()?;
+        let logs = trainer.run_round()?;
+        let Some(log) = logs.last() else { continue };
         bar.set_position(trainer.episodes_done() as u64);
         bar.set_message(format!(
             "reward {:8.2} dev {:5.2}° {:6.0} steps/s milestones {}",

@@ -187,3 +187,59 @@ fn bad_policies_and_configs_are_clear_errors() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("gama"));
     std::fs::remove_dir_all(&out).ok();
 }
+
+#[test]
+fn train_feeds_the_learner_from_several_environments() {
+    let out = tmp("vec");
+    let cfg = out.join("small.toml");
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(
+        &cfg,
+        "checkpoint_every = 2\n[task]\nmax_steps = 10\n[ddpg]\nbatch_size = 8\n",
+    )
+    .unwrap();
+    let o = ocular()
+        .args([
+            "train",
+            "--episodes",
+            "4",
+            "--num-envs",
+            "2",
+            "--paths",
+            "table:9",
+            "--quiet",
+            "--config",
+        ])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(out.join("run"))
+        .output()
+        .unwrap();
+    ok(&o);
+    let config = std::fs::read_to_string(out.join("run/config.toml")).unwrap();
+    assert!(
+        config.contains("num_envs = 2") && config.contains("paths = \"table:9\""),
+        "{config}"
+    );
+    let log = std::fs::read_to_string(out.join("run/log.jsonl")).unwrap();
+    assert_eq!(log.lines().count(), 4);
+    // A checkpoint cadence that splits rounds is refused.
+    let o = ocular()
+        .args([
+            "train",
+            "--episodes",
+            "3",
+            "--num-envs",
+            "3",
+            "--quiet",
+            "--config",
+        ])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(out.join("odd"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("multiple of num_envs"));
+    std::fs::remove_dir_all(&out).ok();
+}

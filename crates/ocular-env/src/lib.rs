@@ -20,6 +20,7 @@ pub use fixation::{
     EnvSnapshot, EnvState, EyeEnv, Fixation, FixationConfig, Info, ObsLayout, ResetOptions,
     RewardKind, RewardTerms, RewardWeights, Step,
 };
+pub use ocular_sim::Paths;
 pub use spaces::BoxSpace;
 pub use vec_env::{VecEnv, VecStep};
 

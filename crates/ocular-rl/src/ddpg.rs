@@ -210,7 +210,8 @@ pub struct Ddpg {
     pool: Option<Arc<rayon::ThreadPool>>,
     replay: Replay,
     rng: ChaCha8Rng,
-    ou: [f32; ACT_DIM],
+    /// One Ornstein–Uhlenbeck state per environment.
+    ou: Vec<[f32; ACT_DIM]>,
     batch: Batch,
     updates: u64,
     profile: UpdateProfile,
@@ -309,10 +310,12 @@ impl Ddpg {
             pool: pool(config.threads)?,
             replay: Replay::new(config.replay_capacity),
             rng,
-            ou: [match config.noise {
-                Noise::OrnsteinUhlenbeck { mu, .. } => mu,
-                _ => 0.0,
-            }; ACT_DIM],
+            ou: vec![
+                [match config.noise {
+                    Noise::OrnsteinUhlenbeck { mu, .. } => mu,
+                    _ => 0.0,
+                }; ACT_DIM],
+            ],
             batch: Batch::default(),
             updates: 0,
             profile: UpdateProfile::default(),
@@ -348,6 +351,24 @@ impl Ddpg {
     /// Excitations for one observation; with `explore`, plus the configured
     /// noise, clipped to [0, 1].
     pub fn act(&mut self, obs: &[f32], explore: bool) -> Result<[f32; ACT_DIM], PolicyError> {
+        self.act_env(0, obs, explore)
+    }
+
+    /// [`Ddpg::act`] for environment `env` of those started by
+    /// [`Ddpg::start_episodes`] (each has its own OU process; Gaussian draws
+    /// come from the one stream in call order).
+    pub fn act_env(
+        &mut self,
+        env: usize,
+        obs: &[f32],
+        explore: bool,
+    ) -> Result<[f32; ACT_DIM], PolicyError> {
+        if env >= self.ou.len() {
+            return Err(PolicyError::Config(format!(
+                "environment {env} not started ({} running)",
+                self.ou.len()
+            )));
+        }
         if obs.len() != OBS_DIM || obs.iter().any(|v| !v.is_finite()) {
             return Err(PolicyError::Observation);
         }
@@ -369,7 +390,7 @@ impl Ddpg {
                     mu,
                     dt,
                 } => {
-                    for (x, n) in a.iter_mut().zip(&mut self.ou) {
+                    for (x, n) in a.iter_mut().zip(&mut self.ou[env]) {
                         *n += theta * (mu - *n) * dt
                             + sigma * dt.sqrt() * sample_normal(&mut self.rng);
                         *x += *n;
@@ -383,9 +404,17 @@ impl Ddpg {
 
     /// Resets per-episode exploration state (the OU process).
     pub fn start_episode(&mut self) {
-        if let Noise::OrnsteinUhlenbeck { mu, .. } = self.config.noise {
-            self.ou = [mu; ACT_DIM];
-        }
+        self.start_episodes(1);
+    }
+
+    /// Resets exploration state for `n` environments starting episodes
+    /// together (one OU process each).
+    pub fn start_episodes(&mut self, n: usize) {
+        let mu = match self.config.noise {
+            Noise::OrnsteinUhlenbeck { mu, .. } => mu,
+            _ => 0.0,
+        };
+        self.ou = vec![[mu; ACT_DIM]; n.max(1)];
     }
 
     /// Stores a transition; `terminated` masks bootstrapping unless the
@@ -515,7 +544,7 @@ impl Ddpg {
         meta.insert("updates".to_string(), self.updates.to_string());
         meta.insert(
             "ou".to_string(),
-            serde_json::to_string(&self.ou.to_vec()).unwrap_or_default(),
+            serde_json::to_string(&self.ou.concat()).unwrap_or_default(),
         );
         store::write(&dir.join("replay.safetensors"), &replay, Some(meta))?;
         for (name, opt) in [
@@ -556,11 +585,13 @@ impl Ddpg {
         let rng = rng_from_state(get("seed_state")?)?;
         let ou_v: Vec<f32> = serde_json::from_str(get("ou")?)
             .map_err(|_| PolicyError::Format("replay metadata ou".into()))?;
-        let mut ou = [0.0; ACT_DIM];
-        if ou_v.len() != ACT_DIM {
+        if ou_v.is_empty() || !ou_v.len().is_multiple_of(ACT_DIM) {
             return Err(PolicyError::Format("replay metadata ou".into()));
         }
-        ou.copy_from_slice(&ou_v);
+        let ou: Vec<[f32; ACT_DIM]> = ou_v
+            .chunks_exact(ACT_DIM)
+            .map(|c| std::array::from_fn(|i| c[i]))
+            .collect();
         let adam = |name: &str, layers: &[LayerSpec]| -> Result<Adam, PolicyError> {
             let (moments, meta) = store::read(&dir.join(name))?;
             let step = meta

@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use ocular_env::{Env, EyeEnv, FixationConfig, ObsLayout, RewardKind};
+use ocular_env::{Env, EyeEnv, FixationConfig, ObsLayout, Paths, RewardKind};
 use ocular_model::Model;
 use serde::{Deserialize, Serialize};
 
@@ -68,6 +68,9 @@ pub struct TaskConfig {
     pub dy_range: f64,
     /// Half-range of the horizontal target offset, m. Paper: 0.32.
     pub dz_range: f64,
+    /// Muscle paths of the plant: "exact", or "table" / "table:N" (faster,
+    /// interpolated from the exact geometry; see `ocular simulate --help`).
+    pub paths: String,
 }
 
 impl Default for TaskConfig {
@@ -79,14 +82,19 @@ impl Default for TaskConfig {
             max_steps: f.max_steps,
             dy_range: f.dy_range,
             dz_range: f.dz_range,
+            paths: f.paths.to_string(),
         }
     }
 }
 
 impl TaskConfig {
     /// The environment configuration.
-    pub fn fixation(&self) -> FixationConfig {
-        FixationConfig {
+    pub fn fixation(&self) -> Result<FixationConfig, PolicyError> {
+        let paths: Paths = self
+            .paths
+            .parse()
+            .map_err(|e| PolicyError::Config(format!("task.paths: {e}")))?;
+        Ok(FixationConfig {
             layout: self.layout.into(),
             reward: match self.reward {
                 Reward::Paper => RewardKind::Paper,
@@ -95,8 +103,9 @@ impl TaskConfig {
             max_steps: self.max_steps,
             dy_range: self.dy_range,
             dz_range: self.dz_range,
+            paths,
             ..FixationConfig::default()
-        }
+        })
     }
 }
 
@@ -108,8 +117,15 @@ pub struct TrainConfig {
     pub episodes: usize,
     /// Seed of the networks, replay sampling, noise and targets.
     pub seed: u64,
-    /// Full checkpoint every this many episodes (and at the end).
+    /// Full checkpoint every this many episodes (and at the end); a
+    /// multiple of `num_envs`.
     pub checkpoint_every: usize,
+    /// Environments feeding the learner in lockstep: each runs its own
+    /// episode (episodes k, k + 1, … of a round start together), and each
+    /// step of the round stores one transition per environment and makes
+    /// `ddpg.updates_per_step` updates per transition, so the replay ratio is
+    /// the paper's. Paper: 1.
+    pub num_envs: usize,
     /// The task.
     pub task: TaskConfig,
     /// The learner.
@@ -122,6 +138,7 @@ impl Default for TrainConfig {
             episodes: 10_000,
             seed: 0,
             checkpoint_every: 100,
+            num_envs: 1,
             task: TaskConfig::default(),
             ddpg: DdpgConfig::default(),
         }
@@ -157,6 +174,16 @@ impl TrainConfig {
                 "checkpoint_every: must be positive".into(),
             ));
         }
+        if !(1..=256).contains(&self.num_envs) {
+            return Err(PolicyError::Config("num_envs: must be in 1..=256".into()));
+        }
+        if !self.checkpoint_every.is_multiple_of(self.num_envs) {
+            return Err(PolicyError::Config(format!(
+                "checkpoint_every ({}) must be a multiple of num_envs ({})",
+                self.checkpoint_every, self.num_envs
+            )));
+        }
+        self.task.fixation()?;
         if self.task.max_steps == 0 {
             return Err(PolicyError::Config(
                 "task.max_steps: must be positive".into(),
@@ -214,7 +241,7 @@ struct Progress {
 pub struct Trainer {
     config: TrainConfig,
     dir: PathBuf,
-    env: EyeEnv,
+    envs: Vec<EyeEnv>,
     agent: Ddpg,
     progress: Progress,
 }
@@ -273,13 +300,12 @@ impl Trainer {
         std::fs::create_dir_all(dir.join("milestones")).map_err(io(dir))?;
         store::write_atomic(&dir.join("config.toml"), config.to_toml().as_bytes())?;
         std::fs::write(dir.join("log.jsonl"), b"").map_err(io(dir))?;
-        let env = EyeEnv::new(model, config.task.fixation())
-            .map_err(|e| PolicyError::Config(format!("task: {e}")))?;
+        let envs = make_envs(&model, &config)?;
         let agent = Ddpg::new(config.ddpg.clone(), config.seed)?;
         Ok(Self {
             config,
             dir: dir.to_path_buf(),
-            env,
+            envs,
             agent,
             progress: Progress {
                 episodes_done: 0,
@@ -321,12 +347,11 @@ impl Trainer {
             .map(|l| format!("{l}\n"))
             .collect();
         store::write_atomic(&log_path, kept.as_bytes())?;
-        let env = EyeEnv::new(model, config.task.fixation())
-            .map_err(|e| PolicyError::Config(format!("task: {e}")))?;
+        let envs = make_envs(&model, &config)?;
         let t = Self {
             config,
             dir: dir.to_path_buf(),
-            env,
+            envs,
             agent,
             progress,
         };
@@ -360,84 +385,109 @@ impl Trainer {
         self.progress.episodes_done >= self.config.episodes
     }
 
-    /// Runs one episode (acting, storing, one update per step once the
-    /// buffer holds a batch), logs it, saves a milestone if it is the best
-    /// so far and a checkpoint when due.
-    pub fn run_episode(&mut self) -> Result<EpisodeLog, PolicyError> {
-        let k = self.progress.episodes_done;
+    /// Runs the next round: `num_envs` episodes in lockstep (fewer if the
+    /// run has fewer left; one with the paper's settings) — acting, storing,
+    /// `updates_per_step` updates per stored transition once the buffer holds
+    /// a batch — then logs them in episode order, saves a milestone for each
+    /// that beats the best so far, and a checkpoint when due.
+    pub fn run_round(&mut self) -> Result<Vec<EpisodeLog>, PolicyError> {
+        let k0 = self.progress.episodes_done;
+        let n = self
+            .config
+            .num_envs
+            .min(self.config.episodes.saturating_sub(k0))
+            .max(1);
         let t0 = Instant::now();
-        let (mut obs, _) = self
-            .env
-            .reset(Some(episode_seed(self.config.seed, k)), None)
-            .map_err(|e| PolicyError::Config(format!("reset: {e}")))?;
-        self.agent.start_episode();
-        let (mut total, mut closs, mut aloss, mut nupd, mut steps) = (0.0, 0.0, 0.0, 0u64, 0u64);
-        let dev = loop {
-            let a = self.agent.act(&obs, true)?;
-            let s = self
-                .env
-                .step(&a)
-                .map_err(|e| PolicyError::Config(format!("step: {e}")))?;
-            total += s.reward;
-            steps += 1;
-            self.agent
-                .observe(&obs, &a, s.reward as f32, &s.obs, s.terminated);
+        let mut obs = Vec::with_capacity(n);
+        for (i, env) in self.envs.iter_mut().take(n).enumerate() {
+            let (o, _) = env
+                .reset(Some(episode_seed(self.config.seed, k0 + i)), None)
+                .map_err(|e| PolicyError::Config(format!("reset: {e}")))?;
+            obs.push(o);
+        }
+        self.agent.start_episodes(n);
+        let mut total = vec![0.0; n];
+        let mut dev: Vec<Option<f64>> = vec![None; n];
+        let (mut closs, mut aloss, mut nupd, mut steps) = (0.0, 0.0, 0u64, 0u64);
+        while dev.iter().any(Option::is_none) {
+            let mut stored = 0;
+            for i in 0..n {
+                if dev[i].is_some() {
+                    continue;
+                }
+                let a = self.agent.act_env(i, &obs[i], true)?;
+                let s = self.envs[i]
+                    .step(&a)
+                    .map_err(|e| PolicyError::Config(format!("step: {e}")))?;
+                total[i] += s.reward;
+                steps += 1;
+                stored += 1;
+                self.agent
+                    .observe(&obs[i], &a, s.reward as f32, &s.obs, s.terminated);
+                if s.terminated || s.truncated {
+                    dev[i] = Some(0.5 * (s.info.deviation_deg[0] + s.info.deviation_deg[1]));
+                }
+                obs[i] = s.obs;
+            }
             if self.agent.ready() {
-                for _ in 0..self.config.ddpg.updates_per_step {
+                for _ in 0..self.config.ddpg.updates_per_step * stored {
                     let u = self.agent.update();
                     closs += f64::from(u.critic_loss);
                     aloss += f64::from(u.actor_loss);
                     nupd += 1;
                 }
             }
-            obs = s.obs;
-            if s.terminated || s.truncated {
-                break 0.5 * (s.info.deviation_deg[0] + s.info.deviation_deg[1]);
-            }
-        };
-        self.progress.env_steps += steps;
-        self.progress.episodes_done += 1;
-        let milestone = self.progress.best.is_none_or(|b| total > b);
-        if milestone {
-            self.progress.best = Some(total);
-            let index = self.progress.milestones.len();
-            let file = format!("milestones/{index:03}.safetensors");
-            let meta = actor_metadata(
-                self.config.task.layout,
-                &[("episode", k.to_string()), ("reward", total.to_string())],
-            );
-            store::write(
-                &self.dir.join(&file),
-                &self.agent.actor().export(),
-                Some(meta),
-            )?;
-            self.progress.milestones.push(Milestone {
-                index,
-                episode: k,
-                reward: total,
-                file,
-            });
-            self.write_milestones()?;
         }
+        let rate = steps as f64 / t0.elapsed().as_secs_f64().max(1e-9);
         let mean = |x: f64| (nupd > 0).then(|| x / nupd as f64);
-        let log = EpisodeLog {
-            episode: k,
-            reward: total,
-            critic_loss: mean(closs),
-            actor_loss: mean(aloss),
-            final_deviation_deg: dev,
-            env_steps: self.progress.env_steps,
-            updates: self.agent.updates(),
-            steps_per_s: steps as f64 / t0.elapsed().as_secs_f64().max(1e-9),
-            milestone,
-        };
-        let line = serde_json::to_string(&log).map_err(|e| PolicyError::Format(e.to_string()))?;
+        let mut logs = Vec::with_capacity(n);
         let path = self.dir.join("log.jsonl");
         let mut f = std::fs::OpenOptions::new()
             .append(true)
             .open(&path)
             .map_err(io(&path))?;
-        writeln!(f, "{line}").map_err(io(&path))?;
+        for (i, (&total, dev)) in total.iter().zip(&dev).enumerate() {
+            let k = k0 + i;
+            self.progress.episodes_done += 1;
+            let milestone = self.progress.best.is_none_or(|b| total > b);
+            if milestone {
+                self.progress.best = Some(total);
+                let index = self.progress.milestones.len();
+                let file = format!("milestones/{index:03}.safetensors");
+                let meta = actor_metadata(
+                    self.config.task.layout,
+                    &[("episode", k.to_string()), ("reward", total.to_string())],
+                );
+                store::write(
+                    &self.dir.join(&file),
+                    &self.agent.actor().export(),
+                    Some(meta),
+                )?;
+                self.progress.milestones.push(Milestone {
+                    index,
+                    episode: k,
+                    reward: total,
+                    file,
+                });
+                self.write_milestones()?;
+            }
+            let log = EpisodeLog {
+                episode: k,
+                reward: total,
+                critic_loss: mean(closs),
+                actor_loss: mean(aloss),
+                final_deviation_deg: dev.unwrap_or(f64::NAN),
+                env_steps: self.progress.env_steps + (i as u64 + 1) * steps / n as u64,
+                updates: self.agent.updates(),
+                steps_per_s: rate,
+                milestone,
+            };
+            let line =
+                serde_json::to_string(&log).map_err(|e| PolicyError::Format(e.to_string()))?;
+            writeln!(f, "{line}").map_err(io(&path))?;
+            logs.push(log);
+        }
+        self.progress.env_steps += steps;
         if self
             .progress
             .episodes_done
@@ -446,7 +496,7 @@ impl Trainer {
         {
             self.checkpoint()?;
         }
-        Ok(log)
+        Ok(logs)
     }
 
     fn write_milestones(&self) -> Result<(), PolicyError> {
@@ -489,6 +539,16 @@ impl Trainer {
             Some(meta),
         )
     }
+}
+
+fn make_envs(model: &Arc<Model>, config: &TrainConfig) -> Result<Vec<EyeEnv>, PolicyError> {
+    let fixation = config.task.fixation()?;
+    (0..config.num_envs)
+        .map(|_| {
+            EyeEnv::new(model.clone(), fixation.clone())
+                .map_err(|e| PolicyError::Config(format!("task: {e}")))
+        })
+        .collect()
 }
 
 fn checkpoint_dir(dir: &Path) -> Option<PathBuf> {

@@ -58,7 +58,7 @@ fn resume_equals_an_uninterrupted_run() {
     let a = tmp("a");
     let mut t = Trainer::start(small(), m.clone(), &a).unwrap();
     while !t.finished() {
-        t.run_episode().unwrap();
+        t.run_round().unwrap();
     }
     drop(t);
 
@@ -66,14 +66,14 @@ fn resume_equals_an_uninterrupted_run() {
     let b = tmp("b");
     let mut t = Trainer::start(small(), m.clone(), &b).unwrap();
     for _ in 0..3 {
-        t.run_episode().unwrap();
+        t.run_round().unwrap();
     }
     drop(t);
     assert_eq!(logs(&b).len(), 3);
     let mut t = Trainer::resume(m, &b, None).unwrap();
     assert_eq!(t.episodes_done(), 2);
     while !t.finished() {
-        t.run_episode().unwrap();
+        t.run_round().unwrap();
     }
     let (la, lb) = (logs(&a), logs(&b));
     assert_eq!(la.len(), 5);
@@ -98,7 +98,7 @@ fn milestones_mark_each_new_best_return_and_load_as_policies() {
     c.episodes = 4;
     let mut t = Trainer::start(c, model(), &dir).unwrap();
     while !t.finished() {
-        t.run_episode().unwrap();
+        t.run_round().unwrap();
     }
     let log = logs(&dir);
     let mut best = f64::NEG_INFINITY;
@@ -148,4 +148,94 @@ fn config_files_round_trip_and_reject_mistakes() {
         Policy::load("jeyerl:paper").unwrap().layout,
         ocular_env::ObsLayout::JEyeRL
     );
+}
+
+fn vector() -> TrainConfig {
+    let mut c = small();
+    c.num_envs = 2;
+    c.episodes = 6;
+    c.checkpoint_every = 4;
+    c.task.paths = "table:9".into();
+    c
+}
+
+#[test]
+fn a_vector_env_run_logs_every_episode_and_keeps_the_replay_ratio() {
+    let dir = tmp("vector");
+    let c = vector();
+    let mut t = Trainer::start(c.clone(), model(), &dir).unwrap();
+    let first = t.run_round().unwrap();
+    assert_eq!(first.len(), 2);
+    assert_eq!(t.episodes_done(), 2);
+    while !t.finished() {
+        t.run_round().unwrap();
+    }
+    let log = logs(&dir);
+    assert_eq!(
+        log.iter().map(|e| e.episode).collect::<Vec<_>>(),
+        (0..6).collect::<Vec<_>>()
+    );
+    let steps = (c.episodes * c.task.max_steps) as u64;
+    assert_eq!(log.last().unwrap().env_steps, steps);
+    // One update per stored transition once the buffer holds a batch: the
+    // first batch_size - 1 transitions (two per step) go without.
+    let updates = t.agent().updates();
+    let unready = (c.ddpg.batch_size as u64).div_ceil(2) * 2 - 2;
+    assert_eq!(
+        updates,
+        steps - unready,
+        "{updates} updates for {steps} steps"
+    );
+    // Episodes of a round have their own targets.
+    assert_ne!(log[0].reward, log[1].reward);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_vector_env_run_resumes_as_if_never_stopped() {
+    let m = model();
+    let a = tmp("vec-a");
+    let mut c = vector();
+    c.episodes = 8;
+    let mut t = Trainer::start(c.clone(), m.clone(), &a).unwrap();
+    while !t.finished() {
+        t.run_round().unwrap();
+    }
+    drop(t);
+    // Stopped after three rounds: the checkpoint is at episode 4.
+    let b = tmp("vec-b");
+    let mut t = Trainer::start(c, m.clone(), &b).unwrap();
+    for _ in 0..3 {
+        t.run_round().unwrap();
+    }
+    drop(t);
+    let mut t = Trainer::resume(m, &b, None).unwrap();
+    assert_eq!(t.episodes_done(), 4);
+    while !t.finished() {
+        t.run_round().unwrap();
+    }
+    assert!(same_json(&logs(&a), &logs(&b)));
+    let (wa, _) = store::read(&a.join("actor.safetensors")).unwrap();
+    let (wb, _) = store::read(&b.join("actor.safetensors")).unwrap();
+    assert_eq!(wa, wb, "final actors differ");
+    std::fs::remove_dir_all(&a).ok();
+    std::fs::remove_dir_all(&b).ok();
+}
+
+#[test]
+fn vector_env_settings_are_checked() {
+    let mut c = vector();
+    c.checkpoint_every = 3;
+    assert!(
+        c.validate().is_err(),
+        "checkpoint cadence must be whole rounds"
+    );
+    c.checkpoint_every = 4;
+    c.num_envs = 0;
+    assert!(c.validate().is_err());
+    c.num_envs = 2;
+    c.task.paths = "tables".into();
+    assert!(c.validate().is_err());
+    c.task.paths = "exact".into();
+    assert!(c.validate().is_ok());
 }
