@@ -9,7 +9,7 @@ use ocular_env::{
     RewardWeights, VecEnv,
 };
 use ocular_model::Model;
-use ocular_sim::{output, step, Data, DataState, Integrator};
+use ocular_sim::{output, step, Data, DataState, Integrator, Paths};
 use pyo3::create_exception;
 use pyo3::exceptions::PyException;
 use pyo3::prelude::*;
@@ -93,7 +93,11 @@ fn make_spec(
     weights: Option<&Bound<'_, PyDict>>,
     normalized_actions: bool,
     tolerance: f64,
+    paths: &str,
 ) -> PyResult<Spec> {
+    let paths: Paths = paths
+        .parse()
+        .map_err(|e: ocular_sim::SimError| ConfigError::new_err(e.to_string()))?;
     let layout = match layout {
         "paper" => ObsLayout::Paper,
         "jeyerl" => ObsLayout::JEyeRL,
@@ -146,6 +150,7 @@ fn make_spec(
             weights: w,
             normalized_actions,
             integrator: Integrator::Dp5 { tolerance },
+            paths,
             ..FixationConfig::default()
         },
     })
@@ -193,6 +198,7 @@ fn spec_dict<'py>(py: Python<'py>, s: &Spec) -> PyResult<Bound<'py, PyDict>> {
         _ => 5e-5,
     };
     d.set_item("tolerance", tol)?;
+    d.set_item("paths", c.paths.to_string())?;
     Ok(d)
 }
 
@@ -313,7 +319,7 @@ struct FixationEnv {
 #[pymethods]
 impl FixationEnv {
     #[new]
-    #[pyo3(signature = (model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=5e-5))]
+    #[pyo3(signature = (model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=5e-5, paths="exact"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         model: Option<String>,
@@ -326,6 +332,7 @@ impl FixationEnv {
         weights: Option<&Bound<'_, PyDict>>,
         normalized_actions: bool,
         tolerance: f64,
+        paths: &str,
     ) -> PyResult<Self> {
         let spec = make_spec(
             model,
@@ -338,6 +345,7 @@ impl FixationEnv {
             weights,
             normalized_actions,
             tolerance,
+            paths,
         )?;
         let m = load_model(spec.model.as_deref())?;
         let inner = EyeEnv::new(m, spec.config.clone()).map_err(env_err)?;
@@ -484,7 +492,7 @@ struct FixationVecEnv {
 #[pymethods]
 impl FixationVecEnv {
     #[new]
-    #[pyo3(signature = (num_envs, threads=0, model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=5e-5))]
+    #[pyo3(signature = (num_envs, threads=0, model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=5e-5, paths="exact"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         num_envs: usize,
@@ -499,6 +507,7 @@ impl FixationVecEnv {
         weights: Option<&Bound<'_, PyDict>>,
         normalized_actions: bool,
         tolerance: f64,
+        paths: &str,
     ) -> PyResult<Self> {
         let spec = make_spec(
             model,
@@ -511,6 +520,7 @@ impl FixationVecEnv {
             weights,
             normalized_actions,
             tolerance,
+            paths,
         )?;
         let m = load_model(spec.model.as_deref())?;
         let inner = VecEnv::new(m, spec.config.clone(), num_envs, threads).map_err(env_err)?;
@@ -632,14 +642,18 @@ impl Plant {
     /// default state (with `equilibrate`, elastic-tendon fibres first set to
     /// equilibrium, as OpenSim's `equilibrateMuscles`); returns {column: array
     /// of T + 1 values} with the columns of `ocular simulate`.
-    #[pyo3(signature = (excitations, tolerance=5e-5, equilibrate=false))]
+    #[pyo3(signature = (excitations, tolerance=5e-5, equilibrate=false, paths="exact"))]
     fn simulate<'py>(
         &self,
         py: Python<'py>,
         excitations: PyArrayLike2<'py, f64, AllowTypeChange>,
         tolerance: f64,
         equilibrate: bool,
+        paths: &str,
     ) -> PyResult<Bound<'py, PyDict>> {
+        let paths: Paths = paths
+            .parse()
+            .map_err(|e: ocular_sim::SimError| ConfigError::new_err(e.to_string()))?;
         let x = excitations.as_array();
         let nm = self.model.muscles.len();
         if x.ncols() != nm {
@@ -653,6 +667,7 @@ impl Plant {
         let result = py.allow_threads(move || -> Result<(Vec<String>, Vec<Vec<f64>>), String> {
             let mut d = Data::new(&model);
             d.integrator = Integrator::Dp5 { tolerance };
+            d.set_paths(&model, paths).map_err(|e| e.to_string())?;
             if equilibrate {
                 d.equilibrate_muscles(&model).map_err(|e| e.to_string())?;
             }

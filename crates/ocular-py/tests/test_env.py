@@ -215,3 +215,21 @@ def test_short_stable_baselines3_training_run_completes() -> None:
     obs, _ = env.reset(seed=1)
     action, _ = model.predict(obs, deterministic=True)
     assert env.action_space.contains(action.astype(np.float32))
+
+
+def test_tabulated_paths_pass_check_env_and_track_the_exact_plant() -> None:
+    env = gym.make("ocular/Fixation-v0", paths="table")
+    check_env(env.unwrapped)
+    assert ocular._native.FixationEnv(paths="table").spec()["paths"] == "table:25"
+    exc = np.loadtxt(GOLDEN / "pulse_step.excitations.csv", delimiter=",", skiprows=1)
+    plant = ocular.Plant()
+    exact = plant.simulate(exc, tolerance=1e-8)
+    table = plant.simulate(exc, tolerance=1e-8, paths="table")
+    for eye in ["R", "L"]:
+        for axis in "xyz":
+            col = f"{eye}POG.{axis}"
+            # 1e-4 m at 1 m is 0.006°: the table's paths change gaze far less than
+            # the 0.05° OpenSim agreement.
+            np.testing.assert_allclose(table[col], exact[col], rtol=0, atol=1e-4)
+    with pytest.raises(ocular.ConfigError):
+        ocular.FixationEnv(paths="tables")

@@ -25,6 +25,7 @@ class FixationEnv:
         weights: dict[str, float] | None = None,
         normalized_actions: bool = False,
         tolerance: float = 5e-5,
+        paths: str = "exact",
     ) -> None: ...
     def spec(self) -> dict[str, Any]: ...
     @property
@@ -78,5 +79,9 @@ class Plant:
     @property
     def coordinate_names(self) -> list[str]: ...
     def simulate(
-        self, excitations: npt.ArrayLike, tolerance: float = 5e-5, equilibrate: bool = False
+        self,
+        excitations: npt.ArrayLike,
+        tolerance: float = 5e-5,
+        equilibrate: bool = False,
+        paths: str = "exact",
     ) -> dict[str, npt.NDArray[np.float64]]: ...

@@ -33,7 +33,9 @@ class FixationEnv(Env):
     Keyword arguments (all optional) are those of ``ocular._native.FixationEnv``:
     ``model`` (path to an .osim; default: the embedded paper model), ``layout`` and
     ``reward`` (``"paper"`` or ``"jeyerl"``), ``max_steps``, ``dy_range``, ``dz_range``,
-    ``nominal_target``, ``weights``, ``normalized_actions``, ``tolerance``.
+    ``nominal_target``, ``weights``, ``normalized_actions``, ``tolerance``, ``paths``
+    (``"exact"``, or ``"table"`` / ``"table:N"`` for tabulated muscle paths: faster, see
+    the README).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
