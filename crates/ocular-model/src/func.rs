@@ -297,7 +297,7 @@ impl Spline3 {
     }
 
     /// Values at `xv` and derivatives at `xd`.
-    #[inline]
+    #[inline(always)] // hot: keep it in the evaluation loop when the path table also calls it
     pub fn eval(&self, xv: f64, xd: f64) -> (DVec3, DVec3) {
         let n = self.x.len();
         let (x0, xn) = (self.x[0], self.x[n - 1]);

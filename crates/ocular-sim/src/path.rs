@@ -294,6 +294,7 @@ fn point_node(
 
 /// Adds tension `t` of the path in `nodes` to the joint torques (about each
 /// rotation centre, ground axes) and to the generalised forces on DoFs.
+#[inline(always)] // as wrap_sphere
 pub(crate) fn accumulate_tension(
     model: &Model,
     bodies: &[BodyKin],

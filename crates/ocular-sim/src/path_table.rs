@@ -471,6 +471,14 @@ impl PathTable {
         self.nodes_per_axis
     }
 
+    /// Memory the tables hold, bytes.
+    pub fn memory_bytes(&self) -> usize {
+        self.joints
+            .iter()
+            .map(|j| j.values.len() * 4 + (j.smooth.len() + j.wrapped.len()) * 8)
+            .sum()
+    }
+
     /// How many muscle paths are tabulated.
     pub fn tabulated_muscles(&self) -> usize {
         self.slot.iter().filter(|s| s.is_some()).count()

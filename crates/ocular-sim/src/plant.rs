@@ -1,7 +1,7 @@
 //! Data, the derivative evaluation and the integrator.
 
 use glam::{DMat3, DVec3};
-use ocular_model::{BodyMotion, Model, MotionType};
+use ocular_model::{BodyMotion, Model, MotionType, Transform};
 use thiserror::Error;
 
 use crate::muscle::{
@@ -186,6 +186,10 @@ pub struct Data {
     tmp: Vec<f64>,
     start: Vec<f64>,
     outputs_valid: bool,
+    /// Per joint: the joint frame M in the body frame (`body_to_m` inverted once).
+    m_to_body: Vec<Transform>,
+    /// Per joint: (sin, cos) of its three angles at the current evaluation.
+    joint_sin_cos: Vec<[(f64, f64); 3]>,
     /// Tabulated paths, when enabled ([`Data::set_path_table`]).
     path_table: Option<SharedPathTable>,
     /// Interpolated table values of the current evaluation.
@@ -262,6 +266,8 @@ impl Data {
             tmp: vec![0.0; n],
             start: vec![0.0; n],
             outputs_valid: false,
+            m_to_body: model.joints.iter().map(|j| j.body_to_m.inverse()).collect(),
+            joint_sin_cos: vec![[(0.0, 1.0); 3]; model.joints.len()],
             path_table: None,
             table_values: Vec::new(),
             table_masks: Vec::new(),
@@ -532,11 +538,14 @@ impl Data {
         let coord = |ci: usize| coordinate_at(model, &q, &u, ci);
         let mut nodes = Vec::new();
         let mut path = self.paths[i].clone();
+        let spheres: Vec<SphereKin> = (0..model.wrap_spheres.len())
+            .map(|k| SphereKin::new(model, k, &self.bodies))
+            .collect();
         compute_path(
             model,
             i,
             &self.bodies,
-            &self.spheres,
+            &spheres,
             &coord,
             &mut nodes,
             &mut path,
@@ -590,11 +599,31 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
     let (u, act) = rest.split_at(nd);
     let act = &act[..model.muscles.len()];
 
-    // Stage 1: body kinematics.
+    // Stage 1: body kinematics (as RotatingJoint::body_pose, keeping the
+    // sines and cosines for q̇ = N(q)·ω below).
     for (j, joint) in model.joints.iter().enumerate() {
         let b = 3 * j;
-        let qj = DVec3::new(q[b], q[b + 1], q[b + 2]);
-        let pose = joint.body_pose(qj);
+        let sc = [q[b].sin_cos(), q[b + 1].sin_cos(), q[b + 2].sin_cos()];
+        d.joint_sin_cos[j] = sc;
+        let (rx, ry, rz) = (sc[0], sc[1], sc[2]);
+        let rotation = DMat3::from_cols(
+            DVec3::X,
+            DVec3::new(0.0, rx.1, rx.0),
+            DVec3::new(0.0, -rx.0, rx.1),
+        ) * DMat3::from_cols(
+            DVec3::new(ry.1, 0.0, -ry.0),
+            DVec3::Y,
+            DVec3::new(ry.0, 0.0, ry.1),
+        ) * DMat3::from_cols(
+            DVec3::new(rz.1, rz.0, 0.0),
+            DVec3::new(-rz.0, rz.1, 0.0),
+            DVec3::Z,
+        );
+        let x_fm = Transform {
+            rotation,
+            translation: joint.locked_translation,
+        };
+        let pose = joint.ground_to_f.compose(&x_fm).compose(&d.m_to_body[j]);
         let omega = joint.ground_to_f.rotation * DVec3::new(u[b], u[b + 1], u[b + 2]);
         d.bodies[joint.body] = BodyKin {
             rotation: pose.rotation,
@@ -611,10 +640,8 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
         *g = 0.0;
     }
 
+    // Sphere poses are computed when the first exact path needs them.
     d.spheres.clear();
-    for k in 0..model.wrap_spheres.len() {
-        d.spheres.push(SphereKin::new(model, k, &d.bodies));
-    }
 
     let table = d.path_table.as_deref();
     if let Some(t) = table {
@@ -652,6 +679,11 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
             p.speed = v[1] * u[b] + v[2] * u[b + 1] + v[3] * u[b + 2];
             p.wrapped = wrapped;
         } else {
+            if d.spheres.is_empty() {
+                for k in 0..model.wrap_spheres.len() {
+                    d.spheres.push(SphereKin::new(model, k, bodies));
+                }
+            }
             compute_path(
                 model,
                 i,
@@ -736,8 +768,7 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
         out[nd + b + 1] = wdot.y;
         out[nd + b + 2] = wdot.z;
         // q̇ = N(q)·ω for body-fixed X-Y-Z angles, ω in the parent frame.
-        let (s1, c1) = q[b].sin_cos();
-        let (s2, c2) = q[b + 1].sin_cos();
+        let [(s1, c1), (s2, c2), _] = d.joint_sin_cos[j];
         let q3dot = (-s1 * w.y + c1 * w.z) / c2;
         out[b] = w.x - s2 * q3dot;
         out[b + 1] = c1 * w.y + s1 * w.z;

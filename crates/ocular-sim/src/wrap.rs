@@ -44,7 +44,7 @@ fn tangent_points(p: DVec3, dist: f64, n: DVec3, radius: f64) -> (DVec3, DVec3) 
 /// Wraps the segment p1→p2 over a sphere of `radius` at the origin.
 /// `previous` supplies the tangent points when the segment passes through the
 /// centre and the wrap plane is undefined (OpenSim reuses the last wrap there).
-#[inline]
+#[inline(always)] // hot: keep it in the evaluation loop when the path table also calls it
 pub fn wrap_sphere(
     p1: DVec3,
     p2: DVec3,

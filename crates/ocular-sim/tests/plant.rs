@@ -590,3 +590,16 @@ fn a_path_table_of_another_model_is_refused() {
     assert!(matches!(err, SimError::InvalidPathTable(_)), "{err}");
     assert!(d.path_table().is_none());
 }
+
+#[test]
+fn moment_arms_come_from_the_exact_geometry_with_a_path_table_too() {
+    let model = default_model().unwrap();
+    let rows = pattern(10);
+    let mut exact = run(&model, &rows);
+    let mut table = Data::new(&model);
+    table.set_paths(&model, Paths::TABLE).unwrap();
+    table.set_state(exact.state()).unwrap();
+    for i in 0..model.muscles.len() {
+        assert_eq!(exact.moment_arms(&model, i), table.moment_arms(&model, i));
+    }
+}
