@@ -1,4 +1,5 @@
-//! Criterion benches: one 10 ms control step, the muscle curves, and sphere wrapping.
+//! Criterion benches: one 10 ms control step and one evaluation (exact and
+//! tabulated paths), the muscle curves, and sphere wrapping.
 
 #![allow(clippy::expect_used, missing_docs)] // a bench binary; criterion_main! generates undocumented items
 
@@ -6,18 +7,30 @@ use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use glam::DVec3;
 use ocular_model::default_model;
 use ocular_sim::wrap::wrap_sphere;
-use ocular_sim::{step, Data, Integrator};
+use ocular_sim::{step, Data, Integrator, Paths};
 
 fn bench_step(c: &mut Criterion) {
     let model = default_model().expect("embedded model");
-    for (name, integ) in [
-        ("step_10ms_default_dp5", Integrator::default()),
-        ("step_10ms_rk4x6", Integrator::Rk4 { substeps: 6 }),
+    for (name, integ, paths) in [
+        ("step_10ms_default_dp5", Integrator::default(), Paths::Exact),
+        (
+            "step_10ms_default_dp5_table",
+            Integrator::default(),
+            Paths::TABLE,
+        ),
+        (
+            "step_10ms_rk4x6",
+            Integrator::Rk4 { substeps: 6 },
+            Paths::Exact,
+        ),
     ] {
+        // Built outside the timing (shared by later Data).
+        paths.table(&model).expect("table");
         // RL-like load: 100-step episodes from rest, uniform random
         // excitations held for 5 steps (fixed xorshift stream).
         let mut d = Data::new(&model);
         d.integrator = integ;
+        d.set_paths(&model, paths).expect("table");
         let mut k = 0u64;
         let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
         let mut u = vec![0.05; 12];
@@ -26,6 +39,7 @@ fn bench_step(c: &mut Criterion) {
                 if k.is_multiple_of(100) {
                     d = Data::new(&model);
                     d.integrator = integ;
+                    d.set_paths(&model, paths).expect("table");
                 }
                 if k.is_multiple_of(5) {
                     for v in u.iter_mut() {
@@ -53,6 +67,13 @@ fn bench_evaluation(c: &mut Criterion) {
     }
     let s = d.state().to_vec();
     c.bench_function("one_evaluation_all_muscles", |b| {
+        b.iter(|| {
+            d.set_state(black_box(&s)).expect("finite");
+            d.refresh(&model);
+        })
+    });
+    d.set_paths(&model, Paths::TABLE).expect("table");
+    c.bench_function("one_evaluation_all_muscles_table", |b| {
         b.iter(|| {
             d.set_state(black_box(&s)).expect("finite");
             d.refresh(&model);
