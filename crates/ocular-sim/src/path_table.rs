@@ -41,6 +41,10 @@ const LENGTH_TOLERANCE: f64 = 1e-6;
 /// 10 mm moment arm).
 const ARM_TOLERANCE: f64 = 1e-5;
 
+/// Largest |force per tension + speed gradient| on an axis without moving
+/// points for which the force is not stored, m (round-off is ~1e-19).
+const IDENTITY_TOLERANCE: f64 = 1e-12;
+
 /// Most muscles one globe's table holds (one bit each in a cell mask).
 const MAX_SLOTS: usize = 64;
 
@@ -133,8 +137,10 @@ pub(crate) struct JointTable {
     inv_h: [f64; 3],
     /// Nodes per axis (the stored grid adds one extrapolated node at each end).
     n: [usize; 3],
-    /// Values per node: `PER_MUSCLE` per slot, padded to whole `LANES`.
+    /// Values per node, padded to whole `LANES`.
     pub stride: usize,
+    /// Where each slot's values sit in a node (see [`SlotLayout`]).
+    layout: Vec<SlotLayout>,
     /// Per slot: the length at the grid's centre node, m; the table stores
     /// lengths relative to it so that f32 keeps ~1e-9 m.
     pub length_ref: Vec<f64>,
@@ -148,6 +154,17 @@ pub(crate) struct JointTable {
     wrapped: Vec<u64>,
 }
 
+/// A slot's values in a node: length and speed gradient at `offset`..+4,
+/// then the force per tension of each axis whose coordinate drives one of its
+/// moving points. On the other axes the force per tension is minus the speed
+/// gradient (virtual work; checked on every sample at build), so it is not
+/// stored: fewer values, a narrower kernel.
+#[derive(Debug, Clone, PartialEq)]
+struct SlotLayout {
+    offset: usize,
+    force: [Option<usize>; 3],
+}
+
 /// SIMD width of the interpolation kernel, f32 lanes.
 pub(crate) const LANES: usize = 16;
 
@@ -156,53 +173,21 @@ pub(crate) const LANES: usize = 16;
 /// order, so every target gives the same bits.
 #[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2", "x86_64+avx"))]
 fn contract(values: &[f32], rows: &[usize; 16], w: &[f32; 64], stride: usize, out: &mut [f32]) {
-    // A known chunk count keeps the accumulators in registers.
-    match stride / LANES {
-        1 => contract_chunks::<1>(values, rows, w, stride, out),
-        2 => contract_chunks::<2>(values, rows, w, stride, out),
-        3 => contract_chunks::<3>(values, rows, w, stride, out),
-        4 => contract_chunks::<4>(values, rows, w, stride, out),
-        _ => {
-            for c in (0..stride).step_by(LANES) {
-                let mut acc = [0f32; LANES];
-                for (r, &row) in rows.iter().enumerate() {
-                    for k in 0..4 {
-                        let wk = w[4 * r + k];
-                        let v = &values[row + k * stride + c..][..LANES];
-                        for (a, x) in acc.iter_mut().zip(v) {
-                            *a += wk * x;
-                        }
-                    }
-                }
-                out[c..c + LANES].copy_from_slice(&acc);
-            }
-        }
-    }
-}
-
-#[inline(always)]
-fn contract_chunks<const C: usize>(
-    values: &[f32],
-    rows: &[usize; 16],
-    w: &[f32; 64],
-    stride: usize,
-    out: &mut [f32],
-) {
-    let mut acc = [[0f32; LANES]; C];
-    for (r, &row) in rows.iter().enumerate() {
-        let block = &values[row..row + 4 * stride];
-        for k in 0..4 {
-            let wk = w[4 * r + k];
-            let node = &block[k * stride..k * stride + C * LANES];
-            for (a, v) in acc.iter_mut().zip(node.chunks_exact(LANES)) {
-                for (a, x) in a.iter_mut().zip(v) {
+    // One LANES-wide chunk at a time: its accumulator stays in registers
+    // (wider accumulator arrays get split into odd pieces by the compiler).
+    for (c, o) in out[..stride].chunks_exact_mut(LANES).enumerate() {
+        let mut acc = [0f32; LANES];
+        for (r, &row) in rows.iter().enumerate() {
+            let block = &values[row + c * LANES..row + c * LANES + 3 * stride + LANES];
+            for k in 0..4 {
+                let wk = w[4 * r + k];
+                let v = &block[k * stride..k * stride + LANES];
+                for (a, x) in acc.iter_mut().zip(v) {
                     *a += wk * x;
                 }
             }
         }
-    }
-    for (o, a) in out.chunks_exact_mut(LANES).zip(&acc) {
-        o.copy_from_slice(a);
+        o.copy_from_slice(&acc);
     }
 }
 
@@ -501,7 +486,6 @@ impl JointTable {
     ) -> JointTable {
         let ns = muscles.len();
         let used = ns * PER_MUSCLE;
-        let stride = used.div_ceil(LANES) * LANES;
         let jt = &model.joints[joint];
         // Grid: `nodes` over each range, extended by MARGIN on each side with
         // a node on each range end, where clamped pulleys kink the paths.
@@ -572,6 +556,47 @@ impl JointTable {
                 }
             }
         }
+        // Axes where the force per tension must be stored: those driving
+        // moving points, and any where it is not minus the speed gradient.
+        let mut explicit: Vec<[bool; 3]> = moving.clone();
+        for node in 0..total {
+            for (s, e) in explicit.iter_mut().enumerate() {
+                let v = &real[node * used + s * PER_MUSCLE..][..PER_MUSCLE];
+                for a in 0..3 {
+                    if (v[4 + a] + v[1 + a]).abs() > IDENTITY_TOLERANCE {
+                        e[a] = true;
+                    }
+                }
+            }
+        }
+        let mut layout = Vec::with_capacity(ns);
+        let mut width = 0;
+        for e in &explicit {
+            let offset = width;
+            width += 4;
+            let mut force = [None; 3];
+            for a in 0..3 {
+                if e[a] {
+                    force[a] = Some(width - offset);
+                    width += 1;
+                }
+            }
+            layout.push(SlotLayout { offset, force });
+        }
+        let stride = width.div_ceil(LANES) * LANES;
+        let pack = |src: &[f64], dst: &mut [f32]| {
+            for (s, l) in layout.iter().enumerate() {
+                let v = &src[s * PER_MUSCLE..(s + 1) * PER_MUSCLE];
+                for c in 0..4 {
+                    dst[l.offset + c] = v[c] as f32;
+                }
+                for a in 0..3 {
+                    if let Some(i) = l.force[a] {
+                        dst[l.offset + i] = v[4 + a] as f32;
+                    }
+                }
+            }
+        };
         let centre = index(n[0] / 2, n[1] / 2, n[2] / 2) * used;
         let length_ref: Vec<f64> = (0..ns).map(|s| real[centre + s * PER_MUSCLE]).collect();
         for node in 0..total {
@@ -610,9 +635,7 @@ impl JointTable {
                         }
                     }
                     let dst = ((gi * m[1] + gj) * m[2] + gk) * stride;
-                    for (v, a) in values[dst..dst + used].iter_mut().zip(&acc) {
-                        *v = *a as f32;
-                    }
+                    pack(&acc, &mut values[dst..dst + stride]);
                 }
             }
         }
@@ -654,6 +677,7 @@ impl JointTable {
             inv_h: std::array::from_fn(|a| 1.0 / h[a]),
             n,
             stride,
+            layout,
             length_ref,
             values,
             smooth,
@@ -684,9 +708,9 @@ impl JointTable {
                     }
                     for s in 0..ns {
                         let off = s * PER_MUSCLE;
+                        let got = table.unpack(s, &interp);
                         let bad = (0..PER_MUSCLE).any(|c| {
-                            let r = if c == 0 { table.length_ref[s] } else { 0.0 };
-                            let e = (exact[off + c] - r - f64::from(interp[off + c])).abs();
+                            let e = (exact[off + c] - got[c]).abs();
                             e > if c == 0 {
                                 LENGTH_TOLERANCE
                             } else {
@@ -701,6 +725,25 @@ impl JointTable {
             }
         }
         table
+    }
+
+    /// Slot `s`'s length (m), speed per unit angular velocity (3, m/rad) and
+    /// force per tension (3, m) from interpolated values `v`.
+    #[inline]
+    pub fn unpack(&self, s: usize, v: &[f32]) -> [f64; PER_MUSCLE] {
+        let l = &self.layout[s];
+        let v = &v[l.offset..];
+        let speed = [f64::from(v[1]), f64::from(v[2]), f64::from(v[3])];
+        let force = |a: usize| l.force[a].map_or(-speed[a], |i| f64::from(v[i]));
+        [
+            self.length_ref[s] + f64::from(v[0]),
+            speed[0],
+            speed[1],
+            speed[2],
+            force(0),
+            force(1),
+            force(2),
+        ]
     }
 
     /// Interpolates every slot's values at angles `q` into `out` (`stride`
@@ -793,11 +836,9 @@ mod tests {
                         exact_share += 1;
                         continue;
                     }
+                    let got = jt.unpack(s, &interp);
                     for c in 0..PER_MUSCLE {
-                        let r = if c == 0 { jt.length_ref[s] } else { 0.0 };
-                        let e =
-                            (exact[s * PER_MUSCLE + c] - r - f64::from(interp[s * PER_MUSCLE + c]))
-                                .abs();
+                        let e = (exact[s * PER_MUSCLE + c] - got[c]).abs();
                         let g = match c {
                             0 => 0,
                             1..=3 => 1,

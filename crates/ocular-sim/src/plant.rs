@@ -11,7 +11,7 @@ use crate::muscle::{
 use crate::path::{
     accumulate_tension, compute_path, BodyKin, CoordValue, Node, PathState, SphereKin,
 };
-use crate::path_table::{SharedPathTable, PER_MUSCLE};
+use crate::path_table::SharedPathTable;
 
 /// The paper's control interval, s.
 pub const CONTROL_STEP: f64 = 0.01;
@@ -665,17 +665,15 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
             let (ti, s) = t.slot[i]?;
             let (smooth, wrapped) = d.table_masks[ti];
             (smooth >> s & 1 == 1).then(|| {
-                let off = t.offset[ti] + s * PER_MUSCLE;
-                let v: [f64; PER_MUSCLE] =
-                    std::array::from_fn(|c| f64::from(d.table_values[off + c]));
                 let jt = &t.joints[ti];
-                (jt.first_dof, v, jt.length_ref[s], wrapped >> s & 1 == 1)
+                let v = jt.unpack(s, &d.table_values[t.offset[ti]..]);
+                (jt.first_dof, v, wrapped >> s & 1 == 1)
             })
         });
-        if let Some((b, v, length_ref, wrapped)) = tabulated {
+        if let Some((b, v, wrapped)) = tabulated {
             d.tabulated_paths += 1;
             let p = &mut d.paths[i];
-            p.length = length_ref + v[0];
+            p.length = v[0];
             p.speed = v[1] * u[b] + v[2] * u[b + 1] + v[3] * u[b + 2];
             p.wrapped = wrapped;
         } else {
@@ -705,7 +703,7 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
         };
         d.muscles[i] = ms;
         out[2 * nd + i] = activation_derivative(m, act[i], d.excitation[i]);
-        if let Some((b, v, _, _)) = tabulated {
+        if let Some((b, v, _)) = tabulated {
             let t = ms.tendon_force;
             out[nd + b] += t * v[4];
             out[nd + b + 1] += t * v[5];
