@@ -3,7 +3,7 @@
 //! of muscle physiology.
 
 use glam::{DMat3, DVec3};
-use ocular_model::{Model, PathPoint, PointLocation};
+use ocular_model::{BodyMotion, Model, PathPoint, PointLocation};
 
 use crate::wrap::{wrap_sphere, WrapOutcome};
 
@@ -27,6 +27,25 @@ impl BodyKin {
         pivot: DVec3::ZERO,
         joint: None,
     };
+
+    /// Every body's kinematics before the first evaluation: bodies fixed in
+    /// ground at their pose, the rest at [`BodyKin::FIXED`] until evaluated.
+    pub fn initial(model: &Model) -> Vec<BodyKin> {
+        model
+            .bodies
+            .iter()
+            .map(|b| match &b.motion {
+                BodyMotion::Fixed(x) => BodyKin {
+                    rotation: x.rotation,
+                    origin: x.translation,
+                    omega: DVec3::ZERO,
+                    pivot: x.translation,
+                    joint: None,
+                },
+                _ => BodyKin::FIXED,
+            })
+            .collect()
+    }
 
     #[inline]
     pub fn point(&self, p_body: DVec3) -> DVec3 {

@@ -117,11 +117,7 @@ impl FromStr for Paths {
             None if s == "table" => Ok(Paths::TABLE),
             Some(("table", n)) => {
                 let nodes_per_axis: usize = n.parse().map_err(|_| bad())?;
-                if !(4..=200).contains(&nodes_per_axis) {
-                    return Err(SimError::InvalidPathTable(format!(
-                        "nodes per axis must be in 4..=200, got {nodes_per_axis}"
-                    )));
-                }
+                check_nodes(nodes_per_axis)?;
                 Ok(Paths::Table { nodes_per_axis })
             }
             _ => Err(bad()),
@@ -191,6 +187,17 @@ fn contract(values: &[f32], rows: &[usize; 16], w: &[f32; 64], stride: usize, ou
     }
 }
 
+/// Grid nodes per axis a table accepts: at least a cubic stencil.
+fn check_nodes(nodes_per_axis: usize) -> Result<(), SimError> {
+    if (4..=200).contains(&nodes_per_axis) {
+        Ok(())
+    } else {
+        Err(SimError::InvalidPathTable(format!(
+            "nodes per axis must be in 4..=200, got {nodes_per_axis}"
+        )))
+    }
+}
+
 /// Which rotating joint a muscle's path depends on, if it depends on one only
 /// (points and wrap spheres on fixed bodies or that joint's body, moving
 /// points driven by that joint's coordinates).
@@ -256,18 +263,7 @@ struct Sampler<'a> {
 
 impl<'a> Sampler<'a> {
     fn new(model: &'a Model, joint: usize, muscles: &'a [usize]) -> Self {
-        let mut bodies = vec![BodyKin::FIXED; model.bodies.len()];
-        for (i, b) in model.bodies.iter().enumerate() {
-            if let BodyMotion::Fixed(x) = &b.motion {
-                bodies[i] = BodyKin {
-                    rotation: x.rotation,
-                    origin: x.translation,
-                    omega: DVec3::ZERO,
-                    pivot: x.translation,
-                    joint: None,
-                };
-            }
-        }
+        let bodies = BodyKin::initial(model);
         Sampler {
             model,
             joint,
@@ -361,11 +357,7 @@ impl PathTable {
     /// (at least 4). Costs `nodes_per_axis³` exact path evaluations per
     /// globe, spread over up to one thread per globe.
     pub fn build(model: &Model, nodes_per_axis: usize) -> Result<PathTable, SimError> {
-        if !(4..=200).contains(&nodes_per_axis) {
-            return Err(SimError::InvalidPathTable(format!(
-                "nodes per axis must be in 4..=200, got {nodes_per_axis}"
-            )));
-        }
+        check_nodes(nodes_per_axis)?;
         let mut per_joint: Vec<Vec<usize>> = vec![Vec::new(); model.joints.len()];
         for m in 0..model.muscles.len() {
             if let Some(j) = path_joint(model, m) {

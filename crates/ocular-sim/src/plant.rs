@@ -1,7 +1,7 @@
 //! Data, the derivative evaluation and the integrator.
 
 use glam::{DMat3, DVec3};
-use ocular_model::{BodyMotion, Model, MotionType, Transform};
+use ocular_model::{Model, MotionType, Transform};
 use thiserror::Error;
 
 use crate::muscle::{
@@ -243,7 +243,7 @@ impl Data {
             .map(|m| m.path.points.len() + 2)
             .max()
             .unwrap_or(2);
-        let mut d = Self {
+        let d = Self {
             time: 0.0,
             integrator: Integrator::default(),
             evaluations: 0,
@@ -255,7 +255,7 @@ impl Data {
             n_dof,
             fiber_state,
             error_scale,
-            bodies: vec![BodyKin::FIXED; model.bodies.len()],
+            bodies: BodyKin::initial(model),
             spheres: Vec::with_capacity(model.wrap_spheres.len()),
             paths: vec![PathState::default(); nm],
             muscles: vec![MuscleState::default(); nm],
@@ -273,22 +273,7 @@ impl Data {
             table_masks: Vec::new(),
             fsal_valid: false,
         };
-        d.init_fixed_bodies(model);
         d
-    }
-
-    fn init_fixed_bodies(&mut self, model: &Model) {
-        for (i, b) in model.bodies.iter().enumerate() {
-            if let BodyMotion::Fixed(x) = &b.motion {
-                self.bodies[i] = BodyKin {
-                    rotation: x.rotation,
-                    origin: x.translation,
-                    omega: DVec3::ZERO,
-                    pivot: x.translation,
-                    joint: None,
-                };
-            }
-        }
     }
 
     /// Saves what is needed to continue this simulation exactly.
