@@ -11,7 +11,7 @@
 //! Layers and names follow jEyeRL's `networks.Actor` state_dict (see
 //! [`crate::nets::Actor`] for the architecture).
 
-use crate::mlp::{matmul, LayerSpec, Params, View};
+use crate::mlp::{matmul, matmul_strided, relu_mask, LayerSpec, Params, View};
 use crate::nets::{NamedTensors, ACTOR_LINEARS, ACT_DIM, OBS_DIM};
 use crate::PolicyError;
 
@@ -146,7 +146,7 @@ fn dense(
 ) {
     matmul(
         y,
-        View::row_major(&p.w[l], spec.outputs, spec.inputs),
+        p.weight(l, spec),
         View::row_major(x, spec.inputs, batch),
         false,
         threads,
@@ -174,8 +174,10 @@ fn dense_back(
     threads: usize,
 ) {
     let (i, o) = (spec.inputs, spec.outputs);
-    matmul(
+    let rs = g.stride(l);
+    matmul_strided(
         &mut g.w[l],
+        rs,
         View::row_major(dy, o, batch),
         View::row_major(x, i, batch).transposed(),
         false,
@@ -187,19 +189,11 @@ fn dense_back(
     if let Some((dx, accumulate)) = dx {
         matmul(
             dx,
-            View::row_major(&p.w[l], o, i).transposed(),
+            p.weight(l, spec).transposed(),
             View::row_major(dy, o, batch),
             accumulate,
             threads,
         );
-    }
-}
-
-fn relu_mask(d: &mut [f32], x: &[f32]) {
-    for (g, &x) in d.iter_mut().zip(x) {
-        if x <= 0.0 {
-            *g = 0.0;
-        }
     }
 }
 

@@ -47,6 +47,17 @@ impl<'a> View<'a> {
         }
     }
 
+    /// `rows × cols` with rows `rs` elements apart (`rs ≥ cols`).
+    pub(crate) fn strided(data: &'a [f32], rows: usize, cols: usize, rs: usize) -> Self {
+        Self {
+            data,
+            rows,
+            cols,
+            rs,
+            cs: 1,
+        }
+    }
+
     pub(crate) fn transposed(self) -> Self {
         Self {
             rows: self.cols,
@@ -67,25 +78,46 @@ impl<'a> View<'a> {
 /// `dst[m × n] (row-major) = a·b`, or `+= a·b` with `accumulate`, on
 /// `threads` threads of the current rayon pool. gemm splits the output, not
 /// the sums, so the result is the same for any thread count.
-#[allow(unsafe_code)]
 pub(crate) fn matmul(dst: &mut [f32], a: View<'_>, b: View<'_>, accumulate: bool, threads: usize) {
+    let n = b.cols;
+    assert!(dst.len() == a.rows * n, "matmul shapes");
+    matmul_strided(dst, n, a, b, accumulate, threads);
+}
+
+/// [`matmul`] into a destination whose rows are `dst_rs` elements apart;
+/// elements past column n of each row are left as they are.
+#[allow(unsafe_code)]
+pub(crate) fn matmul_strided(
+    dst: &mut [f32],
+    dst_rs: usize,
+    a: View<'_>,
+    b: View<'_>,
+    accumulate: bool,
+    threads: usize,
+) {
     let (m, k, n) = (a.rows, a.cols, b.cols);
-    // Sizes come from the network's own shapes; a mismatch is a bug here.
-    assert!(
-        b.rows == k && dst.len() == m * n && a.in_bounds() && b.in_bounds(),
-        "matmul shapes"
-    );
     if m == 0 || n == 0 {
         return;
     }
+    // Sizes come from the network's own shapes; a mismatch is a bug here.
+    assert!(
+        b.rows == k
+            && dst_rs >= n
+            && (m - 1) * dst_rs + n <= dst.len()
+            && a.in_bounds()
+            && b.in_bounds(),
+        "matmul shapes"
+    );
     if k == 0 {
         if !accumulate {
-            dst.fill(0.0);
+            for row in dst.chunks_mut(dst_rs).take(m) {
+                row[..n].fill(0.0);
+            }
         }
         return;
     }
     // SAFETY: the assertion above keeps every element gemm reads inside `a`
-    // and `b` and every element it writes inside `dst` (row-major m × n);
+    // and `b` and every element it writes inside `dst` (m rows of n, dst_rs apart);
     // `dst` is borrowed mutably, so it aliases neither operand.
     unsafe {
         gemm::gemm(
@@ -94,7 +126,7 @@ pub(crate) fn matmul(dst: &mut [f32], a: View<'_>, b: View<'_>, accumulate: bool
             k,
             dst.as_mut_ptr(),
             1,
-            n as isize,
+            dst_rs as isize,
             accumulate,
             a.data.as_ptr(),
             a.cs as isize,
@@ -113,6 +145,16 @@ pub(crate) fn matmul(dst: &mut [f32], a: View<'_>, b: View<'_>, accumulate: bool
                 gemm::Parallelism::None
             },
         );
+    }
+}
+
+/// Zeroes the gradient `d` where the ReLU output `x` is 0 (x > 0 exactly
+/// where the pre-activation was positive). A select, not a branch: half the
+/// units are off at random, and the mispredicted branch made this pass cost
+/// a quarter of a critic backward pass (0.28 ms) on the development VM.
+pub(crate) fn relu_mask(d: &mut [f32], x: &[f32]) {
+    for (g, &x) in d.iter_mut().zip(x) {
+        *g = if x > 0.0 { *g } else { 0.0 };
     }
 }
 
@@ -141,52 +183,82 @@ pub fn chain(sizes: &[usize]) -> Vec<LayerSpec> {
         .collect()
 }
 
-/// `dst = a·b` with the rows of `dst` split evenly over `threads` threads of
-/// the current rayon pool, each running single-threaded gemm. For the weight
-/// gradients (inner dimension = the batch) this beats gemm's own split:
-/// 447 against 570 µs for 512 × 1024 × 64 on the development VM. Each element
-/// is still one single-threaded sum over the batch, so the bits do not change.
-fn matmul_split_rows(dst: &mut [f32], a: View<'_>, b: View<'_>, threads: usize) {
+/// `dst = a·b` (rows `dst_rs` apart) with the rows of `dst` split evenly
+/// over `threads` threads of the current rayon pool, each running
+/// single-threaded gemm. For the weight gradients (inner dimension = the
+/// batch) this beats gemm's own split: 447 against 570 µs for
+/// 512 × 1024 × 64 on the development VM. Each element is still one
+/// single-threaded sum over the batch, so the bits do not change.
+fn matmul_split_rows(dst: &mut [f32], dst_rs: usize, a: View<'_>, b: View<'_>, threads: usize) {
     let (m, n) = (a.rows, b.cols);
     if threads < 2 || m < 2 || m * n * a.cols < PARALLEL_MACS {
-        matmul(dst, a, b, false, 1);
+        matmul_strided(dst, dst_rs, a, b, false, 1);
         return;
     }
     let parts = threads.min(m);
     let rows = m.div_ceil(parts);
     rayon::scope(|s| {
-        for (p, chunk) in dst.chunks_mut(rows * n).enumerate() {
+        for (p, chunk) in dst.chunks_mut(rows * dst_rs).enumerate() {
             let r0 = p * rows;
             let sub = View {
                 data: &a.data[r0 * a.rs..],
-                rows: chunk.len() / n,
+                rows: chunk.len().div_ceil(dst_rs),
                 ..a
             };
-            s.spawn(move |_| matmul(chunk, sub, b, false, 1));
+            s.spawn(move |_| matmul_strided(chunk, dst_rs, sub, b, false, 1));
         }
     });
+}
+
+/// Row stride of a weight with `inputs` columns. Rows whose length is a
+/// multiple of 2 KiB alias in the L1 cache when gemm walks down a column of
+/// the weight (the input-gradient product Wᵀ·δ): one cache line of padding
+/// took that product at 512 × 1024 × 64 from 370–480 to 225–290 µs on two
+/// threads of the development VM.
+pub(crate) fn row_stride(inputs: usize) -> usize {
+    if inputs > 0 && inputs.is_multiple_of(512) {
+        inputs + 16
+    } else {
+        inputs
+    }
 }
 
 /// Weights and biases of every layer (also the shape of gradients and of
 /// Adam's moments).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Params {
-    /// `w[l]`: layer l's weight, `[out × in]` row-major.
+    /// `w[l]`: layer l's weight, `[out × stride(l)]` row-major: row o holds
+    /// the weights from the `in` inputs, then zeros up to the stride
+    /// (`stride(l) = in` except for wide layers, see [`Params::stride`]).
     pub w: Vec<Vec<f32>>,
     /// `b[l]`: layer l's bias, `[out]`.
     pub b: Vec<Vec<f32>>,
+    strides: Vec<usize>,
 }
 
 impl Params {
     /// Zeros shaped like `layers`.
     pub fn zeros(layers: &[LayerSpec]) -> Self {
+        let strides: Vec<usize> = layers.iter().map(|l| row_stride(l.inputs)).collect();
         Self {
             w: layers
                 .iter()
-                .map(|l| vec![0.0; l.inputs * l.outputs])
+                .zip(&strides)
+                .map(|(l, s)| vec![0.0; s * l.outputs])
                 .collect(),
             b: layers.iter().map(|l| vec![0.0; l.outputs]).collect(),
+            strides,
         }
+    }
+
+    /// Elements between the starts of two rows of `w[l]`.
+    pub fn stride(&self, l: usize) -> usize {
+        self.strides[l]
+    }
+
+    /// Layer l's weight as a matrix view.
+    pub(crate) fn weight(&self, l: usize, spec: &LayerSpec) -> View<'_> {
+        View::strided(&self.w[l], spec.outputs, spec.inputs, self.strides[l])
     }
 
     /// By name (`{prefix}{layer}.weight` `[out, in]`, `….bias` `[out]`).
@@ -195,10 +267,13 @@ impl Params {
         for (l, spec) in layers.iter().enumerate() {
             let (i, o) = (spec.inputs, spec.outputs);
             let name = &spec.name;
-            out.insert(
-                format!("{prefix}{name}.weight"),
-                (vec![o, i], self.w[l].clone()),
-            );
+            let s = self.strides[l];
+            let w: Vec<f32> = self.w[l]
+                .chunks(s)
+                .flat_map(|row| &row[..i])
+                .copied()
+                .collect();
+            out.insert(format!("{prefix}{name}.weight"), (vec![o, i], w));
             out.insert(format!("{prefix}{name}.bias"), (vec![o], self.b[l].clone()));
         }
         out
@@ -216,7 +291,11 @@ impl Params {
         for (l, spec) in layers.iter().enumerate() {
             let (i, o) = (spec.inputs, spec.outputs);
             let name = &spec.name;
-            p.w[l] = get(format!("{prefix}{name}.weight"), vec![o, i])?;
+            let w = get(format!("{prefix}{name}.weight"), vec![o, i])?;
+            let s = p.strides[l];
+            for (dst, src) in p.w[l].chunks_mut(s).zip(w.chunks_exact(i.max(1))) {
+                dst[..i].copy_from_slice(&src[..i]);
+            }
             p.b[l] = get(format!("{prefix}{name}.bias"), vec![o])?;
         }
         Ok(p)
@@ -349,7 +428,7 @@ impl Mlp {
 
     /// Number of parameters.
     pub fn len(&self) -> usize {
-        self.params.slices().map(Vec::len).sum()
+        self.layers.iter().map(|l| (l.inputs + 1) * l.outputs).sum()
     }
 
     /// True for a network without parameters.
@@ -362,12 +441,12 @@ impl Mlp {
         let b = tape.batch;
         let layers = self.sizes.len() - 1;
         for l in 0..layers {
-            let (i, o) = (self.sizes[l], self.sizes[l + 1]);
+            let i = self.sizes[l];
             let (inp, out) = tape.x.split_at_mut(l + 1);
             let (x, y) = (&inp[l], &mut out[0]);
             matmul(
                 y,
-                View::row_major(&self.params.w[l], o, i),
+                self.params.weight(l, &self.layers[l]),
                 View::row_major(x, i, b),
                 false,
                 tape.threads,
@@ -404,8 +483,10 @@ impl Mlp {
             let (d_in, d_out) = tape.d.split_at_mut(l + 1);
             let delta = &d_out[0];
             if let Some(g) = grads.as_deref_mut() {
+                let rs = g.stride(l);
                 matmul_split_rows(
                     &mut g.w[l],
+                    rs,
                     View::row_major(delta, o, b),
                     View::row_major(&tape.x[l], i, b).transposed(),
                     threads,
@@ -414,16 +495,11 @@ impl Mlp {
                     *gb = row.iter().sum();
                 }
             }
-            let w = View::row_major(&self.params.w[l], o, i).transposed();
+            let w = self.params.weight(l, &self.layers[l]).transposed();
             if l > 0 {
                 let dx = &mut d_in[l];
                 matmul(dx, w, View::row_major(delta, o, b), false, threads);
-                // ReLU: x[l] > 0 exactly where the pre-activation was positive.
-                for (g, &x) in dx.iter_mut().zip(&tape.x[l]) {
-                    if x <= 0.0 {
-                        *g = 0.0;
-                    }
-                }
+                relu_mask(dx, &tape.x[l]);
             } else if let Some(rows) = input_rows.clone() {
                 // Only these rows of Wᵀ: its row r starts at element r.
                 let sub = View {
