@@ -66,13 +66,7 @@ fn agent_bench(model: &Arc<ocular_model::Model>, n: usize) -> Result<(f64, f64, 
     }
     let updates = n as f64 / t0.elapsed().as_secs_f64();
     let after = agent.profile();
-    let per = |a: f64, b: f64| (a - b) / n as f64;
-    let profile = UpdateProfile {
-        target: per(after.target, before.target),
-        critic: per(after.critic, before.critic),
-        actor: per(after.actor, before.actor),
-        soft_update: per(after.soft_update, before.soft_update),
-    };
+    let profile = after.since(&before, n as f64);
     let t0 = Instant::now();
     for _ in 0..n {
         let a = agent.act(&obs, true)?;
@@ -212,12 +206,15 @@ pub fn run(a: &Args) -> Result<()> {
     if a.json {
         let agent_json = agent.map_or(String::new(), |(u, s, p)| {
             format!(
-                ", \"ddpg_updates_per_s\": {u:.2}, \"train_steps_per_s\": {s:.2}, \"paper_run_hours\": {:.2}, \"update_ms\": {{\"target\": {:.3}, \"critic\": {:.3}, \"actor\": {:.3}, \"soft_update\": {:.3}}}",
+                ", \"ddpg_updates_per_s\": {u:.2}, \"train_steps_per_s\": {s:.2}, \"paper_run_hours\": {:.2}, \"update_ms\": {{\"critic\": {:.3}, \"actor\": {:.3}, {}}}",
                 1e6 / s / 3600.0,
-                p.target * 1e3,
-                p.critic * 1e3,
-                p.actor * 1e3,
-                p.soft_update * 1e3
+                p.critic() * 1e3,
+                p.actor() * 1e3,
+                p.phases()
+                    .iter()
+                    .map(|(k, v)| format!("\"{k}\": {:.3}", v * 1e3))
+                    .collect::<Vec<_>>()
+                    .join(", ")
             )
         });
         println!(
@@ -243,12 +240,11 @@ pub fn run(a: &Args) -> Result<()> {
         );
         if let Some((u, s, p)) = agent {
             println!(
-                "ddpg:       {u:>9.1} updates/s (paper sizes, batch 64, {} learner threads): target {:.2} ms, critic {:.2} ms, actor {:.2} ms, soft update {:.2} ms",
+                "ddpg:       {u:>9.1} updates/s (paper sizes, batch 64, {} learner threads): target {:.2} ms, critic {:.2} ms, actor {:.2} ms (each with its target's soft update)",
                 DdpgConfig::default().threads,
                 p.target * 1e3,
-                p.critic * 1e3,
-                p.actor * 1e3,
-                p.soft_update * 1e3
+                p.critic() * 1e3,
+                p.actor() * 1e3
             );
             println!(
                 "training:   {s:>9.1} steps/s (act + env step + update): the paper's 10^6 steps take {:.1} h",

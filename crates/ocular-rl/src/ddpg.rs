@@ -222,12 +222,57 @@ pub struct Ddpg {
 pub struct UpdateProfile {
     /// Sampling the batch and computing the TD target (target networks).
     pub target: f64,
-    /// Critic forward, backward and Adam step.
-    pub critic: f64,
-    /// Actor forward through the critic, backward and Adam step.
-    pub actor: f64,
-    /// Soft updates of both target networks.
-    pub soft_update: f64,
+    /// Critic forward pass on the batch.
+    pub critic_forward: f64,
+    /// Critic backward pass (parameter gradients).
+    pub critic_backward: f64,
+    /// Critic Adam step with the target critic's soft update.
+    pub critic_adam: f64,
+    /// Actor forward pass on the batch.
+    pub actor_forward: f64,
+    /// Updated critic forward at the actor's actions and back to ∂Q/∂a.
+    pub actor_through_critic: f64,
+    /// Actor backward pass, Adam step and the target actor's soft update.
+    pub actor_backward: f64,
+}
+
+impl UpdateProfile {
+    /// The critic's phases together.
+    pub fn critic(&self) -> f64 {
+        self.critic_forward + self.critic_backward + self.critic_adam
+    }
+
+    /// The actor's phases together.
+    pub fn actor(&self) -> f64 {
+        self.actor_forward + self.actor_through_critic + self.actor_backward
+    }
+
+    /// Every phase, by name, in update order.
+    pub fn phases(&self) -> [(&'static str, f64); 7] {
+        [
+            ("target", self.target),
+            ("critic_forward", self.critic_forward),
+            ("critic_backward", self.critic_backward),
+            ("critic_adam", self.critic_adam),
+            ("actor_forward", self.actor_forward),
+            ("actor_through_critic", self.actor_through_critic),
+            ("actor_backward", self.actor_backward),
+        ]
+    }
+
+    /// Per-phase differences `self − earlier`, divided by `n`.
+    pub fn since(&self, earlier: &UpdateProfile, n: f64) -> UpdateProfile {
+        let d = |a: f64, b: f64| (a - b) / n;
+        UpdateProfile {
+            target: d(self.target, earlier.target),
+            critic_forward: d(self.critic_forward, earlier.critic_forward),
+            critic_backward: d(self.critic_backward, earlier.critic_backward),
+            critic_adam: d(self.critic_adam, earlier.critic_adam),
+            actor_forward: d(self.actor_forward, earlier.actor_forward),
+            actor_through_critic: d(self.actor_through_critic, earlier.actor_through_critic),
+            actor_backward: d(self.actor_backward, earlier.actor_backward),
+        }
+    }
 }
 
 impl std::fmt::Debug for Ddpg {
@@ -256,11 +301,11 @@ impl Scratch {
     fn new(threads: usize) -> Self {
         let mut tape = Tape::default();
         tape.set_threads(threads);
-        let mut actor_tape = ActorTape::default();
-        actor_tape.set_threads(threads);
+        // The actor's products (at most 64 × 256 × 64) are too small to
+        // split: on two threads its backward pass took twice as long.
         Self {
             tape,
-            actor_tape,
+            actor_tape: ActorTape::default(),
             act_tape: ActorTape::default(),
             grads: grads_for(&CRITIC_SIZES),
             actor_grads: Params::zeros(&actor_layers()),
@@ -467,6 +512,7 @@ impl Ddpg {
         sc.tape.set_input(0, OBS_DIM, &b.obs);
         sc.tape.set_input(OBS_DIM, ACT_DIM, &b.action);
         self.critic.forward(&mut sc.tape);
+        let t2 = Instant::now();
         let mut sq = 0.0f32;
         sc.dq.clear();
         for (&q, &y) in sc.tape.output().iter().zip(&sc.y) {
@@ -477,13 +523,22 @@ impl Ddpg {
         let critic_loss_value = sq / n as f32;
         self.critic
             .backward(&mut sc.tape, &sc.dq, Some(&mut sc.grads), None);
-        self.critic_opt
-            .apply(&mut self.critic.params, &sc.grads, self.config.critic_lr);
-
-        let t2 = Instant::now();
+        let t3 = Instant::now();
+        // The target critic is not read again in this update, so its soft
+        // update rides on the Adam pass.
+        let tau = self.config.tau;
+        self.critic_opt.apply_and_blend(
+            &mut self.critic.params,
+            &sc.grads,
+            self.config.critic_lr,
+            &mut self.critic_target.params,
+            tau,
+        );
+        let t4 = Instant::now();
         // Actor: −mean Q(s, μ(s)) through the updated critic, which is a
         // constant here: only ∂Q/∂a flows back, into the actor.
         self.actor.forward(&b.obs, &mut sc.actor_tape);
+        let t5 = Instant::now();
         sc.tape.set_input_features(OBS_DIM, sc.actor_tape.actions());
         self.critic.forward(&mut sc.tape);
         let actor_loss_value = -sc.tape.output().iter().sum::<f32>() / n as f32;
@@ -492,27 +547,28 @@ impl Ddpg {
         let actions = OBS_DIM..OBS_DIM + ACT_DIM;
         self.critic
             .backward(&mut sc.tape, &sc.dq, None, Some(actions.clone()));
+        let t6 = Instant::now();
         self.actor.backward(
             &mut sc.actor_tape,
             sc.tape.input_grad_features(actions),
             &mut sc.actor_grads,
         );
-        self.actor_opt.apply(
+        self.actor_opt.apply_and_blend(
             &mut self.actor.params,
             &sc.actor_grads,
             self.config.actor_lr,
+            &mut self.actor_target.params,
+            tau,
         );
-        let t3 = Instant::now();
-
-        let tau = self.config.tau;
-        self.actor_target.soft_update(&self.actor, tau);
-        self.critic_target
-            .soft_update(&self.critic, tau, self.config.threads);
-        let t4 = Instant::now();
-        self.profile.target += (t1 - t0).as_secs_f64();
-        self.profile.critic += (t2 - t1).as_secs_f64();
-        self.profile.actor += (t3 - t2).as_secs_f64();
-        self.profile.soft_update += (t4 - t3).as_secs_f64();
+        let t7 = Instant::now();
+        let p = &mut self.profile;
+        p.target += (t1 - t0).as_secs_f64();
+        p.critic_forward += (t2 - t1).as_secs_f64();
+        p.critic_backward += (t3 - t2).as_secs_f64();
+        p.critic_adam += (t4 - t3).as_secs_f64();
+        p.actor_forward += (t5 - t4).as_secs_f64();
+        p.actor_through_critic += (t6 - t5).as_secs_f64();
+        p.actor_backward += (t7 - t6).as_secs_f64();
         self.updates += 1;
         UpdateStats {
             critic_loss: critic_loss_value,

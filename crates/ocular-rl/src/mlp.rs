@@ -584,6 +584,31 @@ impl Adam {
 
     /// One step of `params` along `grads` with learning rate `lr`.
     pub fn apply(&mut self, params: &mut Params, grads: &Params, lr: f64) {
+        self.step_and_blend(params, grads, lr, None);
+    }
+
+    /// [`Adam::apply`], then Polyak averaging of `target` towards the new
+    /// parameters (target ← τ·θ + (1 − τ)·target, as
+    /// [`Params::soft_update`]) in the same pass: the same numbers as the two
+    /// calls, one read of θ fewer over memory (the pass is memory-bound).
+    pub fn apply_and_blend(
+        &mut self,
+        params: &mut Params,
+        grads: &Params,
+        lr: f64,
+        target: &mut Params,
+        tau: f32,
+    ) {
+        self.step_and_blend(params, grads, lr, Some((target, tau)));
+    }
+
+    fn step_and_blend(
+        &mut self,
+        params: &mut Params,
+        grads: &Params,
+        lr: f64,
+        target: Option<(&mut Params, f32)>,
+    ) {
         self.step += 1;
         let [b1, b2] = self.betas;
         let t = self.step.min(i32::MAX as u64) as i32;
@@ -592,24 +617,55 @@ impl Adam {
         let step_size = (lr / bc1) as f32;
         let inv_bc2_sqrt = (1.0 / bc2_sqrt) as f32;
         let eps = self.eps;
+        let adam = move |p: &mut f32, g: f32, m: &mut f32, v: &mut f32| {
+            *m = b1 * *m + (1.0 - b1) * g;
+            *v = b2 * *v + (1.0 - b2) * g * g;
+            *p -= step_size * *m / (v.sqrt() * inv_bc2_sqrt + eps);
+        };
         let update = |p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]| {
             for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
-                *m = b1 * *m + (1.0 - b1) * g;
-                *v = b2 * *v + (1.0 - b2) * g * g;
-                *p -= step_size * *m / (v.sqrt() * inv_bc2_sqrt + eps);
+                adam(p, g, m, v);
             }
         };
+        let update_blend =
+            |p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], t: &mut [f32], tau: f32| {
+                let pgmv = p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut());
+                for ((((p, &g), m), v), t) in pgmv.zip(t.iter_mut()) {
+                    adam(p, g, m, v);
+                    *t = *t * (1.0 - tau) + *p * tau;
+                }
+            };
+        let par = |len: usize| self.threads > 1 && len > CHUNK;
         let params = params.slices_mut();
         let moments = self.m.slices_mut().zip(self.v.slices_mut());
-        for ((p, g), (m, v)) in params.zip(grads.slices()).zip(moments) {
-            if self.threads > 1 && p.len() > CHUNK {
-                p.par_chunks_mut(CHUNK)
-                    .zip(g.par_chunks(CHUNK))
-                    .zip(m.par_chunks_mut(CHUNK))
-                    .zip(v.par_chunks_mut(CHUNK))
-                    .for_each(|(((p, g), m), v)| update(p, g, m, v));
-            } else {
-                update(p, g, m, v);
+        match target {
+            None => {
+                for ((p, g), (m, v)) in params.zip(grads.slices()).zip(moments) {
+                    if par(p.len()) {
+                        p.par_chunks_mut(CHUNK)
+                            .zip(g.par_chunks(CHUNK))
+                            .zip(m.par_chunks_mut(CHUNK))
+                            .zip(v.par_chunks_mut(CHUNK))
+                            .for_each(|(((p, g), m), v)| update(p, g, m, v));
+                    } else {
+                        update(p, g, m, v);
+                    }
+                }
+            }
+            Some((target, tau)) => {
+                let pg = params.zip(grads.slices());
+                for (((p, g), (m, v)), t) in pg.zip(moments).zip(target.slices_mut()) {
+                    if par(p.len()) {
+                        p.par_chunks_mut(CHUNK)
+                            .zip(g.par_chunks(CHUNK))
+                            .zip(m.par_chunks_mut(CHUNK))
+                            .zip(v.par_chunks_mut(CHUNK))
+                            .zip(t.par_chunks_mut(CHUNK))
+                            .for_each(|((((p, g), m), v), t)| update_blend(p, g, m, v, t, tau));
+                    } else {
+                        update_blend(p, g, m, v, t, tau);
+                    }
+                }
             }
         }
     }
