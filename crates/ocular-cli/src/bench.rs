@@ -206,10 +206,8 @@ pub fn run(a: &Args) -> Result<()> {
     if a.json {
         let agent_json = agent.map_or(String::new(), |(u, s, p)| {
             format!(
-                ", \"ddpg_updates_per_s\": {u:.2}, \"train_steps_per_s\": {s:.2}, \"paper_run_hours\": {:.2}, \"update_ms\": {{\"critic\": {:.3}, \"actor\": {:.3}, {}}}",
+                ", \"ddpg_updates_per_s\": {u:.2}, \"train_steps_per_s\": {s:.2}, \"paper_run_hours\": {:.2}, \"update_ms\": {{{}}}",
                 1e6 / s / 3600.0,
-                p.critic() * 1e3,
-                p.actor() * 1e3,
                 p.phases()
                     .iter()
                     .map(|(k, v)| format!("\"{k}\": {:.3}", v * 1e3))
@@ -240,11 +238,13 @@ pub fn run(a: &Args) -> Result<()> {
         );
         if let Some((u, s, p)) = agent {
             println!(
-                "ddpg:       {u:>9.1} updates/s (paper sizes, batch 64, {} learner threads): target {:.2} ms, critic {:.2} ms, actor {:.2} ms (each with its target's soft update)",
+                "ddpg:       {u:>9.1} updates/s (paper sizes, batch 64, {} learner threads); ms per update: {}",
                 DdpgConfig::default().threads,
-                p.target * 1e3,
-                p.critic() * 1e3,
-                p.actor() * 1e3
+                p.phases()
+                    .iter()
+                    .map(|(k, v)| format!("{k} {:.2}", v * 1e3))
+                    .collect::<Vec<_>>()
+                    .join(", ")
             );
             println!(
                 "training:   {s:>9.1} steps/s (act + env step + update): the paper's 10^6 steps take {:.1} h",

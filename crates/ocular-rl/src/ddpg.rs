@@ -220,16 +220,13 @@ pub struct Ddpg {
 /// Wall time spent in each phase of [`Ddpg::update`] so far, s.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct UpdateProfile {
-    /// Sampling the batch and computing the TD target (target networks).
-    pub target: f64,
-    /// Critic forward pass on the batch.
-    pub critic_forward: f64,
-    /// Critic backward pass (parameter gradients).
+    /// Sampling the batch, the TD target (target networks at s′) and the
+    /// critic's and actor's forward passes at s (side by side on two threads).
+    pub forward: f64,
+    /// Critic loss and backward pass (parameter gradients).
     pub critic_backward: f64,
     /// Critic Adam step with the target critic's soft update.
     pub critic_adam: f64,
-    /// Actor forward pass on the batch.
-    pub actor_forward: f64,
     /// Updated critic forward at the actor's actions and back to ∂Q/∂a.
     pub actor_through_critic: f64,
     /// Actor backward pass, Adam step and the target actor's soft update.
@@ -237,38 +234,29 @@ pub struct UpdateProfile {
 }
 
 impl UpdateProfile {
-    /// The critic's phases together.
-    pub fn critic(&self) -> f64 {
-        self.critic_forward + self.critic_backward + self.critic_adam
-    }
-
-    /// The actor's phases together.
-    pub fn actor(&self) -> f64 {
-        self.actor_forward + self.actor_through_critic + self.actor_backward
-    }
-
     /// Every phase, by name, in update order.
-    pub fn phases(&self) -> [(&'static str, f64); 7] {
+    pub fn phases(&self) -> [(&'static str, f64); 5] {
         [
-            ("target", self.target),
-            ("critic_forward", self.critic_forward),
+            ("forward", self.forward),
             ("critic_backward", self.critic_backward),
             ("critic_adam", self.critic_adam),
-            ("actor_forward", self.actor_forward),
             ("actor_through_critic", self.actor_through_critic),
             ("actor_backward", self.actor_backward),
         ]
+    }
+
+    /// All phases together.
+    pub fn total(&self) -> f64 {
+        self.phases().iter().map(|(_, v)| v).sum()
     }
 
     /// Per-phase differences `self − earlier`, divided by `n`.
     pub fn since(&self, earlier: &UpdateProfile, n: f64) -> UpdateProfile {
         let d = |a: f64, b: f64| (a - b) / n;
         UpdateProfile {
-            target: d(self.target, earlier.target),
-            critic_forward: d(self.critic_forward, earlier.critic_forward),
+            forward: d(self.forward, earlier.forward),
             critic_backward: d(self.critic_backward, earlier.critic_backward),
             critic_adam: d(self.critic_adam, earlier.critic_adam),
-            actor_forward: d(self.actor_forward, earlier.actor_forward),
             actor_through_critic: d(self.actor_through_critic, earlier.actor_through_critic),
             actor_backward: d(self.actor_backward, earlier.actor_backward),
         }
@@ -289,7 +277,9 @@ impl std::fmt::Debug for Ddpg {
 #[derive(Debug, Clone)]
 struct Scratch {
     tape: Tape,
+    target_tape: Tape,
     actor_tape: ActorTape,
+    target_actor_tape: ActorTape,
     act_tape: ActorTape,
     grads: Params,
     actor_grads: Params,
@@ -305,7 +295,9 @@ impl Scratch {
         // split: on two threads its backward pass took twice as long.
         Self {
             tape,
+            target_tape: Tape::default(),
             actor_tape: ActorTape::default(),
+            target_actor_tape: ActorTape::default(),
             act_tape: ActorTape::default(),
             grads: grads_for(&CRITIC_SIZES),
             actor_grads: Params::zeros(&actor_layers()),
@@ -496,23 +488,49 @@ impl Ddpg {
         let n = self.batch.reward.len();
         let b = &self.batch;
         let gamma = self.config.gamma;
+        let threads = self.config.threads;
         let sc = &mut self.scratch;
-        self.actor_target.forward(&b.next_obs, &mut sc.actor_tape);
-        sc.tape.prepare(&self.critic_target, n);
-        sc.tape.set_input(0, OBS_DIM, &b.next_obs);
-        sc.tape.set_input_features(OBS_DIM, sc.actor_tape.actions());
-        self.critic_target.forward(&mut sc.tape);
-        sc.y.clear();
-        sc.y.extend(
-            (0..n).map(|k| b.reward[k] + (1.0 - b.done[k]) * (sc.tape.output()[k] * gamma)),
-        );
+        // The TD target (target networks at s′) and the online critic and
+        // actor at s need nothing from each other: on two threads they run
+        // side by side, each whole on one core.
+        let (actor_target, critic_target) = (&self.actor_target, &self.critic_target);
+        let (target_tape, target_actor_tape, y) =
+            (&mut sc.target_tape, &mut sc.target_actor_tape, &mut sc.y);
+        // One thread each: side by side, or one after the other with one thread.
+        let mut td_target = || {
+            actor_target.forward(&b.next_obs, target_actor_tape);
+            target_tape.prepare(critic_target, n);
+            target_tape.set_threads(1);
+            target_tape.set_input(0, OBS_DIM, &b.next_obs);
+            target_tape.set_input_features(OBS_DIM, target_actor_tape.actions());
+            critic_target.forward(target_tape);
+            y.clear();
+            y.extend(
+                (0..n).map(|k| b.reward[k] + (1.0 - b.done[k]) * (target_tape.output()[k] * gamma)),
+            );
+        };
+        let (actor, critic) = (&self.actor, &self.critic);
+        let (tape, actor_tape) = (&mut sc.tape, &mut sc.actor_tape);
+        let mut online = || {
+            tape.prepare(critic, n);
+            tape.set_threads(1);
+            tape.set_input(0, OBS_DIM, &b.obs);
+            tape.set_input(OBS_DIM, ACT_DIM, &b.action);
+            critic.forward(tape);
+            // The actor is not changed by the critic's step: its forward
+            // pass for its own update can run now.
+            actor.forward(&b.obs, actor_tape);
+        };
+        if threads > 1 {
+            rayon::join(td_target, online);
+        } else {
+            td_target();
+            online();
+        }
+        sc.tape.set_threads(threads);
         let t1 = Instant::now();
 
         // Critic: mean squared TD error, ∂/∂Q = 2(Q − y)/n.
-        sc.tape.set_input(0, OBS_DIM, &b.obs);
-        sc.tape.set_input(OBS_DIM, ACT_DIM, &b.action);
-        self.critic.forward(&mut sc.tape);
-        let t2 = Instant::now();
         let mut sq = 0.0f32;
         sc.dq.clear();
         for (&q, &y) in sc.tape.output().iter().zip(&sc.y) {
@@ -537,8 +555,6 @@ impl Ddpg {
         let t4 = Instant::now();
         // Actor: −mean Q(s, μ(s)) through the updated critic, which is a
         // constant here: only ∂Q/∂a flows back, into the actor.
-        self.actor.forward(&b.obs, &mut sc.actor_tape);
-        let t5 = Instant::now();
         sc.tape.set_input_features(OBS_DIM, sc.actor_tape.actions());
         self.critic.forward(&mut sc.tape);
         let actor_loss_value = -sc.tape.output().iter().sum::<f32>() / n as f32;
@@ -562,12 +578,10 @@ impl Ddpg {
         );
         let t7 = Instant::now();
         let p = &mut self.profile;
-        p.target += (t1 - t0).as_secs_f64();
-        p.critic_forward += (t2 - t1).as_secs_f64();
-        p.critic_backward += (t3 - t2).as_secs_f64();
+        p.forward += (t1 - t0).as_secs_f64();
+        p.critic_backward += (t3 - t1).as_secs_f64();
         p.critic_adam += (t4 - t3).as_secs_f64();
-        p.actor_forward += (t5 - t4).as_secs_f64();
-        p.actor_through_critic += (t6 - t5).as_secs_f64();
+        p.actor_through_critic += (t6 - t4).as_secs_f64();
         p.actor_backward += (t7 - t6).as_secs_f64();
         self.updates += 1;
         UpdateStats {

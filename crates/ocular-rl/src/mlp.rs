@@ -482,38 +482,56 @@ impl Mlp {
             let (i, o) = (self.sizes[l], self.sizes[l + 1]);
             let (d_in, d_out) = tape.d.split_at_mut(l + 1);
             let delta = &d_out[0];
-            if let Some(g) = grads.as_deref_mut() {
+            let x = &tape.x[l];
+            // The parameter and the input gradients of a layer are
+            // independent products of the same size: on two threads each
+            // runs whole on one core, with no split and no join inside.
+            let paired = threads > 1 && grads.is_some() && (l > 0 || input_rows.is_some());
+            let inner = if paired { 1 } else { threads };
+            let param_grads = |g: &mut Params| {
                 let rs = g.stride(l);
                 matmul_split_rows(
                     &mut g.w[l],
                     rs,
                     View::row_major(delta, o, b),
-                    View::row_major(&tape.x[l], i, b).transposed(),
-                    threads,
+                    View::row_major(x, i, b).transposed(),
+                    inner,
                 );
                 for (gb, row) in g.b[l].iter_mut().zip(delta.chunks_exact(b)) {
                     *gb = row.iter().sum();
                 }
-            }
+            };
             let w = self.params.weight(l, &self.layers[l]).transposed();
-            if l > 0 {
-                let dx = &mut d_in[l];
-                matmul(dx, w, View::row_major(delta, o, b), false, threads);
-                relu_mask(dx, &tape.x[l]);
-            } else if let Some(rows) = input_rows.clone() {
-                // Only these rows of Wᵀ: its row r starts at element r.
-                let sub = View {
-                    data: &w.data[rows.start..],
-                    rows: rows.len(),
-                    ..w
-                };
-                matmul(
-                    &mut d_in[0][rows.start * b..rows.end * b],
-                    sub,
-                    View::row_major(delta, o, b),
-                    false,
-                    threads,
-                );
+            let mut input_grads = || {
+                if l > 0 {
+                    let dx = &mut d_in[l];
+                    matmul(dx, w, View::row_major(delta, o, b), false, inner);
+                    relu_mask(dx, x);
+                } else if let Some(rows) = input_rows.clone() {
+                    // Only these rows of Wᵀ: its row r starts at element r.
+                    let sub = View {
+                        data: &w.data[rows.start..],
+                        rows: rows.len(),
+                        ..w
+                    };
+                    matmul(
+                        &mut d_in[0][rows.start * b..rows.end * b],
+                        sub,
+                        View::row_major(delta, o, b),
+                        false,
+                        inner,
+                    );
+                }
+            };
+            match grads.as_deref_mut() {
+                Some(g) if paired => {
+                    rayon::join(|| param_grads(g), input_grads);
+                }
+                Some(g) => {
+                    param_grads(g);
+                    input_grads();
+                }
+                None => input_grads(),
             }
         }
     }

@@ -256,6 +256,37 @@ fn a_saved_learner_continues_exactly() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// The update's passes run side by side on two threads and one after the
+/// other on one: the numbers must not change.
+#[test]
+fn one_and_two_learner_threads_give_the_same_numbers() {
+    let run = |threads: usize| {
+        let config = DdpgConfig {
+            threads,
+            noise: Noise::Gaussian { sigma: 0.1 },
+            ..DdpgConfig::default()
+        };
+        let mut agent = Ddpg::new(config, 5).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let mut out = Vec::new();
+        for _ in 0..80 {
+            let o = batch(&mut rng, 1, 27);
+            let act = agent.act(&o, true).unwrap();
+            agent.observe(&o, &act, bandit_reward(&o, &act), &o, false);
+            if agent.ready() {
+                let s = agent.update();
+                out.extend([s.critic_loss, s.actor_loss]);
+            }
+            out.extend_from_slice(&act);
+        }
+        (out, agent.actor().export())
+    };
+    let (one, actor_one) = run(1);
+    let (two, actor_two) = run(2);
+    assert_eq!(one, two, "actions and losses");
+    assert_eq!(actor_one, actor_two, "final actor");
+}
+
 #[test]
 fn bad_configs_are_named_errors() {
     for (c, field) in [
