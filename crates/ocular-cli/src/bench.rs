@@ -122,6 +122,7 @@ pub fn run(a: &Args) -> Result<()> {
     let mut tabulated = 0u64;
     // Built (and cached) before the clock starts.
     setup.paths.table(&model)?;
+    let cpu_before = cpu_times();
 
     // Bare plant.
     let mut d = Data::new(&model);
@@ -203,6 +204,11 @@ pub fn run(a: &Args) -> Result<()> {
         None
     };
 
+    let stolen = match (cpu_before, cpu_times()) {
+        (Some(b), Some(e)) => stolen_share(&b, &e),
+        _ => None,
+    };
+
     if a.json {
         let agent_json = agent.map_or(String::new(), |(u, s, p)| {
             format!(
@@ -216,9 +222,10 @@ pub fn run(a: &Args) -> Result<()> {
             )
         });
         println!(
-            "{{\"plant_steps_per_s\": {plant:.1}, \"env_steps_per_s\": {env_rate:.1}, \"vec_env_steps_per_s\": {vec_rate:.1}, \"threads\": {threads}, \"vec_envs\": {envs}, \"vec_env_scaling\": {scaling:.3}, \"evaluations_per_step\": {per_step:.2}, \"integrator\": \"{}\", \"paths\": \"{}\", \"tabulated_share\": {tabulated_share:.4}{agent_json}}}",
+            "{{\"plant_steps_per_s\": {plant:.1}, \"env_steps_per_s\": {env_rate:.1}, \"vec_env_steps_per_s\": {vec_rate:.1}, \"threads\": {threads}, \"vec_envs\": {envs}, \"vec_env_scaling\": {scaling:.3}, \"evaluations_per_step\": {per_step:.2}, \"integrator\": \"{}\", \"paths\": \"{}\", \"tabulated_share\": {tabulated_share:.4}, \"stolen_share\": {}{agent_json}}}",
             a.integrator,
-            a.paths
+            a.paths,
+            stolen.map_or("null".to_string(), |v| format!("{v:.4}"))
         );
     } else {
         println!(
@@ -227,6 +234,12 @@ pub fn run(a: &Args) -> Result<()> {
             a.paths,
             100.0 * tabulated_share
         );
+        if let Some(v) = stolen {
+            println!(
+                "cpu time stolen by the hypervisor during the bench: {:.1} % (/proc/stat)",
+                100.0 * v
+            );
+        }
         println!("plant:      {plant:>9.0} control steps/s (one thread)");
         println!(
             "env:        {env_rate:>9.0} env steps/s (one thread; {:.1} % of the plant)",
@@ -253,4 +266,29 @@ pub fn run(a: &Args) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The machine's cumulative CPU times (user, nice, system, idle, iowait, irq,
+/// softirq, steal) from Linux's `/proc/stat`; `None` elsewhere.
+fn cpu_times() -> Option<[u64; 8]> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let line = stat.lines().next()?.strip_prefix("cpu ")?;
+    let mut out = [0u64; 8];
+    let mut fields = line.split_whitespace();
+    for v in out.iter_mut() {
+        *v = fields.next()?.parse().ok()?;
+    }
+    Some(out)
+}
+
+/// Share of CPU time the hypervisor gave to other guests between two
+/// [`cpu_times`] readings: on a shared VM, the figures of a bench with a
+/// large share are not the machine's.
+fn stolen_share(before: &[u64; 8], after: &[u64; 8]) -> Option<f64> {
+    let total: u64 = after
+        .iter()
+        .zip(before)
+        .map(|(a, b)| a.saturating_sub(*b))
+        .sum();
+    (total > 0).then(|| after[7].saturating_sub(before[7]) as f64 / total as f64)
 }

@@ -243,3 +243,41 @@ fn train_feeds_the_learner_from_several_environments() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("multiple of num_envs"));
     std::fs::remove_dir_all(&out).ok();
 }
+
+/// `bench --json` is one JSON object with the documented keys, the learner's
+/// phases among them.
+#[test]
+fn bench_json_has_the_documented_keys() {
+    let o = ocular()
+        .args(["bench", "--steps", "20", "--agent", "2", "--json"])
+        .output()
+        .unwrap();
+    ok(&o);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for key in [
+        "plant_steps_per_s",
+        "env_steps_per_s",
+        "vec_env_steps_per_s",
+        "evaluations_per_step",
+        "stolen_share",
+        "ddpg_updates_per_s",
+        "train_steps_per_s",
+    ] {
+        assert!(v.get(key).is_some(), "{key} missing: {v}");
+    }
+    assert!(v["plant_steps_per_s"].as_f64().unwrap() > 0.0);
+    let phases = v["update_ms"].as_object().unwrap();
+    for key in [
+        "forward",
+        "critic_backward",
+        "critic_adam",
+        "actor_through_critic",
+        "actor_backward",
+    ] {
+        assert!(phases[key].as_f64().unwrap() >= 0.0, "{key}");
+    }
+    // On Linux the share comes from /proc/stat and is a fraction.
+    if let Some(s) = v["stolen_share"].as_f64() {
+        assert!((0.0..=1.0).contains(&s), "{s}");
+    }
+}
