@@ -43,6 +43,17 @@ pub enum Noise {
     },
 }
 
+impl Noise {
+    /// Where an episode's Ornstein–Uhlenbeck state starts (its mean; 0 for
+    /// the other kinds, which do not read it).
+    fn ou_start(&self) -> f32 {
+        match *self {
+            Noise::OrnsteinUhlenbeck { mu, .. } => mu,
+            _ => 0.0,
+        }
+    }
+}
+
 /// How the TD target treats the end of an episode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -245,11 +256,6 @@ impl UpdateProfile {
         ]
     }
 
-    /// All phases together.
-    pub fn total(&self) -> f64 {
-        self.phases().iter().map(|(_, v)| v).sum()
-    }
-
     /// Per-phase differences `self − earlier`, divided by `n`.
     pub fn since(&self, earlier: &UpdateProfile, n: f64) -> UpdateProfile {
         let d = |a: f64, b: f64| (a - b) / n;
@@ -288,13 +294,12 @@ struct Scratch {
 }
 
 impl Scratch {
-    fn new(threads: usize) -> Self {
-        let mut tape = Tape::default();
-        tape.set_threads(threads);
+    // Each update sets the critic tapes' thread counts for its phases.
+    fn new() -> Self {
         // The actor's products (at most 64 × 256 × 64) are too small to
         // split: on two threads its backward pass took twice as long.
         Self {
-            tape,
+            tape: Tape::default(),
             target_tape: Tape::default(),
             actor_tape: ActorTape::default(),
             target_actor_tape: ActorTape::default(),
@@ -343,16 +348,11 @@ impl Ddpg {
             critic_opt: config.adam(critic.layers()),
             actor,
             critic,
-            scratch: Scratch::new(config.threads),
+            scratch: Scratch::new(),
             pool: pool(config.threads)?,
             replay: Replay::new(config.replay_capacity),
             rng,
-            ou: vec![
-                [match config.noise {
-                    Noise::OrnsteinUhlenbeck { mu, .. } => mu,
-                    _ => 0.0,
-                }; ACT_DIM],
-            ],
+            ou: vec![[config.noise.ou_start(); ACT_DIM]],
             batch: Batch::default(),
             updates: 0,
             profile: UpdateProfile::default(),
@@ -447,11 +447,7 @@ impl Ddpg {
     /// Resets exploration state for `n` environments starting episodes
     /// together (one OU process each).
     pub fn start_episodes(&mut self, n: usize) {
-        let mu = match self.config.noise {
-            Noise::OrnsteinUhlenbeck { mu, .. } => mu,
-            _ => 0.0,
-        };
-        self.ou = vec![[mu; ACT_DIM]; n.max(1)];
+        self.ou = vec![[self.config.noise.ou_start(); ACT_DIM]; n.max(1)];
     }
 
     /// Stores a transition; `terminated` masks bootstrapping unless the
@@ -675,7 +671,7 @@ impl Ddpg {
         Ok(Self {
             actor_opt: adam("actor_adam.safetensors", actor.layers())?,
             critic_opt: adam("critic_adam.safetensors", critic.layers())?,
-            scratch: Scratch::new(config.threads),
+            scratch: Scratch::new(),
             pool: pool(config.threads)?,
             actor,
             critic,
