@@ -36,12 +36,24 @@ pub struct Args {
     /// training steps/s (act + env step + store + update), over this many updates.
     #[arg(long, default_value_t = 0)]
     agent: usize,
+    /// Number format of the learner's critic products with --agent: f32 or
+    /// bf16 (AMX-BF16 CPUs only).
+    #[arg(long, default_value = "f32")]
+    precision: String,
 }
 
 /// DDPG speed at the paper's network sizes: (updates/s, training steps/s, profile).
-fn agent_bench(model: &Arc<ocular_model::Model>, n: usize) -> Result<(f64, f64, UpdateProfile)> {
+fn agent_bench(
+    model: &Arc<ocular_model::Model>,
+    n: usize,
+    precision: ocular_rl::mlp::Precision,
+) -> Result<(f64, f64, UpdateProfile)> {
     ocular_rl::flush_denormals();
-    let mut agent = Ddpg::new(DdpgConfig::default(), 0)?;
+    let config = DdpgConfig {
+        precision,
+        ..DdpgConfig::default()
+    };
+    let mut agent = Ddpg::new(config, 0)?;
     let mut acts = Actions::new(1, 12);
     let mut env = EyeEnv::new(model.clone(), FixationConfig::default())?;
     let (mut obs, _) = env.reset(Some(0), None)?;
@@ -199,7 +211,11 @@ pub fn run(a: &Args) -> Result<()> {
     let scaling = runs[1].2 / runs[0].2;
 
     let agent = if a.agent > 0 {
-        Some(agent_bench(&model, a.agent)?)
+        Some(agent_bench(
+            &model,
+            a.agent,
+            crate::parse_precision(&a.precision)?,
+        )?)
     } else {
         None
     };
@@ -212,8 +228,9 @@ pub fn run(a: &Args) -> Result<()> {
     if a.json {
         let agent_json = agent.map_or(String::new(), |(u, s, p)| {
             format!(
-                ", \"ddpg_updates_per_s\": {u:.2}, \"train_steps_per_s\": {s:.2}, \"paper_run_hours\": {:.2}, \"update_ms\": {{{}}}",
+                ", \"ddpg_updates_per_s\": {u:.2}, \"train_steps_per_s\": {s:.2}, \"paper_run_hours\": {:.2}, \"precision\": \"{}\", \"update_ms\": {{{}}}",
                 1e6 / s / 3600.0,
+                a.precision,
                 p.phases()
                     .iter()
                     .map(|(k, v)| format!("\"{k}\": {:.3}", v * 1e3))
@@ -251,8 +268,9 @@ pub fn run(a: &Args) -> Result<()> {
         );
         if let Some((u, s, p)) = agent {
             println!(
-                "ddpg:       {u:>9.1} updates/s (paper sizes, batch 64, {} learner threads); ms per update: {}",
+                "ddpg:       {u:>9.1} updates/s (paper sizes, batch 64, {} learner threads, {} products); ms per update: {}",
                 DdpgConfig::default().threads,
+                a.precision,
                 p.phases()
                     .iter()
                     .map(|(k, v)| format!("{k} {:.2}", v * 1e3))

@@ -28,6 +28,18 @@ pub fn load_model(path: Option<&Path>) -> Result<Model> {
     Ok(model)
 }
 
+/// A learner precision from the command line (`f32` or `bf16`), checked
+/// against this CPU.
+pub fn parse_precision(s: &str) -> Result<ocular_rl::mlp::Precision> {
+    let p = match s {
+        "f32" => ocular_rl::mlp::Precision::F32,
+        "bf16" => ocular_rl::mlp::Precision::Bf16,
+        other => anyhow::bail!("--precision must be f32 or bf16, got {other:?}"),
+    };
+    p.check()?;
+    Ok(p)
+}
+
 /// Parses an integrator spec: `rk4:N`, `rk3:N` (N substeps per 10 ms) or
 /// `dp5:TOL` (adaptive Dormand–Prince with relative tolerance TOL).
 pub fn parse_integrator(s: &str) -> Result<Integrator> {

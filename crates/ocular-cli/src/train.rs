@@ -27,6 +27,10 @@ pub struct Args {
     /// Muscle paths: exact, table or table:N (overrides `task.paths`).
     #[arg(long)]
     pub paths: Option<String>,
+    /// Number format of the critic's matrix products: f32 or bf16 (AMX-BF16
+    /// CPUs only; overrides `ddpg.precision`).
+    #[arg(long)]
+    pub precision: Option<String>,
     /// Output directory (log.jsonl, milestones/, checkpoint/, actor.safetensors).
     #[arg(long)]
     pub out: PathBuf,
@@ -46,9 +50,14 @@ pub fn run(a: &Args) -> Result<Trainer> {
     ocular_rl::flush_denormals();
     let model = Arc::new(crate::load_model(a.model.as_deref())?);
     let mut trainer = if a.resume {
-        if a.config.is_some() || a.seed.is_some() || a.num_envs.is_some() || a.paths.is_some() {
+        if a.config.is_some()
+            || a.seed.is_some()
+            || a.num_envs.is_some()
+            || a.paths.is_some()
+            || a.precision.is_some()
+        {
             anyhow::bail!(
-                "--resume takes the run's own config.toml; drop --config, --seed, --num-envs and --paths"
+                "--resume takes the run's own config.toml; drop --config, --seed, --num-envs, --paths and --precision"
             );
         }
         Trainer::resume(model, &a.out, a.episodes)
@@ -73,6 +82,9 @@ pub fn run(a: &Args) -> Result<Trainer> {
         }
         if let Some(p) = &a.paths {
             config.task.paths = p.clone();
+        }
+        if let Some(p) = &a.precision {
+            config.ddpg.precision = crate::parse_precision(p)?;
         }
         Trainer::start(config, model, &a.out)?
     };

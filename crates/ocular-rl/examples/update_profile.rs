@@ -1,9 +1,11 @@
 //! Times DDPG updates at the paper's sizes on synthetic transitions and
-//! prints milliseconds per update, per phase: `update_profile [UPDATES]`.
+//! prints milliseconds per update, per phase:
+//! `update_profile [UPDATES] [f32|bf16]`.
 //! Without the environment, so that learner changes can be compared in
 //! short alternating runs on a noisy machine.
 
 use ocular_rl::ddpg::{Ddpg, DdpgConfig};
+use ocular_rl::mlp::Precision;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::time::Instant;
@@ -13,7 +15,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         Some(v) => v.parse()?,
         None => 500,
     };
-    let mut agent = Ddpg::new(DdpgConfig::default(), 0)?;
+    let precision = match std::env::args().nth(2).as_deref() {
+        None | Some("f32") => Precision::F32,
+        Some("bf16") => Precision::Bf16,
+        Some(other) => return Err(format!("precision must be f32 or bf16, got {other}").into()),
+    };
+    let config = DdpgConfig {
+        precision,
+        ..DdpgConfig::default()
+    };
+    let mut agent = Ddpg::new(config, 0)?;
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut draw = |k: usize| -> Vec<f32> { (0..k).map(|_| rng.random_range(-1.0..1.0)).collect() };
     for _ in 0..5000 {

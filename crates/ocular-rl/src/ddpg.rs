@@ -13,7 +13,7 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::actor::{actor_layers, ActorNet, ActorTape};
-use crate::mlp::{grads_for, Adam, LayerSpec, Mlp, Params, Tape};
+use crate::mlp::{grads_for, Adam, LayerSpec, Mlp, Params, Precision, Tape};
 use crate::nets::{Actor, Critic, Init, NamedTensors, ACT_DIM, CRITIC_HIDDEN, OBS_DIM};
 use crate::replay::{Batch, Replay};
 use crate::{store, PolicyError};
@@ -95,6 +95,10 @@ pub struct DdpgConfig {
     /// on it (the kernels split outputs, not sums); 2 uses both cores of a
     /// 2-core machine, since the environment step is ~2 % of a training step.
     pub threads: usize,
+    /// Number format of the critic's matrix products: `f32` (default, as
+    /// the paper's PyTorch) or `bf16` (AMX tiles, f32 sums and state; about
+    /// twice the learner's speed where the CPU has AMX-BF16, other numbers).
+    pub precision: Precision,
 }
 
 impl Default for DdpgConfig {
@@ -112,6 +116,7 @@ impl Default for DdpgConfig {
             noise: Noise::None,
             bootstrap: Bootstrap::MaskTerminated,
             threads: 2,
+            precision: Precision::F32,
         }
     }
 }
@@ -129,6 +134,9 @@ impl DdpgConfig {
         if !(1..=256).contains(&self.threads) {
             return bad("threads", "must be in 1..=256");
         }
+        self.precision
+            .check()
+            .map_err(|e| PolicyError::Config(format!("ddpg.precision: {e}")))?;
         if self.batch_size == 0 {
             return bad("batch_size", "must be positive");
         }
@@ -485,6 +493,7 @@ impl Ddpg {
         let b = &self.batch;
         let gamma = self.config.gamma;
         let threads = self.config.threads;
+        let precision = self.config.precision;
         let sc = &mut self.scratch;
         // The TD target (target networks at s′) and the online critic and
         // actor at s need nothing from each other: on two threads they run
@@ -497,6 +506,7 @@ impl Ddpg {
             actor_target.forward(&b.next_obs, target_actor_tape);
             target_tape.prepare(critic_target, n);
             target_tape.set_threads(1);
+            target_tape.set_precision(precision);
             target_tape.set_input(0, OBS_DIM, &b.next_obs);
             target_tape.set_input_features(OBS_DIM, target_actor_tape.actions());
             critic_target.forward(target_tape);
@@ -510,6 +520,7 @@ impl Ddpg {
         let mut online = || {
             tape.prepare(critic, n);
             tape.set_threads(1);
+            tape.set_precision(precision);
             tape.set_input(0, OBS_DIM, &b.obs);
             tape.set_input(OBS_DIM, ACT_DIM, &b.action);
             critic.forward(tape);
@@ -551,6 +562,11 @@ impl Ddpg {
         let t4 = Instant::now();
         // Actor: −mean Q(s, μ(s)) through the updated critic, which is a
         // constant here: only ∂Q/∂a flows back, into the actor.
+        if precision == Precision::Bf16 {
+            // At bf16 the products are cheap next to packing their operands,
+            // which runs on the calling thread: splitting them adds only joins.
+            sc.tape.set_threads(1);
+        }
         sc.tape.set_input_features(OBS_DIM, sc.actor_tape.actions());
         self.critic.forward(&mut sc.tape);
         let actor_loss_value = -sc.tape.output().iter().sum::<f32>() / n as f32;

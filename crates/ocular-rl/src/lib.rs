@@ -12,6 +12,7 @@
 //!   for the paper's trained weights and for evaluating ocular's.
 
 pub mod actor;
+pub mod amx;
 pub mod ddpg;
 pub mod eval;
 mod jeyerl;

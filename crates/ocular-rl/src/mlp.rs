@@ -26,14 +26,54 @@ const PARALLEL_MACS: usize = 1 << 20;
 /// Elements per task of the parallel elementwise passes.
 const CHUNK: usize = 32 * 1024;
 
+/// Number format of the critic's matrix products.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    /// f32 throughout (PyTorch's default; the paper's numbers).
+    #[default]
+    F32,
+    /// Products with both operands rounded to bfloat16 and f32 sums, on
+    /// Intel AMX tiles ([`crate::amx`]); everything else, parameters and
+    /// Adam's state included, stays f32. Needs a CPU with AMX-BF16.
+    Bf16,
+}
+
+impl Precision {
+    /// A typed error where this CPU cannot run `self`.
+    pub fn check(self) -> Result<(), PolicyError> {
+        if self == Precision::Bf16 && !crate::amx::available() {
+            return Err(PolicyError::Config(
+                "precision \"bf16\" needs a CPU with AMX-BF16 (Intel Xeon 4th generation or later) and an OS that grants it; this machine has none: use \"f32\"".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// `matmul_strided` in `precision`.
+fn product(
+    dst: &mut [f32],
+    dst_rs: usize,
+    a: View<'_>,
+    b: View<'_>,
+    threads: usize,
+    precision: Precision,
+) {
+    match precision {
+        Precision::F32 => matmul_strided(dst, dst_rs, a, b, false, threads),
+        Precision::Bf16 => crate::amx::matmul(dst, dst_rs, a, b, false, threads),
+    }
+}
+
 /// A matrix operand: `rows × cols`, element (r, c) at `data[r·rs + c·cs]`.
 #[derive(Clone, Copy)]
 pub(crate) struct View<'a> {
-    data: &'a [f32],
-    rows: usize,
-    cols: usize,
-    rs: usize,
-    cs: usize,
+    pub(crate) data: &'a [f32],
+    pub(crate) rows: usize,
+    pub(crate) cols: usize,
+    pub(crate) rs: usize,
+    pub(crate) cs: usize,
 }
 
 impl<'a> View<'a> {
@@ -68,7 +108,7 @@ impl<'a> View<'a> {
         }
     }
 
-    fn in_bounds(&self) -> bool {
+    pub(crate) fn in_bounds(&self) -> bool {
         self.rows == 0
             || self.cols == 0
             || (self.rows - 1) * self.rs + (self.cols - 1) * self.cs < self.data.len()
@@ -343,6 +383,7 @@ pub struct Mlp {
 pub struct Tape {
     batch: usize,
     threads: usize,
+    precision: Precision,
     /// `x[0]`: the input; `x[l + 1]`: layer l's output (after ReLU when hidden).
     x: Vec<Vec<f32>>,
     /// Loss gradients with respect to each `x`.
@@ -354,6 +395,12 @@ impl Tape {
     /// calling thread only; more: the current rayon pool's).
     pub fn set_threads(&mut self, threads: usize) {
         self.threads = threads.max(1);
+    }
+
+    /// Number format of the matrix products of passes on this tape
+    /// (checked by [`Precision::check`] where it is chosen).
+    pub fn set_precision(&mut self, precision: Precision) {
+        self.precision = precision;
     }
 
     /// Sizes the tape for `net` and `batch` samples (allocates only on change).
@@ -444,13 +491,16 @@ impl Mlp {
             let i = self.sizes[l];
             let (inp, out) = tape.x.split_at_mut(l + 1);
             let (x, y) = (&inp[l], &mut out[0]);
-            matmul(
+            let o = self.sizes[l + 1];
+            product(
                 y,
+                b,
                 self.params.weight(l, &self.layers[l]),
                 View::row_major(x, i, b),
-                false,
                 tape.threads,
+                tape.precision,
             );
+            debug_assert_eq!(y.len(), o * b);
             let hidden = l + 1 < layers;
             for (row, &bias) in y.chunks_exact_mut(b).zip(&self.params.b[l]) {
                 for v in row.iter_mut() {
@@ -474,6 +524,7 @@ impl Mlp {
     ) {
         let b = tape.batch;
         let threads = tape.threads;
+        let precision = tape.precision;
         let layers = self.sizes.len() - 1;
         if let Some(last) = tape.d.last_mut() {
             last.copy_from_slice(dout);
@@ -490,13 +541,14 @@ impl Mlp {
             let inner = if paired { 1 } else { threads };
             let param_grads = |g: &mut Params| {
                 let rs = g.stride(l);
-                matmul_split_rows(
-                    &mut g.w[l],
-                    rs,
+                let (d, xt) = (
                     View::row_major(delta, o, b),
                     View::row_major(x, i, b).transposed(),
-                    inner,
                 );
+                match precision {
+                    Precision::F32 => matmul_split_rows(&mut g.w[l], rs, d, xt, inner),
+                    Precision::Bf16 => product(&mut g.w[l], rs, d, xt, inner, precision),
+                }
                 for (gb, row) in g.b[l].iter_mut().zip(delta.chunks_exact(b)) {
                     *gb = row.iter().sum();
                 }
@@ -505,7 +557,7 @@ impl Mlp {
             let mut input_grads = || {
                 if l > 0 {
                     let dx = &mut d_in[l];
-                    matmul(dx, w, View::row_major(delta, o, b), false, inner);
+                    product(dx, b, w, View::row_major(delta, o, b), inner, precision);
                     relu_mask(dx, x);
                 } else if let Some(rows) = input_rows.clone() {
                     // Only these rows of Wᵀ: its row r starts at element r.
@@ -514,12 +566,13 @@ impl Mlp {
                         rows: rows.len(),
                         ..w
                     };
-                    matmul(
+                    product(
                         &mut d_in[0][rows.start * b..rows.end * b],
+                        b,
                         sub,
                         View::row_major(delta, o, b),
-                        false,
                         inner,
+                        precision,
                     );
                 }
             };

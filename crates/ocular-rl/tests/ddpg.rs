@@ -5,6 +5,7 @@
 
 use burn::tensor::{Tensor, TensorData};
 use ocular_rl::ddpg::{act_with, device, Bootstrap, Ddpg, DdpgConfig, Noise};
+use ocular_rl::mlp::Precision;
 use ocular_rl::nets::{soft_update, Actor, Critic, Init, NamedTensors};
 use ocular_rl::replay::{Batch, Replay};
 use ocular_rl::{store, JEYERL_ACTOR_SAFETENSORS};
@@ -325,4 +326,96 @@ fn bad_configs_are_named_errors() {
     let mut agent = Ddpg::new(DdpgConfig::default(), 0).unwrap();
     assert!(agent.act(&[0.0; 26], false).is_err());
     assert!(agent.act(&[f32::NAN; 27], false).is_err());
+}
+
+/// `steps` steps of the bandit task: the (critic, actor) losses of each
+/// update, every action, and the final actor.
+fn bandit_run(config: DdpgConfig, steps: usize) -> (Vec<(f32, f32)>, Vec<f32>, NamedTensors) {
+    let mut agent = Ddpg::new(config, 5).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    let (mut losses, mut actions) = (Vec::new(), Vec::new());
+    for _ in 0..steps {
+        let o = batch(&mut rng, 1, 27);
+        let act = agent.act(&o, true).unwrap();
+        agent.observe(&o, &act, bandit_reward(&o, &act), &o, false);
+        if agent.ready() {
+            let s = agent.update();
+            losses.push((s.critic_loss, s.actor_loss));
+        }
+        actions.extend_from_slice(&act);
+    }
+    (losses, actions, agent.actor().export())
+}
+
+/// bf16 products: same bits on one and two threads, and the same
+/// learning as f32 to within bf16's rounding (the first update's losses within 1 %).
+#[test]
+fn bf16_learner_is_thread_invariant_and_tracks_f32() {
+    let config = |precision, threads| DdpgConfig {
+        precision,
+        threads,
+        noise: Noise::Gaussian { sigma: 0.1 },
+        ..DdpgConfig::default()
+    };
+    if Precision::Bf16.check().is_err() {
+        let err = Ddpg::new(config(Precision::Bf16, 2), 5).err().unwrap();
+        assert!(err.to_string().contains("precision"), "{err}");
+        eprintln!("skipped: this CPU or OS has no AMX-BF16");
+        return;
+    }
+    let one = bandit_run(config(Precision::Bf16, 1), 80);
+    let two = bandit_run(config(Precision::Bf16, 2), 80);
+    assert_eq!(
+        one, two,
+        "bf16 losses, actions and final actor on 1 and 2 threads"
+    );
+    let f32_run = bandit_run(config(Precision::F32, 2), 80);
+    assert_eq!(one.0.len(), 17);
+    assert_ne!(one.0, f32_run.0, "bf16 must change the numbers");
+    // The first update's losses come from the same networks and batch; the
+    // critic's products are bf16 in one and f32 in the other.
+    let ((cb, ab), (cf, af)) = (one.0[0], f32_run.0[0]);
+    for (b, f, what) in [(cb, cf, "critic"), (ab, af, "actor")] {
+        assert!(
+            (b - f).abs() <= 0.01 * f.abs().max(1e-3),
+            "first {what} loss: bf16 {b}, f32 {f}"
+        );
+    }
+}
+
+#[test]
+fn bf16_training_improves_the_return_on_a_tiny_task() {
+    if Precision::Bf16.check().is_err() {
+        eprintln!("skipped: this CPU or OS has no AMX-BF16");
+        return;
+    }
+    let config = DdpgConfig {
+        precision: Precision::Bf16,
+        noise: Noise::Gaussian { sigma: 0.2 },
+        ..DdpgConfig::default()
+    };
+    let mut agent = Ddpg::new(config, 11).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let tests: Vec<Vec<f32>> = (0..64).map(|_| batch(&mut rng, 1, 27)).collect();
+    let greedy = |agent: &mut Ddpg| {
+        tests
+            .iter()
+            .map(|o| bandit_reward(o, &agent.act(o, false).unwrap()))
+            .sum::<f32>()
+            / tests.len() as f32
+    };
+    let before = greedy(&mut agent);
+    for _ in 0..700 {
+        let o = batch(&mut rng, 1, 27);
+        let a = agent.act(&o, true).unwrap();
+        agent.observe(&o, &a, bandit_reward(&o, &a), &o, true);
+        if agent.ready() {
+            agent.update();
+        }
+    }
+    let after = greedy(&mut agent);
+    assert!(
+        after > 0.6 * before,
+        "mean return before {before}, after {after}"
+    );
 }
