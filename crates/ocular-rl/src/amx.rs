@@ -67,7 +67,7 @@ fn detect() -> bool {
 /// NaN branch keeps the packing loops below from vectorising: packing is
 /// the part of a product the tiles do not do.
 #[inline(always)]
-fn bf16(x: f32) -> u16 {
+pub(crate) fn bf16(x: f32) -> u16 {
     let b = x.to_bits();
     (b.wrapping_add(0x7fff + ((b >> 16) & 1)) >> 16) as u16
 }
@@ -86,6 +86,44 @@ fn pack_a<'a>(a: View<'a>, kp: usize, out: &mut [u16]) {
             row[k..].fill(0);
         } else {
             row.fill(0);
+        }
+    }
+}
+
+/// Rows of `src` (`len` values each, rows `stride` apart) as bf16 into
+/// `dst`, rows `dst_len` apart: a weight's W·X layout, from Adam's pass.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw"))]
+pub(crate) fn pack_rows(src: &[f32], stride: usize, len: usize, dst_len: usize, dst: &mut [u16]) {
+    for (s, d) in src.chunks(stride).zip(dst.chunks_mut(dst_len)) {
+        for (d, &x) in d[..len].iter_mut().zip(&s[..len]) {
+            *d = bf16(x);
+        }
+    }
+}
+
+/// Row pairs (2q, 2q + 1) of `src` as in [`pack_rows`], interleaved into
+/// rows of `dst` (`dst_len` apart): the transposed layout; a last unpaired
+/// row pairs with zeros.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512bw"))]
+pub(crate) fn pack_row_pairs(
+    src: &[f32],
+    stride: usize,
+    len: usize,
+    dst_len: usize,
+    dst: &mut [u16],
+) {
+    for (s, d) in src.chunks(2 * stride).zip(dst.chunks_mut(dst_len)) {
+        let pairs = d[..2 * len].chunks_exact_mut(2).zip(&s[..len]);
+        if s.len() > stride {
+            for ((d, &x0), &x1) in pairs.zip(&s[stride..stride + len]) {
+                d[0] = bf16(x0);
+                d[1] = bf16(x1);
+            }
+        } else {
+            for (d, &x0) in pairs {
+                d[0] = bf16(x0);
+                d[1] = 0;
+            }
         }
     }
 }
@@ -179,12 +217,180 @@ pub(crate) fn matmul(
     // The large operand is a weight, packed fastest from its contiguous
     // rows: as `a` when it is one (W·X, δ·Xᵀ), else as `b` of the transposed
     // product, whose result is written back transposed (Wᵀ·δ = (δᵀ·W)ᵀ).
-    let transposed = a.cs != 1;
-    let (a, b, m, n) = if transposed {
-        (b.transposed(), a.transposed(), n, m)
+    if a.cs != 1 {
+        let (m, n) = (n, m);
+        multiply(
+            dst,
+            dst_rs,
+            Operand::Raw(b.transposed()),
+            Operand::Raw(a.transposed()),
+            [m, n, k],
+            accumulate,
+            true,
+            threads,
+        );
     } else {
-        (a, b, m, n)
-    };
+        multiply(
+            dst,
+            dst_rs,
+            Operand::Raw(a),
+            Operand::Raw(b),
+            [m, n, k],
+            accumulate,
+            false,
+            threads,
+        );
+    }
+}
+
+/// A weight W (`out × in`) packed once for the products it enters, so that
+/// passes through an unchanged network do not pack it again.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct PackedWeight {
+    out: usize,
+    inputs: usize,
+    /// W as [`pack_a`] lays out an `a` operand (for W·X).
+    rows: Vec<u16>,
+    /// W as [`pack_b`] lays out a `b` operand (for Wᵀ·δ = (δᵀ·W)ᵀ); empty
+    /// unless asked for.
+    pairs: Vec<u16>,
+}
+
+impl PackedWeight {
+    /// Sizes the buffers for an `out × inputs` weight (with the transposed
+    /// layout if `pairs`), for a caller that writes every valid element;
+    /// padding is zeroed here.
+    pub(crate) fn prepare(&mut self, out: usize, inputs: usize, pairs: bool) {
+        let (op, ip, kp) = (
+            out.div_ceil(B) * B,
+            inputs.div_ceil(B) * B,
+            inputs.div_ceil(K) * K,
+        );
+        let (rows, pair_len) = (op * kp, if pairs { out.div_ceil(K) * K * ip } else { 0 });
+        if self.out != out
+            || self.inputs != inputs
+            || self.rows.len() != rows
+            || self.pairs.len() != pair_len
+        {
+            self.out = out;
+            self.inputs = inputs;
+            self.rows = vec![0; rows];
+            self.pairs = vec![0; pair_len];
+        }
+    }
+
+    /// Elements per row of the W·X layout (inputs, padded).
+    pub(crate) fn row_len(&self) -> usize {
+        self.inputs.div_ceil(K) * K
+    }
+
+    /// Elements per row of pairs of the transposed layout (2 × inputs, padded).
+    pub(crate) fn pair_row_len(&self) -> usize {
+        2 * self.inputs.div_ceil(B) * B
+    }
+
+    /// Both layouts' buffers.
+    pub(crate) fn parts_mut(&mut self) -> (&mut [u16], &mut [u16]) {
+        (&mut self.rows, &mut self.pairs)
+    }
+
+    /// The W·X layout's buffer.
+    pub(crate) fn rows_mut(&mut self) -> &mut [u16] {
+        &mut self.rows
+    }
+
+    /// Packs `w` (`out × in`, rows contiguous); `pairs` for Wᵀ·δ too.
+    pub(crate) fn pack(&mut self, w: View<'_>, pairs: bool) {
+        assert!(w.cs == 1 && w.in_bounds(), "packed weight layout");
+        let (out, inputs) = (w.rows, w.cols);
+        self.out = out;
+        self.inputs = inputs;
+        let (op, ip) = (out.div_ceil(B) * B, inputs.div_ceil(B) * B);
+        self.rows.resize(op * inputs.div_ceil(K) * K, 0);
+        pack_a(w, inputs.div_ceil(K) * K, &mut self.rows);
+        if pairs {
+            self.pairs.resize(out.div_ceil(K) * K * ip, 0);
+            pack_b(w, ip, &mut self.pairs);
+        } else {
+            self.pairs.clear();
+        }
+    }
+}
+
+/// `dst = W·x` with W packed ([`matmul`] otherwise).
+pub(crate) fn matmul_weight(
+    dst: &mut [f32],
+    dst_rs: usize,
+    w: &PackedWeight,
+    x: View<'_>,
+    threads: usize,
+) {
+    let (m, k, n) = (w.out, w.inputs, x.cols);
+    assert!(
+        x.rows == k && m > 0 && dst_rs >= n && (m - 1) * dst_rs + n <= dst.len(),
+        "amx matmul shapes"
+    );
+    multiply(
+        dst,
+        dst_rs,
+        Operand::Packed(&w.rows),
+        Operand::Raw(x),
+        [m, n, k],
+        false,
+        false,
+        threads,
+    );
+}
+
+/// `dst = Wᵀ·d` with W packed with `pairs` ([`matmul`] otherwise).
+pub(crate) fn matmul_weight_t(
+    dst: &mut [f32],
+    dst_rs: usize,
+    w: &PackedWeight,
+    d: View<'_>,
+    threads: usize,
+) {
+    let (m, k, n) = (w.inputs, w.out, d.cols);
+    assert!(
+        !w.pairs.is_empty()
+            && d.rows == k
+            && m > 0
+            && dst_rs >= n
+            && (m - 1) * dst_rs + n <= dst.len(),
+        "amx matmul shapes"
+    );
+    multiply(
+        dst,
+        dst_rs,
+        Operand::Raw(d.transposed()),
+        Operand::Packed(&w.pairs),
+        [n, m, k],
+        false,
+        true,
+        threads,
+    );
+}
+
+/// An operand as given, or already packed for its side.
+#[derive(Clone, Copy)]
+enum Operand<'a> {
+    Raw(View<'a>),
+    Packed(&'a [u16]),
+}
+
+/// `c = a·b` (`m × n`, inner `k`) into `dst`, or its transpose with
+/// `transposed`; a and b packed here unless given packed.
+#[allow(clippy::too_many_arguments)]
+fn multiply(
+    dst: &mut [f32],
+    dst_rs: usize,
+    a: Operand<'_>,
+    b: Operand<'_>,
+    [m, n, k]: [usize; 3],
+    accumulate: bool,
+    transposed: bool,
+    threads: usize,
+) {
     let (mp, np, kp) = (m.div_ceil(B) * B, n.div_ceil(B) * B, k.div_ceil(K) * K);
     // Taken out, not borrowed: while this thread waits for the split below,
     // rayon may run another product on it.
@@ -196,14 +402,30 @@ pub(crate) fn matmul(
             buf.resize(len, 0);
         }
     }
-    let (pa, pb) = (&mut s.a[..mp * kp], &mut s.b[..kp * np]);
-    if a.cs == 1 {
-        pack_a(a, kp, pa);
-    } else {
-        pack_a_strided(a, kp, pa);
-    }
-    pack_b(b, np, pb);
-    let (pa, pb) = (&*pa, &*pb);
+    let pa: &[u16] = match a {
+        Operand::Packed(p) => p,
+        Operand::Raw(a) => {
+            let pa = &mut s.a[..mp * kp];
+            if a.cs == 1 {
+                pack_a(a, kp, pa);
+            } else {
+                pack_a_strided(a, kp, pa);
+            }
+            pa
+        }
+    };
+    let pb: &[u16] = match b {
+        Operand::Packed(p) => p,
+        Operand::Raw(b) => {
+            let pb = &mut s.b[..kp * np];
+            pack_b(b, np, pb);
+            pb
+        }
+    };
+    assert!(
+        pa.len() == mp * kp && pb.len() == kp * np,
+        "packed operand sizes"
+    );
     let blocks = mp / B;
     let parts = threads.clamp(1, blocks);
     if parts == 1 {
@@ -487,6 +709,59 @@ mod tests {
                         }
                     }
                 }
+            }
+        }
+    }
+
+    /// Adam's fused packing writes what packing the updated networks
+    /// afresh gives, and the same parameters as the plain Adam pass.
+    #[test]
+    fn adam_pass_packs_what_packing_gives() {
+        use crate::mlp::{Adam, Mlp};
+        let sizes = [39, 512, 33, 1];
+        let net = |seed: usize| {
+            let mut m = Mlp::zeros(&sizes);
+            let strides: Vec<usize> = (0..3).map(|l| m.params.stride(l)).collect();
+            for (l, w) in m.params.w.iter_mut().enumerate() {
+                let s = strides[l];
+                let i = sizes[l];
+                for (k, x) in w.iter_mut().enumerate() {
+                    if k % s < i {
+                        *x = data(1, seed * 1000 + k)[0];
+                    }
+                }
+            }
+            m
+        };
+        let (mut a, mut ta, g) = (net(1), net(2), net(3));
+        let (mut b, mut tb) = (a.clone(), ta.clone());
+        for threads in [1, 2] {
+            let mut opt_a = Adam::new(a.layers(), [0.9, 0.999], 1e-8);
+            let mut opt_b = opt_a.clone();
+            opt_a.set_threads(threads);
+            opt_b.set_threads(threads);
+            let (mut pa, mut pt) = (Vec::new(), Vec::new());
+            for _ in 0..3 {
+                opt_a.apply_blend_and_pack(
+                    &mut a.params,
+                    &g.params,
+                    1e-2,
+                    &mut ta.params,
+                    0.1,
+                    &mut pa,
+                    &mut pt,
+                );
+                opt_b.apply_and_blend(&mut b.params, &g.params, 1e-2, &mut tb.params, 0.1);
+            }
+            assert_eq!(a.params, b.params, "parameters");
+            assert_eq!(ta.params, tb.params, "targets");
+            let (mut want, mut want_t) = (Vec::new(), Vec::new());
+            b.pack(&mut want, true);
+            tb.pack(&mut want_t, false);
+            for l in 0..3 {
+                assert_eq!(pa[l].rows, want[l].rows, "layer {l} rows");
+                assert_eq!(pa[l].pairs, want[l].pairs, "layer {l} pairs");
+                assert_eq!(pt[l].rows, want_t[l].rows, "layer {l} target rows");
             }
         }
     }

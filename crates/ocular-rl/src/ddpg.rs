@@ -13,6 +13,7 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::actor::{actor_layers, ActorNet, ActorTape};
+use crate::amx::PackedWeight;
 use crate::mlp::{grads_for, Adam, LayerSpec, Mlp, Params, Precision, Tape};
 use crate::nets::{Actor, Critic, Init, NamedTensors, ACT_DIM, CRITIC_HIDDEN, OBS_DIM};
 use crate::replay::{Batch, Replay};
@@ -299,6 +300,12 @@ struct Scratch {
     actor_grads: Params,
     y: Vec<f32>,
     dq: Vec<f32>,
+    /// At bf16: the critic's weights packed for W·X and Wᵀ·δ, and the target
+    /// critic's for W·X; `packed` says they match the networks (set after
+    /// each change the update makes, cleared with a new scratch).
+    packed_critic: Vec<PackedWeight>,
+    packed_target: Vec<PackedWeight>,
+    packed: bool,
 }
 
 impl Scratch {
@@ -316,6 +323,9 @@ impl Scratch {
             actor_grads: Params::zeros(&actor_layers()),
             y: Vec::new(),
             dq: Vec::new(),
+            packed_critic: Vec::new(),
+            packed_target: Vec::new(),
+            packed: false,
         }
     }
 }
@@ -495,6 +505,17 @@ impl Ddpg {
         let threads = self.config.threads;
         let precision = self.config.precision;
         let sc = &mut self.scratch;
+        let bf16 = precision == Precision::Bf16;
+        if bf16 && !sc.packed {
+            self.critic.pack(&mut sc.packed_critic, true);
+            self.critic_target.pack(&mut sc.packed_target, false);
+            sc.packed = true;
+        }
+        let (packed_critic, packed_target) = if bf16 {
+            (Some(&sc.packed_critic[..]), Some(&sc.packed_target[..]))
+        } else {
+            (None, None)
+        };
         // The TD target (target networks at s′) and the online critic and
         // actor at s need nothing from each other: on two threads they run
         // side by side, each whole on one core.
@@ -509,7 +530,7 @@ impl Ddpg {
             target_tape.set_precision(precision);
             target_tape.set_input(0, OBS_DIM, &b.next_obs);
             target_tape.set_input_features(OBS_DIM, target_actor_tape.actions());
-            critic_target.forward(target_tape);
+            critic_target.forward_packed(target_tape, packed_target);
             y.clear();
             y.extend(
                 (0..n).map(|k| b.reward[k] + (1.0 - b.done[k]) * (target_tape.output()[k] * gamma)),
@@ -523,7 +544,7 @@ impl Ddpg {
             tape.set_precision(precision);
             tape.set_input(0, OBS_DIM, &b.obs);
             tape.set_input(OBS_DIM, ACT_DIM, &b.action);
-            critic.forward(tape);
+            critic.forward_packed(tape, packed_critic);
             // The actor is not changed by the critic's step: its forward
             // pass for its own update can run now.
             actor.forward(&b.obs, actor_tape);
@@ -546,35 +567,59 @@ impl Ddpg {
             sc.dq.push(2.0 * e / n as f32);
         }
         let critic_loss_value = sq / n as f32;
-        self.critic
-            .backward(&mut sc.tape, &sc.dq, Some(&mut sc.grads), None);
+        self.critic.backward_packed(
+            &mut sc.tape,
+            &sc.dq,
+            Some(&mut sc.grads),
+            None,
+            packed_critic,
+        );
         let t3 = Instant::now();
         // The target critic is not read again in this update, so its soft
         // update rides on the Adam pass.
         let tau = self.config.tau;
-        self.critic_opt.apply_and_blend(
-            &mut self.critic.params,
-            &sc.grads,
-            self.config.critic_lr,
-            &mut self.critic_target.params,
-            tau,
-        );
+        if bf16 {
+            // The same pass packs the new weights for the bf16 products.
+            self.critic_opt.apply_blend_and_pack(
+                &mut self.critic.params,
+                &sc.grads,
+                self.config.critic_lr,
+                &mut self.critic_target.params,
+                tau,
+                &mut sc.packed_critic,
+                &mut sc.packed_target,
+            );
+        } else {
+            self.critic_opt.apply_and_blend(
+                &mut self.critic.params,
+                &sc.grads,
+                self.config.critic_lr,
+                &mut self.critic_target.params,
+                tau,
+            );
+        }
+        let packed_critic = bf16.then_some(&sc.packed_critic[..]);
+        if bf16 {
+            // With the weights packed, these products take less time than
+            // splitting them over threads costs.
+            sc.tape.set_threads(1);
+        }
         let t4 = Instant::now();
         // Actor: −mean Q(s, μ(s)) through the updated critic, which is a
         // constant here: only ∂Q/∂a flows back, into the actor.
-        if precision == Precision::Bf16 {
-            // At bf16 the products are cheap next to packing their operands,
-            // which runs on the calling thread: splitting them adds only joins.
-            sc.tape.set_threads(1);
-        }
         sc.tape.set_input_features(OBS_DIM, sc.actor_tape.actions());
-        self.critic.forward(&mut sc.tape);
+        self.critic.forward_packed(&mut sc.tape, packed_critic);
         let actor_loss_value = -sc.tape.output().iter().sum::<f32>() / n as f32;
         sc.dq.clear();
         sc.dq.resize(n, -1.0 / n as f32);
         let actions = OBS_DIM..OBS_DIM + ACT_DIM;
-        self.critic
-            .backward(&mut sc.tape, &sc.dq, None, Some(actions.clone()));
+        self.critic.backward_packed(
+            &mut sc.tape,
+            &sc.dq,
+            None,
+            Some(actions.clone()),
+            packed_critic,
+        );
         let t6 = Instant::now();
         self.actor.backward(
             &mut sc.actor_tape,

@@ -16,6 +16,7 @@ use std::ops::Range;
 
 use rayon::prelude::*;
 
+use crate::amx::PackedWeight;
 use crate::nets::NamedTensors;
 use crate::PolicyError;
 
@@ -485,22 +486,32 @@ impl Mlp {
 
     /// Runs the network on the tape's input (filled with [`Tape::set_input`]).
     pub fn forward(&self, tape: &mut Tape) {
+        self.forward_packed(tape, None);
+    }
+
+    /// [`Mlp::forward`]; at bf16, with this network's weights already
+    /// packed in `packed` (one per layer, from [`Mlp::pack`]).
+    pub(crate) fn forward_packed(&self, tape: &mut Tape, packed: Option<&[PackedWeight]>) {
         let b = tape.batch;
         let layers = self.sizes.len() - 1;
         for l in 0..layers {
             let i = self.sizes[l];
             let (inp, out) = tape.x.split_at_mut(l + 1);
             let (x, y) = (&inp[l], &mut out[0]);
-            let o = self.sizes[l + 1];
-            product(
-                y,
-                b,
-                self.params.weight(l, &self.layers[l]),
-                View::row_major(x, i, b),
-                tape.threads,
-                tape.precision,
-            );
-            debug_assert_eq!(y.len(), o * b);
+            let x = View::row_major(x, i, b);
+            match packed {
+                Some(p) if tape.precision == Precision::Bf16 => {
+                    crate::amx::matmul_weight(y, b, &p[l], x, tape.threads)
+                }
+                _ => product(
+                    y,
+                    b,
+                    self.params.weight(l, &self.layers[l]),
+                    x,
+                    tape.threads,
+                    tape.precision,
+                ),
+            }
             let hidden = l + 1 < layers;
             for (row, &bias) in y.chunks_exact_mut(b).zip(&self.params.b[l]) {
                 for v in row.iter_mut() {
@@ -519,9 +530,33 @@ impl Mlp {
         &self,
         tape: &mut Tape,
         dout: &[f32],
-        mut grads: Option<&mut Params>,
+        grads: Option<&mut Params>,
         input_rows: Option<Range<usize>>,
     ) {
+        self.backward_packed(tape, dout, grads, input_rows, None);
+    }
+
+    /// This network's weights packed for bf16 products, all of them for
+    /// W·X and with `transposed` for Wᵀ·δ too; valid until the parameters
+    /// change.
+    pub(crate) fn pack(&self, packed: &mut Vec<PackedWeight>, transposed: bool) {
+        packed.resize_with(self.layers.len(), PackedWeight::default);
+        for (l, p) in packed.iter_mut().enumerate() {
+            p.pack(self.params.weight(l, &self.layers[l]), transposed);
+        }
+    }
+
+    /// [`Mlp::backward`]; at bf16, with this network's weights already
+    /// packed (with `transposed`) in `packed`.
+    pub(crate) fn backward_packed(
+        &self,
+        tape: &mut Tape,
+        dout: &[f32],
+        mut grads: Option<&mut Params>,
+        input_rows: Option<Range<usize>>,
+        packed: Option<&[PackedWeight]>,
+    ) {
+        let packed = packed.filter(|_| tape.precision == Precision::Bf16);
         let b = tape.batch;
         let threads = tape.threads;
         let precision = tape.precision;
@@ -557,7 +592,11 @@ impl Mlp {
             let mut input_grads = || {
                 if l > 0 {
                     let dx = &mut d_in[l];
-                    product(dx, b, w, View::row_major(delta, o, b), inner, precision);
+                    let d = View::row_major(delta, o, b);
+                    match packed {
+                        Some(p) => crate::amx::matmul_weight_t(dx, b, &p[l], d, inner),
+                        None => product(dx, b, w, d, inner, precision),
+                    }
                     relu_mask(dx, x);
                 } else if let Some(rows) = input_rows.clone() {
                     // Only these rows of Wᵀ: its row r starts at element r.
@@ -639,6 +678,25 @@ pub struct Adam {
     v: Params,
 }
 
+/// One Adam step's coefficients (bias corrections folded in).
+#[derive(Clone, Copy)]
+struct AdamStep {
+    b1: f32,
+    b2: f32,
+    step_size: f32,
+    inv_bc2_sqrt: f32,
+    eps: f32,
+}
+
+impl AdamStep {
+    #[inline(always)]
+    fn adam(&self, p: &mut f32, g: f32, m: &mut f32, v: &mut f32) {
+        *m = self.b1 * *m + (1.0 - self.b1) * g;
+        *v = self.b2 * *v + (1.0 - self.b2) * g * g;
+        *p -= self.step_size * *m / (v.sqrt() * self.inv_bc2_sqrt + self.eps);
+    }
+}
+
 impl Adam {
     /// Fresh moments for parameters shaped like `layers`.
     pub fn new(layers: &[LayerSpec], betas: [f32; 2], eps: f32) -> Self {
@@ -673,6 +731,110 @@ impl Adam {
         self.step_and_blend(params, grads, lr, Some((target, tau)));
     }
 
+    /// Counts a step and returns its coefficients.
+    fn coefficients(&mut self, lr: f64) -> AdamStep {
+        self.step += 1;
+        let [b1, b2] = self.betas;
+        let t = self.step.min(i32::MAX as u64) as i32;
+        let bc1 = 1.0 - f64::from(b1).powi(t);
+        let bc2_sqrt = (1.0 - f64::from(b2).powi(t)).sqrt();
+        AdamStep {
+            b1,
+            b2,
+            step_size: (lr / bc1) as f32,
+            inv_bc2_sqrt: (1.0 / bc2_sqrt) as f32,
+            eps: self.eps,
+        }
+    }
+
+    /// [`Adam::apply_and_blend`] (the same numbers) that also writes the
+    /// new weights, packed for bf16 products, into `packed` (with the
+    /// transposed layout) and the new target weights into `packed_target`:
+    /// the pass reads and writes every weight anyway, so packing here costs
+    /// only the bf16 writes.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn apply_blend_and_pack(
+        &mut self,
+        params: &mut Params,
+        grads: &Params,
+        lr: f64,
+        target: &mut Params,
+        tau: f32,
+        packed: &mut Vec<PackedWeight>,
+        packed_target: &mut Vec<PackedWeight>,
+    ) {
+        let c = self.coefficients(lr);
+        let layers = &self.layers;
+        packed.resize_with(layers.len(), PackedWeight::default);
+        packed_target.resize_with(layers.len(), PackedWeight::default);
+        let threads = self.threads;
+        for (l, spec) in layers.iter().enumerate() {
+            let (i, o, s) = (spec.inputs, spec.outputs, params.strides[l]);
+            let pk = &mut packed[l];
+            let pt = &mut packed_target[l];
+            pk.prepare(o, i, true);
+            pt.prepare(o, i, false);
+            let (kp, pl) = (pk.row_len(), pk.pair_row_len());
+            // Tasks of an even number of rows: rows 2q and 2q + 1 share a
+            // row of the transposed layout.
+            let rows = ((CHUNK / s.max(1)).max(2)) & !1;
+            // Adam and the blend as `step_and_blend` does them (same
+            // numbers), then the packing, while the chunk is in cache.
+            #[allow(clippy::too_many_arguments)]
+            let task = |p: &mut [f32],
+                        g: &[f32],
+                        m: &mut [f32],
+                        v: &mut [f32],
+                        t: &mut [f32],
+                        pr: &mut [u16],
+                        pp: &mut [u16],
+                        tr: &mut [u16]| {
+                let pgmv = p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut());
+                for ((((p, &g), m), v), t) in pgmv.zip(t.iter_mut()) {
+                    c.adam(p, g, m, v);
+                    *t = *t * (1.0 - tau) + *p * tau;
+                }
+                crate::amx::pack_rows(p, s, i, kp, pr);
+                crate::amx::pack_rows(t, s, i, kp, tr);
+                crate::amx::pack_row_pairs(p, s, i, pl, pp);
+            };
+            let (pr, pp) = pk.parts_mut();
+            let tr = pt.rows_mut();
+            let (m, v) = (&mut self.m.w[l][..o * s], &mut self.v.w[l][..o * s]);
+            let p = &mut params.w[l][..o * s];
+            let (g, t) = (&grads.w[l][..o * s], &mut target.w[l][..o * s]);
+            if threads > 1 && o * s > CHUNK {
+                let n = rows * s;
+                p.par_chunks_mut(n)
+                    .zip(g.par_chunks(n))
+                    .zip(m.par_chunks_mut(n))
+                    .zip(v.par_chunks_mut(n))
+                    .zip(t.par_chunks_mut(n))
+                    .zip(pr.par_chunks_mut(rows * kp))
+                    .zip(pp.par_chunks_mut(rows / 2 * pl))
+                    .zip(tr.par_chunks_mut(rows * kp))
+                    .for_each(|(((((((p, g), m), v), t), pr), pp), tr)| {
+                        task(p, g, m, v, t, pr, pp, tr)
+                    });
+            } else {
+                task(p, g, m, v, t, pr, pp, tr);
+            }
+            // Biases: the plain pass.
+            let (p, g, t) = (&mut params.b[l], &grads.b[l], &mut target.b[l]);
+            let (m, v) = (&mut self.m.b[l], &mut self.v.b[l]);
+            for ((((p, &g), m), v), t) in p
+                .iter_mut()
+                .zip(g)
+                .zip(m.iter_mut())
+                .zip(v.iter_mut())
+                .zip(t.iter_mut())
+            {
+                c.adam(p, g, m, v);
+                *t = *t * (1.0 - tau) + *p * tau;
+            }
+        }
+    }
+
     fn step_and_blend(
         &mut self,
         params: &mut Params,
@@ -680,19 +842,8 @@ impl Adam {
         lr: f64,
         target: Option<(&mut Params, f32)>,
     ) {
-        self.step += 1;
-        let [b1, b2] = self.betas;
-        let t = self.step.min(i32::MAX as u64) as i32;
-        let bc1 = 1.0 - f64::from(b1).powi(t);
-        let bc2_sqrt = (1.0 - f64::from(b2).powi(t)).sqrt();
-        let step_size = (lr / bc1) as f32;
-        let inv_bc2_sqrt = (1.0 / bc2_sqrt) as f32;
-        let eps = self.eps;
-        let adam = move |p: &mut f32, g: f32, m: &mut f32, v: &mut f32| {
-            *m = b1 * *m + (1.0 - b1) * g;
-            *v = b2 * *v + (1.0 - b2) * g * g;
-            *p -= step_size * *m / (v.sqrt() * inv_bc2_sqrt + eps);
-        };
+        let c = self.coefficients(lr);
+        let adam = move |p: &mut f32, g: f32, m: &mut f32, v: &mut f32| c.adam(p, g, m, v);
         let update = |p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]| {
             for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
                 adam(p, g, m, v);

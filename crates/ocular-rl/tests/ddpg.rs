@@ -419,3 +419,44 @@ fn bf16_training_improves_the_return_on_a_tiny_task() {
         "mean return before {before}, after {after}"
     );
 }
+
+/// A bf16 learner packs its weights once and keeps the packs current in its
+/// Adam pass; a reloaded one packs afresh. Both must continue alike.
+#[test]
+fn a_saved_bf16_learner_continues_exactly() {
+    if Precision::Bf16.check().is_err() {
+        eprintln!("skipped: this CPU or OS has no AMX-BF16");
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("ocular-ddpg-bf16-{}", std::process::id()));
+    let config = DdpgConfig {
+        precision: Precision::Bf16,
+        noise: Noise::Gaussian { sigma: 0.1 },
+        ..DdpgConfig::default()
+    };
+    let mut a = Ddpg::new(config.clone(), 31).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(32);
+    let drive = |agent: &mut Ddpg, rng: &mut ChaCha8Rng, n: usize| -> Vec<f32> {
+        let mut out = Vec::new();
+        for _ in 0..n {
+            let o = batch(rng, 1, 27);
+            let act = agent.act(&o, true).unwrap();
+            agent.observe(&o, &act, bandit_reward(&o, &act), &o, false);
+            if agent.ready() {
+                let s = agent.update();
+                out.extend([s.critic_loss, s.actor_loss]);
+            }
+            out.extend_from_slice(&act);
+        }
+        out
+    };
+    drive(&mut a, &mut rng, 70);
+    a.save(&dir).unwrap();
+    let mut b = Ddpg::load(config, &dir).unwrap();
+    let mut rng_b = rng.clone();
+    let xa = drive(&mut a, &mut rng, 5);
+    let xb = drive(&mut b, &mut rng_b, 5);
+    assert_eq!(xa, xb, "actions and losses after reload");
+    assert_eq!(a.actor().export(), b.actor().export());
+    std::fs::remove_dir_all(&dir).ok();
+}
