@@ -131,9 +131,19 @@ pub(crate) fn pack_row_pairs(
 /// `a` (m × k, any strides) as [`pack_a`] does; for small operands.
 fn pack_a_strided(a: View<'_>, kp: usize, out: &mut [u16]) {
     out.fill(0);
-    for r in 0..a.rows {
+    if a.rs == 1 {
+        // A transposed matrix: read its source rows (our columns) in order.
         for c in 0..a.cols {
-            out[r * kp + c] = bf16(a.data[r * a.rs + c * a.cs]);
+            let col = &a.data[c * a.cs..c * a.cs + a.rows];
+            for (r, &x) in col.iter().enumerate() {
+                out[r * kp + c] = bf16(x);
+            }
+        }
+    } else {
+        for r in 0..a.rows {
+            for c in 0..a.cols {
+                out[r * kp + c] = bf16(a.data[r * a.rs + c * a.cs]);
+            }
         }
     }
 }
@@ -171,9 +181,22 @@ fn pack_b<'a>(b: View<'a>, np: usize, out: &mut [u16]) {
         }
     } else {
         out.fill(0);
-        for j in 0..n {
-            for kk in 0..k {
-                out[(kk / 2) * 2 * np + 2 * j + kk % 2] = bf16(b.data[kk * b.rs + j * b.cs]);
+        if b.rs == 1 {
+            // A transposed matrix: each column is a contiguous source row,
+            // its pairs adjacent.
+            for j in 0..n {
+                let col = &b.data[j * b.cs..j * b.cs + k];
+                for (p, pair) in col.chunks(2).enumerate() {
+                    let d = &mut out[p * 2 * np + 2 * j..p * 2 * np + 2 * j + 2];
+                    d[0] = bf16(pair[0]);
+                    d[1] = pair.get(1).map_or(0, |&x| bf16(x));
+                }
+            }
+        } else {
+            for j in 0..n {
+                for kk in 0..k {
+                    out[(kk / 2) * 2 * np + 2 * j + kk % 2] = bf16(b.data[kk * b.rs + j * b.cs]);
+                }
             }
         }
     }
@@ -517,9 +540,21 @@ fn run_blocks(
     for bi in blocks {
         let a_block = &pa[bi * B * kp..(bi + 1) * B * kp];
         for j0 in (0..np).step_by(B) {
-            kernel(a_block, kp, &pb[2 * j0..], 2 * np, &mut c);
             let r0 = (bi - first) * B;
             let cols = B.min(out.n.saturating_sub(j0));
+            if !out.transposed && !out.accumulate && cols == B && r0 + B <= rows {
+                // A whole block: the tiles store straight into `dst`.
+                kernel(
+                    a_block,
+                    kp,
+                    &pb[2 * j0..],
+                    2 * np,
+                    &mut dst[r0 * out.rs + j0..],
+                    out.rs,
+                );
+                continue;
+            }
+            kernel(a_block, kp, &pb[2 * j0..], 2 * np, &mut c, B);
             for r in 0..B.min(rows.saturating_sub(r0)) {
                 let src = &c[r * B..r * B + cols];
                 if out.transposed {
@@ -578,17 +613,23 @@ impl Drop for Tiles {
     }
 }
 
-/// `c[32 × 32] = a[32 × kp] · b`, a row-major bf16 (rows `kp` apart), b
+/// `c[32 × 32]` (rows `ldc` apart) `= a[32 × kp] · b`, a row-major bf16 (rows `kp` apart), b
 /// pair-interleaved (rows of pairs `ldb` u16 apart, 32 columns from its
 /// start): tiles 0–3 accumulate the four 16 × 16 quarters, 4–5 hold a, 6–7 b.
 #[allow(unsafe_code)]
-fn kernel(a: &[u16], kp: usize, b: &[u16], ldb: usize, c: &mut [f32; B * B]) {
-    assert!(a.len() >= B * kp && kp.is_multiple_of(K) && b.len() >= (kp / 2 - 1) * ldb + 2 * B);
-    let (la, lb, lc) = (2 * kp, 2 * ldb, 4 * B);
+fn kernel(a: &[u16], kp: usize, b: &[u16], ldb: usize, c: &mut [f32], ldc: usize) {
+    assert!(
+        a.len() >= B * kp
+            && kp.is_multiple_of(K)
+            && b.len() >= (kp / 2 - 1) * ldb + 2 * B
+            && ldc >= B
+            && c.len() >= (B - 1) * ldc + B
+    );
+    let (la, lb, lc) = (2 * kp, 2 * ldb, 4 * ldc);
     // SAFETY: the tiles are configured (16 rows × 64 bytes each); every load
     // reads 16 rows of 64 bytes inside `a` (rows 0..32, columns kk..kk+32 of
     // kp) or `b` (pair rows kk/2..kk/2+16, 32 columns), as the assertion
-    // above bounds, and the stores write the 32 × 32 f32 of `c`.
+    // above bounds, and the stores write 32 rows of 32 f32, `ldc` apart, inside `c`.
     unsafe {
         std::arch::asm!(
             "tilezero tmm0",
@@ -629,8 +670,8 @@ fn kernel(a: &[u16], kp: usize, b: &[u16], ldb: usize, c: &mut [f32; B * B]) {
             "tilestored [{c3} + {lc}*1], tmm3",
             c0 = in(reg) pc,
             c1 = in(reg) pc.add(T),
-            c2 = in(reg) pc.add(T * B),
-            c3 = in(reg) pc.add(T * B + T),
+            c2 = in(reg) pc.add(T * ldc),
+            c3 = in(reg) pc.add(T * ldc + T),
             lc = in(reg) lc,
             options(nostack)
         );

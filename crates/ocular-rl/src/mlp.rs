@@ -678,6 +678,26 @@ pub struct Adam {
     v: Params,
 }
 
+/// Adam on a chunk, then target ← τ·θ + (1 − τ)·target. IEEE arithmetic
+/// without contraction, so every instruction set gives the same bits; wider
+/// vectors for the square roots and divisions.
+#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2"))]
+fn adam_blend(
+    c: AdamStep,
+    p: &mut [f32],
+    g: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+    t: &mut [f32],
+    tau: f32,
+) {
+    let pgmv = p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut());
+    for ((((p, &g), m), v), t) in pgmv.zip(t.iter_mut()) {
+        c.adam(p, g, m, v);
+        *t = *t * (1.0 - tau) + *p * tau;
+    }
+}
+
 /// One Adam step's coefficients (bias corrections folded in).
 #[derive(Clone, Copy)]
 struct AdamStep {
@@ -789,11 +809,7 @@ impl Adam {
                         pr: &mut [u16],
                         pp: &mut [u16],
                         tr: &mut [u16]| {
-                let pgmv = p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut());
-                for ((((p, &g), m), v), t) in pgmv.zip(t.iter_mut()) {
-                    c.adam(p, g, m, v);
-                    *t = *t * (1.0 - tau) + *p * tau;
-                }
+                adam_blend(c, p, g, m, v, t, tau);
                 crate::amx::pack_rows(p, s, i, kp, pr);
                 crate::amx::pack_rows(t, s, i, kp, tr);
                 crate::amx::pack_row_pairs(p, s, i, pl, pp);
@@ -851,11 +867,7 @@ impl Adam {
         };
         let update_blend =
             |p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], t: &mut [f32], tau: f32| {
-                let pgmv = p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut());
-                for ((((p, &g), m), v), t) in pgmv.zip(t.iter_mut()) {
-                    adam(p, g, m, v);
-                    *t = *t * (1.0 - tau) + *p * tau;
-                }
+                adam_blend(c, p, g, m, v, t, tau)
             };
         let par = |len: usize| self.threads > 1 && len > CHUNK;
         let params = params.slices_mut();
