@@ -132,11 +132,17 @@ pub(crate) fn pack_row_pairs(
 fn pack_a_strided(a: View<'_>, kp: usize, out: &mut [u16]) {
     out.fill(0);
     if a.rs == 1 {
-        // A transposed matrix: read its source rows (our columns) in order.
-        for c in 0..a.cols {
-            let col = &a.data[c * a.cs..c * a.cs + a.rows];
-            for (r, &x) in col.iter().enumerate() {
-                out[r * kp + c] = bf16(x);
+        // A transposed matrix, in 16 × 16 blocks: row-by-row writes of a
+        // whole column would stride by kp (2 KiB at kp = 1024) and alias in L1.
+        for c0 in (0..a.cols).step_by(T) {
+            let c1 = (c0 + T).min(a.cols);
+            for r0 in (0..a.rows).step_by(T) {
+                for r in r0..(r0 + T).min(a.rows) {
+                    let row = &mut out[r * kp + c0..r * kp + c1];
+                    for (c, d) in (c0..c1).zip(row) {
+                        *d = bf16(a.data[c * a.cs + r]);
+                    }
+                }
             }
         }
     } else {
@@ -183,13 +189,19 @@ fn pack_b<'a>(b: View<'a>, np: usize, out: &mut [u16]) {
         out.fill(0);
         if b.rs == 1 {
             // A transposed matrix: each column is a contiguous source row,
-            // its pairs adjacent.
-            for j in 0..n {
-                let col = &b.data[j * b.cs..j * b.cs + k];
-                for (p, pair) in col.chunks(2).enumerate() {
-                    let d = &mut out[p * 2 * np + 2 * j..p * 2 * np + 2 * j + 2];
-                    d[0] = bf16(pair[0]);
-                    d[1] = pair.get(1).map_or(0, |&x| bf16(x));
+            // its pairs adjacent; in blocks of 16 columns × 16 pairs, so that
+            // the writes do not stride through memory (4 KiB apart at n = 1024).
+            let pairs = k.div_ceil(2);
+            for j0 in (0..n).step_by(T) {
+                for p0 in (0..pairs).step_by(T) {
+                    for p in p0..(p0 + T).min(pairs) {
+                        let row = &mut out[p * 2 * np..(p + 1) * 2 * np];
+                        for j in j0..(j0 + T).min(n) {
+                            let col = &b.data[j * b.cs..j * b.cs + k];
+                            row[2 * j] = bf16(col[2 * p]);
+                            row[2 * j + 1] = col.get(2 * p + 1).map_or(0, |&x| bf16(x));
+                        }
+                    }
                 }
             }
         } else {
