@@ -116,7 +116,7 @@ impl PlantSetup {
         Ok(())
     }
 
-    /// Short description, e.g. `Dp5 { tolerance: 5e-5 }, paths table:25`.
+    /// Short description, e.g. `Dp5 { tolerance: 0.001 }, paths table:25`.
     pub fn describe(&self) -> String {
         format!("{:?}, paths {}", self.integrator, self.paths)
     }

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use ocular_model::Model;
+use ocular_model::{rotation_xyz_body_fixed, Model, MotionType};
 use ocular_sim::Data;
 
 use crate::PlantSetup;
@@ -54,6 +54,9 @@ pub struct Agreement {
     pub gaze_max_deg: f64,
     /// Largest tendon-force error as a fraction of F_max.
     pub tendon_max_frac: f64,
+    /// Largest rotation between ocular's and OpenSim's orientation of a globe
+    /// (torsion included, which gaze does not see), degrees.
+    pub orientation_max_deg: f64,
     /// Wall time of ocular's run, s.
     pub seconds: f64,
 }
@@ -130,8 +133,23 @@ pub fn compare(
                 .with_context(|| format!("no column {name}"))
         })
         .collect::<Result<Vec<_>>>()?;
+    // Per rotating joint, the columns of its x, y, z angles (None: locked).
+    let mut angle_cols = vec![[None; 3]; model.joints.len()];
+    for c in &model.coordinates {
+        if c.dof.is_some() && c.motion_type == MotionType::Rotational && c.axis < 3 {
+            let col = h
+                .iter()
+                .position(|x| *x == c.name)
+                .with_context(|| format!("no column {}", c.name))?;
+            angle_cols[c.joint][c.axis] = Some((col, c.default_value));
+        }
+    }
+    let orientation = |row: &[f64], cols: &[Option<(usize, f64)>; 3]| {
+        let q = cols.map(|c| c.map_or(0.0, |(i, _)| row[i]));
+        rotation_xyz_body_fixed(glam::DVec3::from_array(q))
+    };
     let (mut sq, mut n, mut max) = (0.0, 0usize, 0.0f64);
-    let mut tmax = 0.0f64;
+    let (mut tmax, mut cmax) = (0.0f64, 0.0f64);
     for (a, b) in ours.iter().zip(&rr) {
         for eye in ["R", "L"] {
             let ga = gaze(&h, a, eye)?;
@@ -143,6 +161,11 @@ pub fn compare(
         }
         for (m, &col) in model.muscles.iter().zip(&force_cols) {
             tmax = tmax.max((a[col] - b[col]).abs() / m.max_isometric_force);
+        }
+        for cols in angle_cols.iter().filter(|c| c.iter().any(Option::is_some)) {
+            let r = orientation(a, cols).transpose() * orientation(b, cols);
+            let cos = (0.5 * (r.x_axis.x + r.y_axis.y + r.z_axis.z - 1.0)).clamp(-1.0, 1.0);
+            cmax = cmax.max(cos.acos().to_degrees());
         }
     }
     Ok(Agreement {
@@ -156,6 +179,7 @@ pub fn compare(
         gaze_rms_deg: (sq / n as f64).sqrt(),
         gaze_max_deg: max,
         tendon_max_frac: tmax,
+        orientation_max_deg: cmax,
         seconds,
     })
 }
@@ -218,29 +242,31 @@ pub fn run(a: &Args) -> Result<()> {
 
 fn report(model: &Model, setup: &PlantSetup, pairs: &[(PathBuf, PathBuf)]) -> Result<()> {
     println!(
-        "{:<28} {:>5} {:>10} {:>10} {:>12}",
-        "sequence", "steps", "gaze RMS°", "gaze max°", "F_T max %Fmax"
+        "{:<28} {:>5} {:>10} {:>10} {:>12} {:>11}",
+        "sequence", "steps", "gaze RMS°", "gaze max°", "F_T max %Fmax", "orient max°"
     );
-    let (mut worst_rms, mut worst_max, mut worst_t, mut secs, mut steps) =
-        (0.0f64, 0.0f64, 0.0f64, 0.0, 0);
+    let (mut worst_rms, mut worst_max, mut worst_t, mut worst_c, mut secs, mut steps) =
+        (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0, 0);
     for (e, r) in pairs {
         let g = compare(model, setup, e, r)?;
         println!(
-            "{:<28} {:>5} {:>10.5} {:>10.5} {:>12.4}",
+            "{:<28} {:>5} {:>10.5} {:>10.5} {:>12.4} {:>11.5}",
             g.name,
             g.steps,
             g.gaze_rms_deg,
             g.gaze_max_deg,
-            100.0 * g.tendon_max_frac
+            100.0 * g.tendon_max_frac,
+            g.orientation_max_deg
         );
         worst_rms = worst_rms.max(g.gaze_rms_deg);
         worst_max = worst_max.max(g.gaze_max_deg);
         worst_t = worst_t.max(g.tendon_max_frac);
+        worst_c = worst_c.max(g.orientation_max_deg);
         secs += g.seconds;
         steps += g.steps;
     }
     println!(
-        "worst: gaze RMS {worst_rms:.5}°, gaze max {worst_max:.5}°, tendon {:.4} % Fmax; {:.0} steps/s incl. outputs ({})",
+        "worst: gaze RMS {worst_rms:.5}°, gaze max {worst_max:.5}°, tendon {:.4} % Fmax, orientation max {worst_c:.5}°; {:.0} steps/s incl. outputs ({})",
         100.0 * worst_t,
         steps as f64 / secs,
         setup.describe()

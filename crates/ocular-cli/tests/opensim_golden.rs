@@ -49,6 +49,12 @@ fn every_sequence_matches_opensim_within_the_required_accuracy() {
                 "{what}: tendon force error {:.3} % Fmax",
                 100.0 * g.tendon_max_frac
             );
+            // The gaze limit for the whole orientation: gaze does not see torsion.
+            assert!(
+                g.orientation_max_deg <= 0.2,
+                "{what}: orientation error {:.4}°",
+                g.orientation_max_deg
+            );
         }
     }
 }
@@ -99,6 +105,11 @@ fn elastic_tendon_variants_match_opensim_within_the_required_accuracy() {
             let what = format!("{kind}/{} ({})", g.name, setup.describe());
             assert!(g.gaze_rms_deg <= 0.05, "{what}: RMS {:.4}°", g.gaze_rms_deg);
             assert!(g.gaze_max_deg <= 0.2, "{what}: max {:.4}°", g.gaze_max_deg);
+            assert!(
+                g.orientation_max_deg <= 0.2,
+                "{what}: orientation {:.4}°",
+                g.orientation_max_deg
+            );
             assert!(
                 g.tendon_max_frac <= 0.01,
                 "{what}: tendon force error {:.3} % Fmax",

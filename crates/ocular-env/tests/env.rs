@@ -9,6 +9,7 @@ use ocular_env::{
     Env, EnvError, EyeEnv, FixationConfig, ObsLayout, ResetOptions, RewardKind, VecEnv,
 };
 use ocular_model::default_model;
+use ocular_sim::Integrator;
 
 fn env(config: FixationConfig) -> EyeEnv {
     EyeEnv::new(Arc::new(default_model().unwrap()), config).unwrap()
@@ -112,8 +113,12 @@ fn golden(name: &str) -> (Vec<String>, Vec<Vec<f64>>) {
 fn jeyerl_observation_equals_opensims_for_the_same_excitations() {
     let (eh, exc) = golden("pulse_step.excitations.csv");
     let (h, reference) = golden("pulse_step.opensim.csv");
+    // The layout against OpenSim's columns, at a tolerance where integration
+    // error is far below the limits used here; the default integrator's
+    // agreement is checked in ocular-cli's golden tests.
     let mut e = env(FixationConfig {
         layout: ObsLayout::JEyeRL,
+        integrator: Integrator::Dp5 { tolerance: 1e-5 },
         ..Default::default()
     });
     let (mut obs, _) = e

@@ -195,7 +195,7 @@ fn spec_dict<'py>(py: Python<'py>, s: &Spec) -> PyResult<Bound<'py, PyDict>> {
     d.set_item("normalized_actions", c.normalized_actions)?;
     let tol = match c.integrator {
         Integrator::Dp5 { tolerance } => tolerance,
-        _ => 5e-5,
+        _ => ocular_sim::DEFAULT_TOLERANCE,
     };
     d.set_item("tolerance", tol)?;
     d.set_item("paths", c.paths.to_string())?;
@@ -319,7 +319,7 @@ struct FixationEnv {
 #[pymethods]
 impl FixationEnv {
     #[new]
-    #[pyo3(signature = (model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=5e-5, paths="exact"))]
+    #[pyo3(signature = (model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=ocular_sim::DEFAULT_TOLERANCE, paths="exact"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         model: Option<String>,
@@ -492,7 +492,7 @@ struct FixationVecEnv {
 #[pymethods]
 impl FixationVecEnv {
     #[new]
-    #[pyo3(signature = (num_envs, threads=0, model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=5e-5, paths="exact"))]
+    #[pyo3(signature = (num_envs, threads=0, model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=ocular_sim::DEFAULT_TOLERANCE, paths="exact"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         num_envs: usize,
@@ -642,7 +642,7 @@ impl Plant {
     /// default state (with `equilibrate`, elastic-tendon fibres first set to
     /// equilibrium, as OpenSim's `equilibrateMuscles`); returns {column: array
     /// of T + 1 values} with the columns of `ocular simulate`.
-    #[pyo3(signature = (excitations, tolerance=5e-5, equilibrate=false, paths="exact"))]
+    #[pyo3(signature = (excitations, tolerance=ocular_sim::DEFAULT_TOLERANCE, equilibrate=false, paths="exact"))]
     fn simulate<'py>(
         &self,
         py: Python<'py>,

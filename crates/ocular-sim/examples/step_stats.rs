@@ -10,7 +10,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .nth(1)
         .map(|s| s.parse())
         .transpose()?
-        .unwrap_or(5e-5);
+        .unwrap_or(ocular_sim::DEFAULT_TOLERANCE);
     let model = default_model()?;
     let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
     let mut u = vec![0.05; 12];

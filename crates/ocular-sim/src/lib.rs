@@ -27,6 +27,6 @@ pub use muscle::MuscleState;
 pub use path::PathState;
 pub use path_table::{PathTable, Paths, SharedPathTable};
 pub use plant::{step, step_for};
-pub use plant::{Data, DataState, Integrator, SimError, CONTROL_STEP};
+pub use plant::{Data, DataState, Integrator, SimError, CONTROL_STEP, DEFAULT_TOLERANCE};
 
 pub use ocular_model::Model;

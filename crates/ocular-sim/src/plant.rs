@@ -89,6 +89,9 @@ pub enum SimError {
     },
 }
 
+/// Tolerance of the default integrator ([`Integrator::Dp5`]).
+pub const DEFAULT_TOLERANCE: f64 = 1e-3;
+
 /// Explicit integrators. Fixed-step ones split each control interval into
 /// `substeps` equal steps; the adaptive one controls its local error.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -103,19 +106,25 @@ pub enum Integrator {
         /// Substeps per control interval.
         substeps: u32,
     },
-    /// Dormand–Prince 5(4) with error control: each state component's local
-    /// error is kept below `tolerance`·(1 + |y|), like OpenSim's accuracy setting.
+    /// Dormand–Prince 5(4) with error control: the RMS over the state of
+    /// each component's local error per step, divided by its scale, is kept
+    /// below `tolerance`. The scales are absolute: 1 rad for angles, 1 rad/s
+    /// for speeds, 1 for activations, and a tenth of the tendon's toe stretch
+    /// (m) for fibre lengths.
     Dp5 {
-        /// Relative (and, for small values, absolute) local error tolerance.
+        /// Absolute local error tolerance, in units of each component's scale.
         tolerance: f64,
     },
 }
 
 impl Default for Integrator {
-    /// Dormand–Prince 5(4) at tolerance 5e-5: the cheapest setting measured to
-    /// stay within 0.05° RMS / 0.2° max of OpenSim on every golden sequence.
+    /// Dormand–Prince 5(4) at tolerance 1e-3: the cheapest setting measured to
+    /// stay within 0.05° RMS / 0.2° max of OpenSim on every golden sequence,
+    /// with a margin.
     fn default() -> Self {
-        Integrator::Dp5 { tolerance: 5e-5 }
+        Integrator::Dp5 {
+            tolerance: DEFAULT_TOLERANCE,
+        }
     }
 }
 
@@ -171,7 +180,7 @@ pub struct Data {
     /// error scale, tol·(abs + rel·|y|): (1, 1) for angles, speeds and
     /// activations; (the tendon's toe stretch, 0) for fibre lengths, whose
     /// errors matter on the tendon's scale, not the fibre's.
-    error_scale: Vec<(f64, f64)>,
+    error_scale: Vec<f64>,
     // Per-evaluation caches (preallocated; the step allocates nothing).
     bodies: Vec<BodyKin>,
     spheres: Vec<SphereKin>,
@@ -220,7 +229,9 @@ impl Data {
             }
         }
         let mut state = vec![0.0; next];
-        let mut error_scale = vec![(1.0, 1.0); next];
+        // Absolute scales: a relative part would loosen control exactly where
+        // an eye spins fast near the Euler singularity and needs it most.
+        let mut error_scale = vec![1.0; next];
         for c in &model.coordinates {
             if let Some(d) = c.dof {
                 state[d] = c.default_value;
@@ -233,7 +244,7 @@ impl Data {
                 // OpenSim's setFiberLength clamps to the minimum.
                 state[k] = m.default_fiber_length.max(m.minimum_fiber_length);
                 let toe = m.tendon_force_length.domain().1 - 1.0;
-                error_scale[k] = ((toe * m.tendon_slack_length).max(1e-9), 0.0);
+                error_scale[k] = (FIBRE_SCALE * toe * m.tendon_slack_length).max(1e-12);
             }
         }
         let n = state.len();
@@ -848,6 +859,10 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
     }
 }
 
+/// Fibre-length error scale as a fraction of the tendon's toe stretch: the
+/// fibre relaxes onto a stiff tendon, whose force follows its length closely.
+const FIBRE_SCALE: f64 = 0.1;
+
 /// |cos q₂| below which fixed-step integration hands over to DP5 (q₂ ≈ 70°).
 const SINGULAR_COS: f64 = 0.342;
 /// DP5 tolerance used near the singularity.
@@ -936,9 +951,13 @@ fn step_dp5(model: &Model, data: &mut Data, dt: f64, tol: f64) -> Result<(), Sim
             result = Err(SimError::StepTooSmall { time: data.time, h });
             break;
         }
+        // Equal steps to the end of the interval, none longer than proposed:
+        // no short last step wasting a stage set.
+        let rest = dt - t;
+        h = rest / (rest / h * (1.0 - 1e-9)).ceil().max(1.0);
         let last = t + h >= dt * (1.0 - 1e-12);
         if last {
-            h = dt - t;
+            h = rest;
         }
         for (s, a) in A.iter().enumerate() {
             for i in 0..n {
@@ -958,8 +977,7 @@ fn step_dp5(model: &Model, data: &mut Data, dt: f64, tol: f64) -> Result<(), Sim
             for (j, kj) in k.iter().enumerate() {
                 e += E[j] * kj[i];
             }
-            let (abs, rel) = data.error_scale[i];
-            let sc = tol * (abs + rel * x[i].abs().max(y[i].abs()));
+            let sc = tol * data.error_scale[i];
             let r = h * e / sc;
             if !r.is_finite() || !y[i].is_finite() {
                 finite = false;

@@ -24,7 +24,7 @@ class FixationEnv:
         nominal_target: tuple[float, float, float] = (1.0, 0.0, 0.0),
         weights: dict[str, float] | None = None,
         normalized_actions: bool = False,
-        tolerance: float = 5e-5,
+        tolerance: float = 1e-3,
         paths: str = "exact",
     ) -> None: ...
     def spec(self) -> dict[str, Any]: ...
@@ -81,7 +81,7 @@ class Plant:
     def simulate(
         self,
         excitations: npt.ArrayLike,
-        tolerance: float = 5e-5,
+        tolerance: float = 1e-3,
         equilibrate: bool = False,
         paths: str = "exact",
     ) -> dict[str, npt.NDArray[np.float64]]: ...
