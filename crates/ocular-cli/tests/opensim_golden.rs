@@ -60,6 +60,31 @@ fn every_sequence_matches_opensim_within_the_required_accuracy() {
 }
 
 #[test]
+fn fixed_rk4_with_four_substeps_matches_opensim_too() {
+    // Fixed steps with the hand-over to DP5 near the singularity and for a
+    // tumbling eye: the fast option of the README's trade-off table.
+    let model = default_model().unwrap();
+    let setup = PlantSetup::exact(Integrator::Rk4 { substeps: 4 });
+    for (exc, reference) in &golden_pairs(&golden_dir()).unwrap() {
+        let g = compare(&model, &setup, exc, reference).unwrap();
+        assert!(
+            g.gaze_rms_deg <= 0.05,
+            "{}: RMS {:.4}°",
+            g.name,
+            g.gaze_rms_deg
+        );
+        assert!(
+            g.gaze_max_deg <= 0.2,
+            "{}: max {:.4}°",
+            g.name,
+            g.gaze_max_deg
+        );
+        assert!(g.tendon_max_frac <= 0.01, "{}: tendon", g.name);
+        assert!(g.orientation_max_deg <= 0.2, "{}: orientation", g.name);
+    }
+}
+
+#[test]
 fn opensim_agreement_converges_with_tighter_tolerance() {
     // The remaining difference is integration error, not modelling error.
     let model = default_model().unwrap();

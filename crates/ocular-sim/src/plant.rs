@@ -93,7 +93,9 @@ pub enum SimError {
 pub const DEFAULT_TOLERANCE: f64 = 1e-3;
 
 /// Explicit integrators. Fixed-step ones split each control interval into
-/// `substeps` equal steps; the adaptive one controls its local error.
+/// `substeps` equal steps, and hand an interval to DP5 (tolerance 1e-4) when
+/// an eye starts or ends it within 20° of the Euler singularity or turning
+/// more than 0.1 rad per substep; the adaptive one controls its local error.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Integrator {
     /// Classic 4th-order Runge–Kutta (4 evaluations per substep).
@@ -785,7 +787,7 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
     if let Integrator::Dp5 { tolerance } = data.integrator {
         return step_dp5(model, data, dt, tolerance);
     }
-    if near_singular(data) {
+    if near_singular(data, dt / data.integrator.substeps() as f64) {
         return step_dp5(model, data, dt, SINGULAR_TOLERANCE);
     }
     let n = data.state.len();
@@ -837,9 +839,9 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
     let ok = x.iter().all(|v| v.is_finite());
     data.k = k;
     data.tmp = y;
-    if !ok || near_singular_state(&x, data.n_dof) {
+    if !ok || near_singular_state(&x, data.n_dof, h) {
         // Fixed steps cannot follow q̇ ~ 1/cos q₂ near the Euler-angle
-        // singularity: redo this interval with error control.
+        // singularity, nor a tumbling eye: redo this interval with error control.
         data.state = start;
         data.start = x;
         return step_dp5(model, data, dt, SINGULAR_TOLERANCE);
@@ -866,14 +868,20 @@ const FIBRE_SCALE: f64 = 0.1;
 /// |cos q₂| below which fixed-step integration hands over to DP5 (q₂ ≈ 70°).
 const SINGULAR_COS: f64 = 0.342;
 /// DP5 tolerance used near the singularity.
-const SINGULAR_TOLERANCE: f64 = 1e-6;
+const SINGULAR_TOLERANCE: f64 = 1e-4;
 
-fn near_singular_state(x: &[f64], n_dof: usize) -> bool {
+/// Largest turn per fixed substep, rad, before the interval hands over: an
+/// eye tumbling through the singularity spins at thousands of °/s, and fixed
+/// steps there feed energy into it until it runs away.
+const MAX_TURN: f64 = 0.1;
+
+fn near_singular_state(x: &[f64], n_dof: usize, h: f64) -> bool {
     (0..n_dof / 3).any(|j| x[3 * j + 1].cos().abs() < SINGULAR_COS)
+        || x[n_dof..2 * n_dof].iter().any(|w| w.abs() * h > MAX_TURN)
 }
 
-fn near_singular(data: &Data) -> bool {
-    near_singular_state(&data.state, data.n_dof)
+fn near_singular(data: &Data, h: f64) -> bool {
+    near_singular_state(&data.state, data.n_dof, h)
 }
 
 // Dormand–Prince 5(4) tableau (Dormand & Prince 1980).

@@ -6,7 +6,7 @@ use glam::{DMat3, DVec3};
 use ocular_model::func::{CubicSpline, Func1};
 use ocular_model::{default_model, Model, PointLocation};
 use ocular_sim::actions::{is_right, single_muscle_action};
-use ocular_sim::{step, Data, PathTable, Paths, SimError};
+use ocular_sim::{step, Data, Integrator, PathTable, Paths, SimError};
 use proptest::prelude::*;
 
 fn run(model: &Model, rows: &[Vec<f64>]) -> Data {
@@ -602,4 +602,41 @@ fn moment_arms_come_from_the_exact_geometry_with_a_path_table_too() {
     for i in 0..model.muscles.len() {
         assert_eq!(exact.moment_arms(&model, i), table.moment_arms(&model, i));
     }
+}
+
+#[test]
+fn fixed_steps_hand_a_tumbling_eye_over_instead_of_spinning_it_up() {
+    // The bench's stream (episodes of 100 steps from rest, uniform random
+    // excitations held 5 steps): its right eye tumbles through the
+    // singularity at thousands of °/s, where fixed steps that hand over only
+    // near the singularity fed energy into it until it spun at 2·10⁸ °/s
+    // (rk4:4 here; rk4:6 until DP5 gave up with StepTooSmall in the bench).
+    let model = default_model().unwrap();
+    let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+    let mut u = vec![0.05; 12];
+    let mut d = Data::new(&model);
+    let mut fastest: f64 = 0.0;
+    for k in 0..8000 {
+        if k % 100 == 0 {
+            d = Data::new(&model);
+            d.integrator = Integrator::Rk4 { substeps: 4 };
+        }
+        if k % 5 == 0 {
+            for v in u.iter_mut() {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                *v = f64::from(((x >> 11) as f64 / (1u64 << 53) as f64) as f32);
+            }
+        }
+        d.set_excitations(&model, &u).unwrap();
+        step(&model, &mut d).unwrap_or_else(|e| panic!("step {k}: {e}"));
+        fastest = fastest.max(d.u().iter().fold(0.0, |m, w| m.max(w.abs())));
+    }
+    // Tumbles stay tumbles (OpenSim's reference sequence reaches 10 000°/s).
+    assert!(
+        fastest.to_degrees() < 50_000.0,
+        "{}°/s",
+        fastest.to_degrees()
+    );
 }
