@@ -178,10 +178,9 @@ pub struct Data {
     n_dof: usize,
     /// State index of each muscle's fibre length (elastic tendons only).
     fiber_state: Vec<Option<usize>>,
-    /// Per state: (absolute, relative) weights of the adaptive integrator's
-    /// error scale, tol·(abs + rel·|y|): (1, 1) for angles, speeds and
-    /// activations; (the tendon's toe stretch, 0) for fibre lengths, whose
-    /// errors matter on the tendon's scale, not the fibre's.
+    /// Per state: the adaptive integrator's absolute error scale, 1 for
+    /// angles, speeds and activations; a tenth of the tendon's toe stretch for
+    /// fibre lengths, whose errors matter on the tendon's scale, not the fibre's.
     error_scale: Vec<f64>,
     // Per-evaluation caches (preallocated; the step allocates nothing).
     bodies: Vec<BodyKin>,
