@@ -5,7 +5,7 @@
 
 use std::path::PathBuf;
 
-use ocular_cli::validate::{compare, golden_model_path, golden_pairs};
+use ocular_cli::validate::{compare, golden_model_path, golden_pairs, Agreement};
 use ocular_cli::PlantSetup;
 use ocular_model::{default_model, load_osim};
 use ocular_sim::{Integrator, Paths};
@@ -21,6 +21,31 @@ fn setups() -> [PlantSetup; 2] {
     ]
 }
 
+/// The limits: gaze 0.05° RMS and 0.2° max, tendon force 1 % F_max,
+/// and the gaze limit for the whole orientation (gaze does not see torsion).
+fn assert_within_limits(g: &Agreement, what: &str) {
+    assert!(
+        g.gaze_rms_deg <= 0.05,
+        "{what}: gaze RMS {:.4}°",
+        g.gaze_rms_deg
+    );
+    assert!(
+        g.gaze_max_deg <= 0.2,
+        "{what}: gaze max {:.4}°",
+        g.gaze_max_deg
+    );
+    assert!(
+        g.tendon_max_frac <= 0.01,
+        "{what}: tendon force error {:.3} % Fmax",
+        100.0 * g.tendon_max_frac
+    );
+    assert!(
+        g.orientation_max_deg <= 0.2,
+        "{what}: orientation error {:.4}°",
+        g.orientation_max_deg
+    );
+}
+
 fn golden_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../ocular-sim/tests/golden")
 }
@@ -33,28 +58,7 @@ fn every_sequence_matches_opensim_within_the_required_accuracy() {
     for setup in setups() {
         for (exc, reference) in &pairs {
             let g = compare(&model, &setup, exc, reference).unwrap();
-            let what = format!("{} ({})", g.name, setup.describe());
-            assert!(
-                g.gaze_rms_deg <= 0.05,
-                "{what}: gaze RMS {:.4}°",
-                g.gaze_rms_deg
-            );
-            assert!(
-                g.gaze_max_deg <= 0.2,
-                "{what}: gaze max {:.4}°",
-                g.gaze_max_deg
-            );
-            assert!(
-                g.tendon_max_frac <= 0.01,
-                "{what}: tendon force error {:.3} % Fmax",
-                100.0 * g.tendon_max_frac
-            );
-            // The gaze limit for the whole orientation: gaze does not see torsion.
-            assert!(
-                g.orientation_max_deg <= 0.2,
-                "{what}: orientation error {:.4}°",
-                g.orientation_max_deg
-            );
+            assert_within_limits(&g, &format!("{} ({})", g.name, setup.describe()));
         }
     }
 }
@@ -67,20 +71,7 @@ fn fixed_rk4_with_four_substeps_matches_opensim_too() {
     let setup = PlantSetup::exact(Integrator::Rk4 { substeps: 4 });
     for (exc, reference) in &golden_pairs(&golden_dir()).unwrap() {
         let g = compare(&model, &setup, exc, reference).unwrap();
-        assert!(
-            g.gaze_rms_deg <= 0.05,
-            "{}: RMS {:.4}°",
-            g.name,
-            g.gaze_rms_deg
-        );
-        assert!(
-            g.gaze_max_deg <= 0.2,
-            "{}: max {:.4}°",
-            g.name,
-            g.gaze_max_deg
-        );
-        assert!(g.tendon_max_frac <= 0.01, "{}: tendon", g.name);
-        assert!(g.orientation_max_deg <= 0.2, "{}: orientation", g.name);
+        assert_within_limits(&g, &format!("{} ({})", g.name, setup.describe()));
     }
 }
 
@@ -127,19 +118,7 @@ fn elastic_tendon_variants_match_opensim_within_the_required_accuracy() {
             .flat_map(|s| pairs.iter().map(move |p| (s, p)))
         {
             let g = compare(&model, setup, exc, reference).unwrap();
-            let what = format!("{kind}/{} ({})", g.name, setup.describe());
-            assert!(g.gaze_rms_deg <= 0.05, "{what}: RMS {:.4}°", g.gaze_rms_deg);
-            assert!(g.gaze_max_deg <= 0.2, "{what}: max {:.4}°", g.gaze_max_deg);
-            assert!(
-                g.orientation_max_deg <= 0.2,
-                "{what}: orientation {:.4}°",
-                g.orientation_max_deg
-            );
-            assert!(
-                g.tendon_max_frac <= 0.01,
-                "{what}: tendon force error {:.3} % Fmax",
-                100.0 * g.tendon_max_frac
-            );
+            assert_within_limits(&g, &format!("{kind}/{} ({})", g.name, setup.describe()));
         }
     }
 }
