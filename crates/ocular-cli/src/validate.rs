@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use ocular_model::{rotation_xyz_body_fixed, Model, MotionType};
+use ocular_model::{rotation_xyz_body_fixed, Model};
 use ocular_sim::Data;
 
 use crate::PlantSetup;
@@ -133,20 +133,24 @@ pub fn compare(
                 .with_context(|| format!("no column {name}"))
         })
         .collect::<Result<Vec<_>>>()?;
-    // Per rotating joint, the columns of its x, y, z angles (None: locked).
-    let mut angle_cols = vec![[None; 3]; model.joints.len()];
-    for c in &model.coordinates {
-        if c.dof.is_some() && c.motion_type == MotionType::Rotational && c.axis < 3 {
-            let col = h
-                .iter()
-                .position(|x| *x == c.name)
-                .with_context(|| format!("no column {}", c.name))?;
-            angle_cols[c.joint][c.axis] = Some((col, c.default_value));
-        }
-    }
-    let orientation = |row: &[f64], cols: &[Option<(usize, f64)>; 3]| {
-        let q = cols.map(|c| c.map_or(0.0, |(i, _)| row[i]));
-        rotation_xyz_body_fixed(glam::DVec3::from_array(q))
+    // Per rotating joint, the columns of its x, y, z angles.
+    let angle_cols = model
+        .joints
+        .iter()
+        .map(|j| {
+            let mut cols = [0; 3];
+            for (col, &ci) in cols.iter_mut().zip(&j.rotation_coords) {
+                let name = &model.coordinates[ci].name;
+                *col = h
+                    .iter()
+                    .position(|x| x == name)
+                    .with_context(|| format!("no column {name}"))?;
+            }
+            Ok(cols)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let orientation = |row: &[f64], cols: &[usize; 3]| {
+        rotation_xyz_body_fixed(glam::DVec3::from_array(cols.map(|i| row[i])))
     };
     let (mut sq, mut n, mut max) = (0.0, 0usize, 0.0f64);
     let (mut tmax, mut cmax) = (0.0f64, 0.0f64);
@@ -162,7 +166,7 @@ pub fn compare(
         for (m, &col) in model.muscles.iter().zip(&force_cols) {
             tmax = tmax.max((a[col] - b[col]).abs() / m.max_isometric_force);
         }
-        for cols in angle_cols.iter().filter(|c| c.iter().any(Option::is_some)) {
+        for cols in &angle_cols {
             let r = orientation(a, cols).transpose() * orientation(b, cols);
             let cos = (0.5 * (r.x_axis.x + r.y_axis.y + r.z_axis.z - 1.0)).clamp(-1.0, 1.0);
             cmax = cmax.max(cos.acos().to_degrees());
