@@ -93,9 +93,10 @@ pub enum SimError {
 pub const DEFAULT_TOLERANCE: f64 = 1e-3;
 
 /// Explicit integrators. Fixed-step ones split each control interval into
-/// `substeps` equal steps, and hand an interval to DP5 (tolerance 1e-4) when
-/// an eye starts or ends it within 20° of the Euler singularity or turning
-/// more than 0.1 rad per substep; the adaptive one controls its local error.
+/// `substeps` equal steps, and hand an interval to DP5 at the default
+/// tolerance when an eye starts or ends it within 20° of the Euler
+/// singularity or turning more than 0.1 rad per substep; the adaptive one
+/// controls its local error.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Integrator {
     /// Classic 4th-order Runge–Kutta (4 evaluations per substep).
@@ -787,7 +788,7 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
         return step_dp5(model, data, dt, tolerance);
     }
     if near_singular(data, dt / data.integrator.substeps() as f64) {
-        return step_dp5(model, data, dt, SINGULAR_TOLERANCE);
+        return step_dp5(model, data, dt, HANDOVER_TOLERANCE);
     }
     let n = data.state.len();
     let steps = data.integrator.substeps();
@@ -843,7 +844,7 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
         // singularity, nor a tumbling eye: redo this interval with error control.
         data.state = start;
         data.start = x;
-        return step_dp5(model, data, dt, SINGULAR_TOLERANCE);
+        return step_dp5(model, data, dt, HANDOVER_TOLERANCE);
     }
     if ok {
         data.state = x;
@@ -866,8 +867,10 @@ const FIBRE_SCALE: f64 = 0.1;
 
 /// |cos q₂| below which fixed-step integration hands over to DP5 (q₂ ≈ 70°).
 const SINGULAR_COS: f64 = 0.342;
-/// DP5 tolerance used near the singularity.
-const SINGULAR_TOLERANCE: f64 = 1e-4;
+/// DP5 tolerance of a handed-over interval: the default's, which meets the
+/// accuracy limits on its own (1e-4 cost 45 evaluations per hand-over on the
+/// bench load against 31, for no gain that the golden suite shows).
+const HANDOVER_TOLERANCE: f64 = DEFAULT_TOLERANCE;
 
 /// Largest turn per fixed substep, rad, before the interval hands over: an
 /// eye tumbling through the singularity spins at thousands of °/s, and fixed
