@@ -15,6 +15,8 @@ use crate::ModelError;
 
 /// Intervals per Bézier section of the Hermite table that serves fast evaluation.
 const TABLE_INTERVALS: usize = 1024;
+/// Most Bézier sections of any curve (the active force–length curve has five).
+const MAX_SECTIONS: usize = 8;
 /// Largest Hermite error (at interval quarter points) for a table interval to
 /// be served from the table; other intervals are evaluated exactly.
 const TABLE_TOL: f64 = 1e-12;
@@ -128,9 +130,13 @@ pub struct SmoothCurve {
     /// where higher derivatives jump.
     /// Intervals where the interpolant would miss TABLE_TOL hold NaN.
     table: Arc<Vec<[f64; 6]>>,
-    /// Per section: [x_start, x_end, table intervals per unit x], compact so
-    /// that the lookup touches one cache line.
-    index: Arc<Vec<[f64; 3]>>,
+    /// Where each section after the first starts, padded with +∞: the
+    /// section holding x is the count of joins at or below it, found without
+    /// a branch (the search loop it replaced mispredicted on every crossing).
+    joins: [f64; MAX_SECTIONS],
+    /// Per section: its start and table intervals per unit x.
+    starts: [f64; MAX_SECTIONS],
+    inv_h: [f64; MAX_SECTIONS],
     x0: f64,
     x1: f64,
     y0: f64,
@@ -212,18 +218,25 @@ impl SmoothCurve {
                 }
             }
         }
-        let index = sections
-            .iter()
-            .map(|s| {
-                let inv_h = TABLE_INTERVALS as f64 * s.inv_width / GUESS_SAMPLES as f64;
-                [s.x_start, s.x_end, inv_h]
-            })
-            .collect();
+        // Every construction below has at most five sections.
+        debug_assert!(sections.len() <= MAX_SECTIONS);
+        let mut joins = [f64::INFINITY; MAX_SECTIONS];
+        let mut starts = [0.0; MAX_SECTIONS];
+        let mut inv_h = [0.0; MAX_SECTIONS];
+        for (k, s) in sections.iter().enumerate().take(MAX_SECTIONS) {
+            if k > 0 {
+                joins[k - 1] = s.x_start;
+            }
+            starts[k] = s.x_start;
+            inv_h[k] = TABLE_INTERVALS as f64 * s.inv_width / GUESS_SAMPLES as f64;
+        }
         Self {
             name: name.to_owned(),
             sections: Arc::new(sections),
             table: Arc::new(table),
-            index: Arc::new(index),
+            joins,
+            starts,
+            inv_h,
             x0,
             x1,
             y0,
@@ -253,18 +266,12 @@ impl SmoothCurve {
         if !(x >= self.x0 && x <= self.x1) {
             return None;
         }
-        let index = &self.index;
-        let mut k = index.len() - 1;
-        for (i, sec) in index.iter().enumerate() {
-            if x < sec[1] {
-                k = i;
-                break;
-            }
-        }
-        let [x_start, _, inv_h] = index[k];
-        let s = ((x - x_start) * inv_h).max(0.0);
-        // Truncation is floor here (s >= 0) and avoids a libm call.
-        let i = (s as usize).min(TABLE_INTERVALS - 1);
+        let k = self.joins.iter().filter(|&&j| x >= j).count();
+        let inv_h = self.inv_h[k];
+        let s = ((x - self.starts[k]) * inv_h).max(0.0);
+        // Truncation is floor here (s >= 0); through u32 it is a single
+        // conversion where usize needs a range fix-up.
+        let i = (s as u32 as usize).min(TABLE_INTERVALS - 1);
         let c = &self.table[k * (TABLE_INTERVALS + 1) + i];
         if c[0].is_nan() {
             return None;
