@@ -41,7 +41,8 @@ pub fn parse_precision(s: &str) -> Result<ocular_rl::mlp::Precision> {
 }
 
 /// Parses an integrator spec: `rk4:N`, `rk3:N` (N substeps per 10 ms) or
-/// `dp5:TOL` (adaptive Dormand–Prince with relative tolerance TOL).
+/// `dp5:TOL` / `tsit5:TOL` (adaptive Dormand–Prince or Tsitouras 5(4) with
+/// absolute tolerance TOL).
 pub fn parse_integrator(s: &str) -> Result<Integrator> {
     if s == "default" {
         return Ok(Integrator::default());
@@ -66,7 +67,7 @@ pub fn parse_integrator(s: &str) -> Result<Integrator> {
         "rk3" => Integrator::Rk3 {
             substeps: substeps()?,
         },
-        "dp5" => {
+        "dp5" | "tsit5" => {
             let tolerance: f64 = if n.is_empty() {
                 1e-6
             } else {
@@ -76,9 +77,13 @@ pub fn parse_integrator(s: &str) -> Result<Integrator> {
             if !(tolerance > 0.0 && tolerance < 1.0) {
                 bail!("tolerance must be in (0, 1)");
             }
-            Integrator::Dp5 { tolerance }
+            if name == "dp5" {
+                Integrator::Dp5 { tolerance }
+            } else {
+                Integrator::Tsit5 { tolerance }
+            }
         }
-        _ => bail!("unknown integrator '{name}' (rk4:N, rk3:N or dp5:TOL)"),
+        _ => bail!("unknown integrator '{name}' (rk4:N, rk3:N, dp5:TOL or tsit5:TOL)"),
     })
 }
 
@@ -116,7 +121,7 @@ impl PlantSetup {
         Ok(())
     }
 
-    /// Short description, e.g. `Dp5 { tolerance: 0.001 }, paths table:25`.
+    /// Short description, e.g. `Tsit5 { tolerance: 0.001 }, paths table:25`.
     pub fn describe(&self) -> String {
         format!("{:?}, paths {}", self.integrator, self.paths)
     }

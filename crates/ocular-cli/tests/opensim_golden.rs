@@ -64,8 +64,32 @@ fn every_sequence_matches_opensim_within_the_required_accuracy() {
 }
 
 #[test]
+fn the_default_meets_the_limits_at_neighbouring_tolerances_too() {
+    // Errors on the tumbling sequence are an erratic function of the
+    // tolerance (each one changes the step sequence through the Euler
+    // singularity): DP5 met the limits at 1e-3 but not at 1.1e-3 or 1.2e-3
+    // (orientation 0.22°, 0.23°). A default must not sit in such a pocket.
+    let model = default_model().unwrap();
+    let Integrator::Tsit5 { tolerance } = Integrator::default() else {
+        panic!("the default is Tsit5");
+    };
+    for factor in [0.6, 0.8, 0.9, 1.1, 1.25] {
+        for paths in [Paths::Exact, Paths::TABLE] {
+            let setup = PlantSetup {
+                integrator: Integrator::adaptive(factor * tolerance),
+                paths,
+            };
+            for (exc, reference) in &golden_pairs(&golden_dir()).unwrap() {
+                let g = compare(&model, &setup, exc, reference).unwrap();
+                assert_within_limits(&g, &format!("{} ({})", g.name, setup.describe()));
+            }
+        }
+    }
+}
+
+#[test]
 fn fixed_rk4_with_four_substeps_matches_opensim_too() {
-    // Fixed steps with the hand-over to DP5 near the singularity and for a
+    // Fixed steps with the hand-over to the default integrator near the singularity and for a
     // tumbling eye: the fast option of the README's trade-off table.
     let model = default_model().unwrap();
     let setup = PlantSetup::exact(Integrator::Rk4 { substeps: 4 });

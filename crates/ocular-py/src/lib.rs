@@ -149,7 +149,7 @@ fn make_spec(
             reward,
             weights: w,
             normalized_actions,
-            integrator: Integrator::Dp5 { tolerance },
+            integrator: Integrator::adaptive(tolerance),
             paths,
             ..FixationConfig::default()
         },
@@ -194,7 +194,7 @@ fn spec_dict<'py>(py: Python<'py>, s: &Spec) -> PyResult<Bound<'py, PyDict>> {
     d.set_item("weights", w)?;
     d.set_item("normalized_actions", c.normalized_actions)?;
     let tol = match c.integrator {
-        Integrator::Dp5 { tolerance } => tolerance,
+        Integrator::Dp5 { tolerance } | Integrator::Tsit5 { tolerance } => tolerance,
         _ => ocular_sim::DEFAULT_TOLERANCE,
     };
     d.set_item("tolerance", tol)?;
@@ -666,7 +666,7 @@ impl Plant {
         let model = self.model.clone();
         let result = py.allow_threads(move || -> Result<(Vec<String>, Vec<Vec<f64>>), String> {
             let mut d = Data::new(&model);
-            d.integrator = Integrator::Dp5 { tolerance };
+            d.integrator = Integrator::adaptive(tolerance);
             d.set_paths(&model, paths).map_err(|e| e.to_string())?;
             if equilibrate {
                 d.equilibrate_muscles(&model).map_err(|e| e.to_string())?;

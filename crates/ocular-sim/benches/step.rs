@@ -12,9 +12,9 @@ use ocular_sim::{step, Data, Integrator, Paths};
 fn bench_step(c: &mut Criterion) {
     let model = default_model().expect("embedded model");
     for (name, integ, paths) in [
-        ("step_10ms_default_dp5", Integrator::default(), Paths::Exact),
+        ("step_10ms_default", Integrator::default(), Paths::Exact),
         (
-            "step_10ms_default_dp5_table",
+            "step_10ms_default_table",
             Integrator::default(),
             Paths::TABLE,
         ),

@@ -17,7 +17,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (mut acc, mut rej, mut ev, mut n) = (0, 0, 0, 0);
     for ep in 0..20 {
         let mut d = Data::new(&model);
-        d.integrator = Integrator::Dp5 { tolerance: tol };
+        d.integrator = Integrator::adaptive(tol);
         for k in 0..100 {
             if k % 5 == 0 {
                 for v in u.iter_mut() {

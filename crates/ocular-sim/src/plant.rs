@@ -89,7 +89,7 @@ pub enum SimError {
     },
 }
 
-/// Tolerance of the default integrator ([`Integrator::Dp5`]).
+/// Tolerance of the default integrator ([`Integrator::Tsit5`]).
 pub const DEFAULT_TOLERANCE: f64 = 1e-3;
 
 /// Explicit integrators. Fixed-step ones split each control interval into
@@ -118,24 +118,38 @@ pub enum Integrator {
         /// Absolute local error tolerance, in units of each component's scale.
         tolerance: f64,
     },
+    /// Tsitouras 5(4) (Tsitouras 2011, Comput Math Appl 62:770): the same
+    /// seven-stage, first-same-as-last form and error control as [`Integrator::Dp5`],
+    /// with coefficients chosen for a smaller principal error.
+    Tsit5 {
+        /// Absolute local error tolerance, in units of each component's scale.
+        tolerance: f64,
+    },
 }
 
 impl Default for Integrator {
-    /// Dormand–Prince 5(4) at tolerance 1e-3: the cheapest setting measured to
-    /// stay within 0.05° RMS / 0.2° max of OpenSim on every golden sequence,
-    /// with a margin.
+    /// Tsitouras 5(4) at tolerance 1e-3. Every golden sequence stays within
+    /// 0.05° RMS / 0.2° max of OpenSim at this tolerance and at every one
+    /// tried from 0.6 to 1.25 times it (test
+    /// `the_default_meets_the_limits_at_neighbouring_tolerances_too`); DP5
+    /// met them at 1e-3 but not at 1.1e-3 or 1.2e-3.
     fn default() -> Self {
-        Integrator::Dp5 {
+        Integrator::Tsit5 {
             tolerance: DEFAULT_TOLERANCE,
         }
     }
 }
 
 impl Integrator {
+    /// The default method ([`Integrator::Tsit5`]) at another tolerance.
+    pub fn adaptive(tolerance: f64) -> Self {
+        Integrator::Tsit5 { tolerance }
+    }
+
     fn substeps(&self) -> u32 {
         match *self {
             Integrator::Rk4 { substeps } | Integrator::Rk3 { substeps } => substeps.max(1),
-            Integrator::Dp5 { .. } => 1,
+            Integrator::Dp5 { .. } | Integrator::Tsit5 { .. } => 1,
         }
     }
 }
@@ -784,11 +798,15 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
     if !(dt.is_finite() && dt > 0.0) {
         return Err(SimError::InvalidStep(dt));
     }
-    if let Integrator::Dp5 { tolerance } = data.integrator {
-        return step_dp5(model, data, dt, tolerance);
+    match data.integrator {
+        Integrator::Dp5 { tolerance } => return step_adaptive(model, data, dt, &DOPRI5, tolerance),
+        Integrator::Tsit5 { tolerance } => {
+            return step_adaptive(model, data, dt, &TSIT5, tolerance)
+        }
+        Integrator::Rk4 { .. } | Integrator::Rk3 { .. } => {}
     }
     if near_singular(data, dt / data.integrator.substeps() as f64) {
-        return step_dp5(model, data, dt, HANDOVER_TOLERANCE);
+        return hand_over(model, data, dt);
     }
     let n = data.state.len();
     let steps = data.integrator.substeps();
@@ -819,7 +837,9 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
                     x[i] += h / 6.0 * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]);
                 }
             }
-            Integrator::Dp5 { .. } => unreachable!("handled above"),
+            Integrator::Dp5 { .. } | Integrator::Tsit5 { .. } => {
+                unreachable!("handled above")
+            }
             Integrator::Rk3 { .. } => {
                 evaluate(model, data, &x, &mut k[0]);
                 for i in 0..n {
@@ -844,7 +864,7 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
         // singularity, nor a tumbling eye: redo this interval with error control.
         data.state = start;
         data.start = x;
-        return step_dp5(model, data, dt, HANDOVER_TOLERANCE);
+        return hand_over(model, data, dt);
     }
     if ok {
         data.state = x;
@@ -867,10 +887,6 @@ const FIBRE_SCALE: f64 = 0.1;
 
 /// |cos q₂| below which fixed-step integration hands over to DP5 (q₂ ≈ 70°).
 const SINGULAR_COS: f64 = 0.342;
-/// DP5 tolerance of a handed-over interval: the default's, which meets the
-/// accuracy limits on its own (1e-4 cost 45 evaluations per hand-over on the
-/// bench load against 31, for no gain that the golden suite shows).
-const HANDOVER_TOLERANCE: f64 = DEFAULT_TOLERANCE;
 
 /// Largest turn per fixed substep, rad, before the interval hands over: an
 /// eye tumbling through the singularity spins at thousands of °/s, and fixed
@@ -886,48 +902,125 @@ fn near_singular(data: &Data, h: f64) -> bool {
     near_singular_state(&data.state, data.n_dof, h)
 }
 
-// Dormand–Prince 5(4) tableau (Dormand & Prince 1980).
-const A: [[f64; 6]; 6] = [
-    [1.0 / 5.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    [3.0 / 40.0, 9.0 / 40.0, 0.0, 0.0, 0.0, 0.0],
-    [44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0, 0.0, 0.0, 0.0],
-    [
-        19372.0 / 6561.0,
-        -25360.0 / 2187.0,
-        64448.0 / 6561.0,
-        -212.0 / 729.0,
-        0.0,
-        0.0,
+/// A seven-stage, first-same-as-last embedded pair of order 5(4): stage
+/// rows `a` (the last is the 5th-order weights) and error weights `e`
+/// (5th- minus 4th-order weights).
+struct Tableau {
+    a: [[f64; 6]; 6],
+    e: [f64; 7],
+}
+
+/// Dormand–Prince 5(4) (Dormand & Prince 1980).
+const DOPRI5: Tableau = Tableau {
+    a: [
+        [1.0 / 5.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        [3.0 / 40.0, 9.0 / 40.0, 0.0, 0.0, 0.0, 0.0],
+        [44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0, 0.0, 0.0, 0.0],
+        [
+            19372.0 / 6561.0,
+            -25360.0 / 2187.0,
+            64448.0 / 6561.0,
+            -212.0 / 729.0,
+            0.0,
+            0.0,
+        ],
+        [
+            9017.0 / 3168.0,
+            -355.0 / 33.0,
+            46732.0 / 5247.0,
+            49.0 / 176.0,
+            -5103.0 / 18656.0,
+            0.0,
+        ],
+        [
+            35.0 / 384.0,
+            0.0,
+            500.0 / 1113.0,
+            125.0 / 192.0,
+            -2187.0 / 6784.0,
+            11.0 / 84.0,
+        ],
     ],
-    [
-        9017.0 / 3168.0,
-        -355.0 / 33.0,
-        46732.0 / 5247.0,
-        49.0 / 176.0,
-        -5103.0 / 18656.0,
+    e: [
+        71.0 / 57600.0,
         0.0,
+        -71.0 / 16695.0,
+        71.0 / 1920.0,
+        -17253.0 / 339200.0,
+        22.0 / 525.0,
+        -1.0 / 40.0,
     ],
-    [
-        35.0 / 384.0,
-        0.0,
-        500.0 / 1113.0,
-        125.0 / 192.0,
-        -2187.0 / 6784.0,
-        11.0 / 84.0,
+};
+
+/// Tsitouras 5(4) (Tsitouras 2011, table 1).
+const TSIT5: Tableau = Tableau {
+    a: [
+        [0.161, 0.0, 0.0, 0.0, 0.0, 0.0],
+        [-0.008480655492356989, 0.335480655492357, 0.0, 0.0, 0.0, 0.0],
+        [
+            2.8971530571054935,
+            -6.359448489975075,
+            4.3622954328695815,
+            0.0,
+            0.0,
+            0.0,
+        ],
+        [
+            5.325864828439257,
+            -11.748883564062828,
+            7.4955393428898365,
+            -0.09249506636175525,
+            0.0,
+            0.0,
+        ],
+        [
+            5.86145544294642,
+            -12.92096931784711,
+            8.159367898576159,
+            -0.071584973281401,
+            -0.028269050394068383,
+            0.0,
+        ],
+        [
+            0.09646076681806523,
+            0.01,
+            0.4798896504144996,
+            1.379008574103742,
+            -3.290069515436081,
+            2.324710524099774,
+        ],
     ],
-];
-const E: [f64; 7] = [
-    71.0 / 57600.0,
-    0.0,
-    -71.0 / 16695.0,
-    71.0 / 1920.0,
-    -17253.0 / 339200.0,
-    22.0 / 525.0,
-    -1.0 / 40.0,
-];
+    e: [
+        -0.001780011052225777,
+        -0.0008164344596567469,
+        0.007880878010261995,
+        -0.1447110071732629,
+        0.5823571654525552,
+        -0.45808210592918697,
+        1.0 / 66.0,
+    ],
+};
+
 const MAX_ADAPTIVE_STEPS: usize = 100_000;
 
-fn step_dp5(model: &Model, data: &mut Data, dt: f64, tol: f64) -> Result<(), SimError> {
+/// The default integrator's pair (with [`DEFAULT_TOLERANCE`]).
+const DEFAULT_TABLEAU: &Tableau = &TSIT5;
+
+/// An interval that fixed steps hand over runs under the default integrator,
+/// which meets the accuracy limits on its own (DP5 at 1e-4, the hand-over of
+/// session 8, cost 45 evaluations per hand-over on the bench load against 31
+/// for DP5 at 1e-3, for no gain that the golden suite shows).
+fn hand_over(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError> {
+    step_adaptive(model, data, dt, DEFAULT_TABLEAU, DEFAULT_TOLERANCE)
+}
+
+fn step_adaptive(
+    model: &Model,
+    data: &mut Data,
+    dt: f64,
+    tableau: &Tableau,
+    tol: f64,
+) -> Result<(), SimError> {
     let n = data.state.len();
 
     let mut k = std::mem::take(&mut data.k);
@@ -969,7 +1062,7 @@ fn step_dp5(model: &Model, data: &mut Data, dt: f64, tol: f64) -> Result<(), Sim
         if last {
             h = rest;
         }
-        for (s, a) in A.iter().enumerate() {
+        for (s, a) in tableau.a.iter().enumerate() {
             for i in 0..n {
                 let mut acc = 0.0;
                 for (aj, kj) in a.iter().zip(k.iter()).take(s + 1) {
@@ -985,7 +1078,7 @@ fn step_dp5(model: &Model, data: &mut Data, dt: f64, tol: f64) -> Result<(), Sim
         for i in 0..n {
             let mut e = 0.0;
             for (j, kj) in k.iter().enumerate() {
-                e += E[j] * kj[i];
+                e += tableau.e[j] * kj[i];
             }
             let sc = tol * data.error_scale[i];
             let r = h * e / sc;
