@@ -95,8 +95,10 @@ pub const DEFAULT_TOLERANCE: f64 = 1e-3;
 /// Explicit integrators. Fixed-step ones split each control interval into
 /// `substeps` equal steps, and hand an interval to DP5 at the default
 /// tolerance when an eye starts or ends it within 20° of the Euler
-/// singularity or turning more than 0.1 rad per substep; the adaptive one
-/// controls its local error.
+/// singularity or turning more than 0.1 rad per substep; the adaptive ones
+/// control their local error. Fixed steps are for rigid-tendon models: the
+/// fibre-length ODE of an elastic tendon is stiff, and `rk4:4` misses
+/// OpenSim by degrees on the elastic golden variants.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Integrator {
     /// Classic 4th-order Runge–Kutta (4 evaluations per substep).
