@@ -90,6 +90,22 @@ pub struct FixationConfig {
     /// How the plant computes muscle paths: exact geometry, or a shared
     /// [`ocular_sim::PathTable`] (faster). Default exact.
     pub paths: Paths,
+    /// What a step does when the plant fails (the integrator gives up: the
+    /// model's own dynamics can run away in a tumbling globe). Default
+    /// [`PlantFailure::Truncate`].
+    pub plant_failure: PlantFailure,
+}
+
+/// What [`EyeEnv`]'s step does when the plant fails.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum PlantFailure {
+    /// End the episode: `truncated`, the observation and reward of the
+    /// unchanged state, the error in [`Info::plant_error`]. A training run
+    /// goes on with the next episode.
+    #[default]
+    Truncate,
+    /// Return [`EnvError::Sim`] (the state unchanged).
+    Error,
 }
 
 impl Default for FixationConfig {
@@ -106,6 +122,7 @@ impl Default for FixationConfig {
             normalized_actions: false,
             integrator: Integrator::default(),
             paths: Paths::Exact,
+            plant_failure: PlantFailure::default(),
         }
     }
 }
@@ -164,6 +181,8 @@ pub struct Info {
     /// Observation elements clipped to the space's bounds this step (a globe
     /// turned beyond ±2π on a coordinate).
     pub obs_clipped: usize,
+    /// Why the plant failed, on the step it failed ([`PlantFailure::Truncate`]).
+    pub plant_error: Option<String>,
 }
 
 /// The outcome of one step.
@@ -175,7 +194,7 @@ pub struct Step {
     pub reward: f64,
     /// Ended by the task (never, for fixation).
     pub terminated: bool,
-    /// Ended by the time limit.
+    /// Ended by the time limit, or by a plant failure ([`Info::plant_error`]).
     pub truncated: bool,
     /// Diagnostics.
     pub info: Info,
@@ -745,9 +764,13 @@ impl Env for EyeEnv {
         }
         let before = self.data.clone();
         self.data.set_excitations(&self.model, &self.excitation)?;
+        let mut plant_error = None;
         if let Err(e) = step_for(&self.model, &mut self.data, self.config.control_step) {
             self.data = before;
-            return Err(e.into());
+            match self.config.plant_failure {
+                PlantFailure::Error => return Err(e.into()),
+                PlantFailure::Truncate => plant_error = Some(e.to_string()),
+            }
         }
         self.steps += 1;
         self.clipped_total += clipped;
@@ -756,7 +779,8 @@ impl Env for EyeEnv {
         let terms = self.reward_terms();
         info.reward_terms = terms;
         info.clipped = clipped;
-        let truncated = self.steps >= self.config.max_steps;
+        let truncated = self.steps >= self.config.max_steps || plant_error.is_some();
+        info.plant_error = plant_error;
         if truncated {
             self.running = false;
         }

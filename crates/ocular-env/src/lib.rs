@@ -17,8 +17,8 @@ mod spaces;
 mod vec_env;
 
 pub use fixation::{
-    EnvSnapshot, EnvState, EyeEnv, Fixation, FixationConfig, Info, ObsLayout, ResetOptions,
-    RewardKind, RewardTerms, RewardWeights, Step,
+    EnvSnapshot, EnvState, EyeEnv, Fixation, FixationConfig, Info, ObsLayout, PlantFailure,
+    ResetOptions, RewardKind, RewardTerms, RewardWeights, Step,
 };
 pub use ocular_sim::Paths;
 pub use spaces::BoxSpace;
@@ -61,7 +61,8 @@ pub enum EnvError {
     /// The model lacks something the task needs.
     #[error("model lacks {0}")]
     Model(String),
-    /// The plant failed (non-finite state, integrator failure).
+    /// The plant failed (non-finite state, integrator failure) under
+    /// [`PlantFailure::Error`].
     #[error("simulation failed: {0}")]
     Sim(#[from] ocular_sim::SimError),
 }

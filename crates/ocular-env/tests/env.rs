@@ -6,10 +6,11 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use ocular_env::{
-    Env, EnvError, EyeEnv, FixationConfig, ObsLayout, ResetOptions, RewardKind, VecEnv,
+    Env, EnvError, EyeEnv, FixationConfig, ObsLayout, PlantFailure, ResetOptions, RewardKind,
+    VecEnv,
 };
 use ocular_model::default_model;
-use ocular_sim::Integrator;
+use ocular_sim::{Integrator, SimError};
 
 fn env(config: FixationConfig) -> EyeEnv {
     EyeEnv::new(Arc::new(default_model().unwrap()), config).unwrap()
@@ -448,4 +449,49 @@ fn reset_equilibrates_elastic_tendons_as_osim_rl_does() {
     assert!((lf - 0.04287816028039443).abs() < 1e-9, "{lf}");
     let s = e.step(&[0.2; 12]).unwrap();
     assert!(s.obs.iter().all(|v| v.is_finite()));
+}
+
+#[test]
+fn a_plant_failure_truncates_the_episode_or_is_an_error_as_configured() {
+    // A tolerance no step can meet makes the integrator give up at once, as
+    // it does when the model's dynamics run away in a tumbling globe.
+    let failing = FixationConfig {
+        integrator: Integrator::adaptive(1e-300),
+        ..FixationConfig::default()
+    };
+    let mut e = env(failing.clone());
+    let (obs0, _) = e.reset(Some(3), None).unwrap();
+    let s = e.step(&[0.5; 12]).unwrap();
+    assert!(s.truncated && !s.terminated);
+    let why = s.info.plant_error.as_deref().unwrap();
+    assert!(why.contains("step size fell below"), "{why}");
+    // The state is the one before the failed step, so is the observation.
+    assert_eq!(s.obs, obs0);
+    assert!(s.reward.is_finite());
+    assert!(matches!(e.step(&[0.5; 12]), Err(EnvError::NeedsReset)));
+    // A vector environment resets it and goes on.
+    let mut v = VecEnv::new(Arc::new(default_model().unwrap()), failing.clone(), 2, 1).unwrap();
+    v.reset(Some(0)).unwrap();
+    for _ in 0..3 {
+        let r = v.step(&[0.5; 24]).unwrap();
+        assert!(r.truncated.iter().all(|&t| t));
+        assert!(r
+            .final_info
+            .iter()
+            .all(|i| i.as_ref().unwrap().plant_error.is_some()));
+    }
+
+    let mut fine = env(FixationConfig::default());
+    fine.reset(Some(3), None).unwrap();
+    assert!(fine.step(&[0.5; 12]).unwrap().info.plant_error.is_none());
+
+    let mut strict = env(FixationConfig {
+        plant_failure: PlantFailure::Error,
+        ..failing
+    });
+    strict.reset(Some(3), None).unwrap();
+    assert!(matches!(
+        strict.step(&[0.5; 12]),
+        Err(EnvError::Sim(SimError::StepTooSmall { .. }))
+    ));
 }

@@ -224,6 +224,10 @@ fn info_dict<'py>(py: Python<'py>, i: &Info) -> PyResult<Bound<'py, PyDict>> {
     d.set_item("clipped", i.clipped)?;
     d.set_item("clipped_total", i.clipped_total)?;
     d.set_item("obs_clipped", i.obs_clipped)?;
+    // Present only on the step a plant failure truncated the episode.
+    if let Some(e) = &i.plant_error {
+        d.set_item("plant_error", e)?;
+    }
     Ok(d)
 }
 
@@ -306,6 +310,15 @@ fn stacked_infos<'py>(py: Python<'py>, infos: &[Info]) -> PyResult<Bound<'py, Py
             .into_pyarray(py)
             .into_any(),
     )?;
+    if infos.iter().any(|i| i.plant_error.is_some()) {
+        let errors: Vec<String> = infos
+            .iter()
+            .map(|i| i.plant_error.clone().unwrap_or_default())
+            .collect();
+        let mask: Vec<bool> = infos.iter().map(|i| i.plant_error.is_some()).collect();
+        d.set_item("plant_error", errors)?;
+        d.set_item("_plant_error", mask.into_pyarray(py))?;
+    }
     Ok(d)
 }
 

@@ -160,6 +160,21 @@ def test_bad_inputs_raise_typed_errors() -> None:
     assert info["clipped"] == 12
 
 
+def test_a_plant_failure_truncates_the_episode_with_the_reason_in_info() -> None:
+    # A tolerance no step can meet makes the integrator give up at once, as it
+    # does when the model's dynamics run away in a tumbling globe.
+    env = ocular.FixationEnv(tolerance=1e-300)
+    obs0, info0 = env.reset(seed=0)
+    assert "plant_error" not in info0
+    obs, reward, terminated, truncated, info = env.step(np.full(12, 0.5, dtype=np.float32))
+    assert truncated and not terminated
+    assert "step size fell below" in info["plant_error"]
+    np.testing.assert_array_equal(obs, obs0)
+    assert np.isfinite(reward)
+    with pytest.raises(ocular.ResetNeeded):
+        env.step(np.full(12, 0.5, dtype=np.float32))
+
+
 def test_pickled_env_continues_identically() -> None:
     env = gym.make("ocular/Fixation-v0").unwrapped
     env.reset(seed=7)

@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use ocular_env::{Env, EyeEnv, FixationConfig, ObsLayout, Paths, RewardKind};
+use ocular_env::{Env, EyeEnv, FixationConfig, ObsLayout, Paths, PlantFailure, RewardKind};
 use ocular_model::Model;
 use serde::{Deserialize, Serialize};
 
@@ -41,6 +41,18 @@ impl From<Layout> for ObsLayout {
             Layout::Jeyerl => ObsLayout::JEyeRL,
         }
     }
+}
+
+/// What an environment step does when the plant fails, as written in a
+/// config file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum OnPlantFailure {
+    /// End the episode (truncated) and go on with the next one.
+    #[default]
+    Truncate,
+    /// Stop the run with the error.
+    Error,
 }
 
 /// Reward formula, as written in a config file.
@@ -71,6 +83,9 @@ pub struct TaskConfig {
     /// Muscle paths of the plant: "exact", or "table" / "table:N" (faster,
     /// interpolated from the exact geometry; see `ocular simulate --help`).
     pub paths: String,
+    /// When the plant fails (the model's dynamics can run away in a
+    /// tumbling globe): "truncate" the episode (default) or stop with an "error".
+    pub plant_failure: OnPlantFailure,
 }
 
 impl Default for TaskConfig {
@@ -83,6 +98,7 @@ impl Default for TaskConfig {
             dy_range: f.dy_range,
             dz_range: f.dz_range,
             paths: f.paths.to_string(),
+            plant_failure: OnPlantFailure::Truncate,
         }
     }
 }
@@ -104,6 +120,10 @@ impl TaskConfig {
             dy_range: self.dy_range,
             dz_range: self.dz_range,
             paths,
+            plant_failure: match self.plant_failure {
+                OnPlantFailure::Truncate => PlantFailure::Truncate,
+                OnPlantFailure::Error => PlantFailure::Error,
+            },
             ..FixationConfig::default()
         })
     }

@@ -239,3 +239,19 @@ fn vector_env_settings_are_checked() {
     c.task.paths = "exact".into();
     assert!(c.validate().is_ok());
 }
+
+#[test]
+fn plant_failure_setting_reaches_the_environment() {
+    let default = TrainConfig::from_toml("").unwrap();
+    assert_eq!(
+        default.task.fixation().unwrap().plant_failure,
+        ocular_env::PlantFailure::Truncate
+    );
+    let strict = TrainConfig::from_toml("[task]\nplant_failure = \"error\"\n").unwrap();
+    assert_eq!(
+        strict.task.fixation().unwrap().plant_failure,
+        ocular_env::PlantFailure::Error
+    );
+    let bad = TrainConfig::from_toml("[task]\nplant_failure = \"ignore\"\n");
+    assert!(bad.is_err());
+}

@@ -1,7 +1,12 @@
 //! Soak test: 10⁶ control steps (≈ 2.8 h of simulated time) of random
 //! excitations in [0, 1], checking that the state stays finite.
 //!
-//!     cargo run --release -p ocular-sim --example soak [-- STEPS]
+//!     cargo run --release -p ocular-sim --example soak [-- STEPS [episodes]]
+//!
+//! One continuous run by default, which stops at the first error; with
+//! `episodes`, the plant restarts from the default state every 100 steps, as
+//! the environment's episodes do, and an error (the state left finite and
+//! unchanged) ends its episode early, as the environment's truncation does.
 
 use ocular_model::default_model;
 use ocular_sim::{step, Data};
@@ -12,6 +17,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .map(|s| s.parse())
         .transpose()?
         .unwrap_or(1_000_000);
+    let episodic = std::env::args().nth(2).as_deref() == Some("episodes");
     let model = default_model()?;
     let mut d = Data::new(&model);
     // A small deterministic generator (xorshift) keeps the example dependency-free.
@@ -25,8 +31,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut u = vec![0.0; model.muscles.len()];
     let t0 = std::time::Instant::now();
     let mut worst_angle: f64 = 0.0;
+    let mut failed = 0u64;
+    let mut taken = 0u64;
+    let mut skip = false;
     for k in 0..steps {
-        // Hold each random pattern for 1–20 steps, sometimes on the rails.
+        if episodic && k % 100 == 0 {
+            d = Data::new(&model);
+            skip = false;
+        }
+        // Hold each random pattern for 7 steps, a fifth of values on the rails.
         if k % 7 == 0 {
             for v in u.iter_mut() {
                 let r = next();
@@ -39,8 +52,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 };
             }
         }
+        if skip {
+            continue;
+        }
         d.set_excitations(&model, &u)?;
-        step(&model, &mut d)?;
+        if let Err(e) = step(&model, &mut d) {
+            if !episodic {
+                return Err(e.into());
+            }
+            eprintln!("episode {} ends at step {}: {e}", k / 100, k % 100);
+            failed += 1;
+            skip = true;
+        } else {
+            taken += 1;
+        }
         if d.state().iter().any(|v| !v.is_finite()) {
             return Err(format!("non-finite state at step {k}").into());
         }
@@ -55,7 +80,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     println!(
-        "{steps} steps finite; largest |q| {:.1}°",
+        "{taken} steps finite; largest |q| {:.1}°; {failed} episodes ended early by a plant failure",
         worst_angle.to_degrees()
     );
     Ok(())
