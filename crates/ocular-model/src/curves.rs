@@ -261,7 +261,7 @@ impl SmoothCurve {
 
     /// The table interval serving `x`: its coefficients, the local
     /// coordinate in it and dx→ds scale; `None` where `x` is evaluated exactly.
-    #[inline]
+    #[inline(always)]
     fn locate(&self, x: f64) -> Option<(&[f64; 6], f64, f64)> {
         if !(x >= self.x0 && x <= self.x1) {
             return None;
@@ -336,7 +336,7 @@ impl SmoothCurve {
     }
 
     /// Value at `x` (as [`SmoothCurve::eval`], without the slope).
-    #[inline]
+    #[inline(always)]
     pub fn value(&self, x: f64) -> f64 {
         match self.locate(x) {
             Some((c, t, _)) => poly(c, t),
