@@ -721,7 +721,7 @@ impl JointTable {
 
     /// Slot `s`'s length (m), speed per unit angular velocity (3, m/rad) and
     /// force per tension (3, m) from interpolated values `v`.
-    #[inline]
+    #[inline(always)]
     pub fn unpack(&self, s: usize, v: &[f32]) -> [f64; PER_MUSCLE] {
         let l = &self.layout[s];
         let v = &v[l.offset..];
