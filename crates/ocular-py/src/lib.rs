@@ -5,8 +5,8 @@ use std::sync::Arc;
 
 use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArrayLike1, PyArrayLike2, PyArrayMethods};
 use ocular_env::{
-    Env, EnvError, EnvState, EyeEnv, FixationConfig, Info, ObsLayout, ResetOptions, RewardKind,
-    RewardWeights, VecEnv,
+    Env, EnvError, EnvState, EyeEnv, FixationConfig, Info, ObsLayout, PlantFailure, ResetOptions,
+    RewardKind, RewardWeights, VecEnv,
 };
 use ocular_model::Model;
 use ocular_sim::{output, step, Data, DataState, Integrator, Paths};
@@ -94,7 +94,17 @@ fn make_spec(
     normalized_actions: bool,
     tolerance: f64,
     paths: &str,
+    plant_failure: &str,
 ) -> PyResult<Spec> {
+    let plant_failure = match plant_failure {
+        "truncate" => PlantFailure::Truncate,
+        "error" => PlantFailure::Error,
+        other => {
+            return Err(ConfigError::new_err(format!(
+                "plant_failure must be 'truncate' or 'error', not '{other}'"
+            )))
+        }
+    };
     let paths: Paths = paths
         .parse()
         .map_err(|e: ocular_sim::SimError| ConfigError::new_err(e.to_string()))?;
@@ -151,6 +161,7 @@ fn make_spec(
             normalized_actions,
             integrator: Integrator::adaptive(tolerance),
             paths,
+            plant_failure,
             ..FixationConfig::default()
         },
     })
@@ -199,6 +210,13 @@ fn spec_dict<'py>(py: Python<'py>, s: &Spec) -> PyResult<Bound<'py, PyDict>> {
     };
     d.set_item("tolerance", tol)?;
     d.set_item("paths", c.paths.to_string())?;
+    d.set_item(
+        "plant_failure",
+        match c.plant_failure {
+            PlantFailure::Truncate => "truncate",
+            PlantFailure::Error => "error",
+        },
+    )?;
     Ok(d)
 }
 
@@ -332,7 +350,7 @@ struct FixationEnv {
 #[pymethods]
 impl FixationEnv {
     #[new]
-    #[pyo3(signature = (model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=ocular_sim::DEFAULT_TOLERANCE, paths="exact"))]
+    #[pyo3(signature = (model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=ocular_sim::DEFAULT_TOLERANCE, paths="exact", plant_failure="truncate"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         model: Option<String>,
@@ -346,6 +364,7 @@ impl FixationEnv {
         normalized_actions: bool,
         tolerance: f64,
         paths: &str,
+        plant_failure: &str,
     ) -> PyResult<Self> {
         let spec = make_spec(
             model,
@@ -359,6 +378,7 @@ impl FixationEnv {
             normalized_actions,
             tolerance,
             paths,
+            plant_failure,
         )?;
         let m = load_model(spec.model.as_deref())?;
         let inner = EyeEnv::new(m, spec.config.clone()).map_err(env_err)?;
@@ -505,7 +525,7 @@ struct FixationVecEnv {
 #[pymethods]
 impl FixationVecEnv {
     #[new]
-    #[pyo3(signature = (num_envs, threads=0, model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=ocular_sim::DEFAULT_TOLERANCE, paths="exact"))]
+    #[pyo3(signature = (num_envs, threads=0, model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=ocular_sim::DEFAULT_TOLERANCE, paths="exact", plant_failure="truncate"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         num_envs: usize,
@@ -521,6 +541,7 @@ impl FixationVecEnv {
         normalized_actions: bool,
         tolerance: f64,
         paths: &str,
+        plant_failure: &str,
     ) -> PyResult<Self> {
         let spec = make_spec(
             model,
@@ -534,6 +555,7 @@ impl FixationVecEnv {
             normalized_actions,
             tolerance,
             paths,
+            plant_failure,
         )?;
         let m = load_model(spec.model.as_deref())?;
         let inner = VecEnv::new(m, spec.config.clone(), num_envs, threads).map_err(env_err)?;

@@ -173,6 +173,15 @@ def test_a_plant_failure_truncates_the_episode_with_the_reason_in_info() -> None
     assert np.isfinite(reward)
     with pytest.raises(ocular.ResetNeeded):
         env.step(np.full(12, 0.5, dtype=np.float32))
+    assert env._env.spec()["plant_failure"] == "truncate"
+    strict = ocular.FixationEnv(tolerance=1e-300, plant_failure="error")
+    strict.reset(seed=0)
+    with pytest.raises(ocular.SimulationError):
+        strict.step(np.full(12, 0.5, dtype=np.float32))
+    # The setting survives pickling (the spec re-creates the environment).
+    assert pickle.loads(pickle.dumps(strict))._env.spec()["plant_failure"] == "error"
+    with pytest.raises(ocular.ConfigError):
+        ocular.FixationEnv(plant_failure="ignore")
 
 
 def test_pickled_env_continues_identically() -> None:

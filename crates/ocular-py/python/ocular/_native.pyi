@@ -26,6 +26,7 @@ class FixationEnv:
         normalized_actions: bool = False,
         tolerance: float = 1e-3,
         paths: str = "exact",
+        plant_failure: str = "truncate",
     ) -> None: ...
     def spec(self) -> dict[str, Any]: ...
     @property

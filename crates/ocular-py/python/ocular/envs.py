@@ -35,7 +35,9 @@ class FixationEnv(Env):
     ``reward`` (``"paper"`` or ``"jeyerl"``), ``max_steps``, ``dy_range``, ``dz_range``,
     ``nominal_target``, ``weights``, ``normalized_actions``, ``tolerance``, ``paths``
     (``"exact"``, or ``"table"`` / ``"table:N"`` for tabulated muscle paths: faster, see
-    the README).
+    the README), ``plant_failure`` (``"truncate"``: a step where the plant fails ends
+    the episode as truncated, the reason in ``info["plant_error"]``; ``"error"``: it
+    raises ``SimulationError``).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
