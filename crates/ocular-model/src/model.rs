@@ -33,6 +33,7 @@ impl Transform {
     }
 
     /// `self ∘ other`: maps other's child frame into self's parent frame.
+    #[inline]
     pub fn compose(&self, other: &Transform) -> Transform {
         Transform {
             rotation: self.rotation * other.rotation,
