@@ -50,16 +50,21 @@ fn golden_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../ocular-sim/tests/golden")
 }
 
+/// Every rigid-model sequence under `setup` within the limits.
+fn assert_suite_within_limits(model: &ocular_model::Model, setup: &PlantSetup) {
+    let pairs = golden_pairs(&golden_dir()).unwrap();
+    assert!(pairs.len() >= 15, "golden files missing: {}", pairs.len());
+    for (exc, reference) in &pairs {
+        let g = compare(model, setup, exc, reference).unwrap();
+        assert_within_limits(&g, &format!("{} ({})", g.name, setup.describe()));
+    }
+}
+
 #[test]
 fn every_sequence_matches_opensim_within_the_required_accuracy() {
     let model = default_model().unwrap();
-    let pairs = golden_pairs(&golden_dir()).unwrap();
-    assert!(pairs.len() >= 15, "golden files missing: {}", pairs.len());
     for setup in setups() {
-        for (exc, reference) in &pairs {
-            let g = compare(&model, &setup, exc, reference).unwrap();
-            assert_within_limits(&g, &format!("{} ({})", g.name, setup.describe()));
-        }
+        assert_suite_within_limits(&model, &setup);
     }
 }
 
@@ -79,10 +84,7 @@ fn the_default_meets_the_limits_at_neighbouring_tolerances_too() {
                 integrator: Integrator::adaptive(factor * tolerance),
                 paths,
             };
-            for (exc, reference) in &golden_pairs(&golden_dir()).unwrap() {
-                let g = compare(&model, &setup, exc, reference).unwrap();
-                assert_within_limits(&g, &format!("{} ({})", g.name, setup.describe()));
-            }
+            assert_suite_within_limits(&model, &setup);
         }
     }
 }
@@ -92,11 +94,7 @@ fn fixed_rk4_with_four_substeps_matches_opensim_too() {
     // Fixed steps with the hand-over to the default integrator near the singularity and for a
     // tumbling eye: the fast option of the README's trade-off table.
     let model = default_model().unwrap();
-    let setup = PlantSetup::exact(Integrator::Rk4 { substeps: 4 });
-    for (exc, reference) in &golden_pairs(&golden_dir()).unwrap() {
-        let g = compare(&model, &setup, exc, reference).unwrap();
-        assert_within_limits(&g, &format!("{} ({})", g.name, setup.describe()));
-    }
+    assert_suite_within_limits(&model, &PlantSetup::exact(Integrator::Rk4 { substeps: 4 }));
 }
 
 #[test]

@@ -93,9 +93,9 @@ pub enum SimError {
 pub const DEFAULT_TOLERANCE: f64 = 1e-3;
 
 /// Explicit integrators. Fixed-step ones split each control interval into
-/// `substeps` equal steps, and hand an interval to DP5 at the default
-/// tolerance when an eye starts or ends it within 20° of the Euler
-/// singularity or turning more than 0.1 rad per substep; the adaptive ones
+/// `substeps` equal steps, and hand an interval to the default integrator
+/// when an eye starts or ends it within 20° of the Euler singularity or
+/// turning more than 0.1 rad per substep; the adaptive ones
 /// control their local error. Fixed steps are for rigid-tendon models: the
 /// fibre-length ODE of an elastic tendon is stiff, and `rk4:4` misses
 /// OpenSim by degrees on the elastic golden variants.
@@ -136,9 +136,7 @@ impl Default for Integrator {
     /// `the_default_meets_the_limits_at_neighbouring_tolerances_too`); DP5
     /// met them at 1e-3 but not at 1.1e-3 or 1.2e-3.
     fn default() -> Self {
-        Integrator::Tsit5 {
-            tolerance: DEFAULT_TOLERANCE,
-        }
+        Integrator::adaptive(DEFAULT_TOLERANCE)
     }
 }
 
@@ -146,6 +144,15 @@ impl Integrator {
     /// The default method ([`Integrator::Tsit5`]) at another tolerance.
     pub fn adaptive(tolerance: f64) -> Self {
         Integrator::Tsit5 { tolerance }
+    }
+
+    /// The embedded pair and tolerance of an adaptive integrator.
+    fn pair(&self) -> Option<(&'static Tableau, f64)> {
+        match *self {
+            Integrator::Dp5 { tolerance } => Some((&DOPRI5, tolerance)),
+            Integrator::Tsit5 { tolerance } => Some((&TSIT5, tolerance)),
+            Integrator::Rk4 { .. } | Integrator::Rk3 { .. } => None,
+        }
     }
 
     fn substeps(&self) -> u32 {
@@ -800,12 +807,8 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
     if !(dt.is_finite() && dt > 0.0) {
         return Err(SimError::InvalidStep(dt));
     }
-    match data.integrator {
-        Integrator::Dp5 { tolerance } => return step_adaptive(model, data, dt, &DOPRI5, tolerance),
-        Integrator::Tsit5 { tolerance } => {
-            return step_adaptive(model, data, dt, &TSIT5, tolerance)
-        }
-        Integrator::Rk4 { .. } | Integrator::Rk3 { .. } => {}
+    if let Some((tableau, tolerance)) = data.integrator.pair() {
+        return step_adaptive(model, data, dt, tableau, tolerance);
     }
     if near_singular(data, dt / data.integrator.substeps() as f64) {
         return hand_over(model, data, dt);
@@ -887,7 +890,7 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
 /// fibre relaxes onto a stiff tendon, whose force follows its length closely.
 const FIBRE_SCALE: f64 = 0.1;
 
-/// |cos q₂| below which fixed-step integration hands over to DP5 (q₂ ≈ 70°).
+/// |cos q₂| below which fixed-step integration hands over (q₂ ≈ 70°).
 const SINGULAR_COS: f64 = 0.342;
 
 /// Largest turn per fixed substep, rad, before the interval hands over: an
@@ -1005,15 +1008,15 @@ const TSIT5: Tableau = Tableau {
 
 const MAX_ADAPTIVE_STEPS: usize = 100_000;
 
-/// The default integrator's pair (with [`DEFAULT_TOLERANCE`]).
-const DEFAULT_TABLEAU: &Tableau = &TSIT5;
-
 /// An interval that fixed steps hand over runs under the default integrator,
 /// which meets the accuracy limits on its own (DP5 at 1e-4, the hand-over of
 /// session 8, cost 45 evaluations per hand-over on the bench load against 31
 /// for DP5 at 1e-3, for no gain that the golden suite shows).
 fn hand_over(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError> {
-    step_adaptive(model, data, dt, DEFAULT_TABLEAU, DEFAULT_TOLERANCE)
+    let (tableau, tolerance) = Integrator::default()
+        .pair()
+        .unwrap_or((&TSIT5, DEFAULT_TOLERANCE));
+    step_adaptive(model, data, dt, tableau, tolerance)
 }
 
 fn step_adaptive(
