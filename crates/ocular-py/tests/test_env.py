@@ -231,10 +231,14 @@ def test_async_vector_env_works_with_pickled_envs() -> None:
     venv.close()
 
 
-def test_short_stable_baselines3_training_run_completes() -> None:
+def test_short_stable_baselines3_training_run_completes(tmp_path: Path) -> None:
     sb3 = pytest.importorskip("stable_baselines3") if os.environ.get("OCULAR_ALLOW_NO_SB3") else __import__("stable_baselines3")
+    from stable_baselines3.common.logger import configure
+
     env = gym.make("ocular/Fixation-v0", max_steps=50)
     model = sb3.TD3("MlpPolicy", env, learning_starts=200, train_freq=1, gradient_steps=1, policy_kwargs={"net_arch": [64, 64]}, seed=0, device="cpu", verbose=0)
+    # Without a logger of its own, SB3 leaves an empty SB3-<time> folder in the system's temp dir.
+    model.set_logger(configure(str(tmp_path), []))
     model.learn(total_timesteps=1000)
     obs, _ = env.reset(seed=1)
     action, _ = model.predict(obs, deterministic=True)
