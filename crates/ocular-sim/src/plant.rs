@@ -222,6 +222,10 @@ pub struct Data {
     outputs_valid: bool,
     /// Per joint: the joint frame M in the body frame (`body_to_m` inverted once).
     m_to_body: Vec<Transform>,
+    /// Per joint: the moment of inertia about the pivot, kg·m², when it is
+    /// the same about every axis (a globe); then ω̇ = τ / I, with no frame
+    /// changes and no gyroscopic term.
+    isotropic_inertia: Vec<Option<f64>>,
     /// Per joint: (sin, cos) of its three angles at the current evaluation.
     joint_sin_cos: Vec<[(f64, f64); 3]>,
     /// Tabulated paths, when enabled ([`Data::set_path_table`]).
@@ -303,6 +307,15 @@ impl Data {
             start: vec![0.0; n],
             outputs_valid: false,
             m_to_body: model.joints.iter().map(|j| j.body_to_m.inverse()).collect(),
+            isotropic_inertia: model
+                .joints
+                .iter()
+                .map(|j| {
+                    let i = j.pivot_inertia;
+                    let k = i.x_axis.x;
+                    (k > 0.0 && i == DMat3::from_diagonal(DVec3::splat(k))).then_some(k)
+                })
+                .collect(),
             joint_sin_cos: vec![[(0.0, 1.0); 3]; model.joints.len()],
             path_table: None,
             table_values: Vec::new(),
@@ -780,9 +793,14 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
         let gen = DVec3::new(out[nd + b], out[nd + b + 1], out[nd + b + 2]);
         let tau_f = r_gf.transpose() * tau_g + gen;
         let w = DVec3::new(u[b], u[b + 1], u[b + 2]);
-        let r_fb = r_gf.transpose() * kb.rotation;
-        let i_f = r_fb * joint.pivot_inertia * r_fb.transpose();
-        let wdot = i_f.inverse() * (tau_f - w.cross(i_f * w));
+        let wdot = match d.isotropic_inertia[j] {
+            Some(i) => tau_f / i,
+            None => {
+                let r_fb = r_gf.transpose() * kb.rotation;
+                let i_f = r_fb * joint.pivot_inertia * r_fb.transpose();
+                i_f.inverse() * (tau_f - w.cross(i_f * w))
+            }
+        };
         out[nd + b] = wdot.x;
         out[nd + b + 1] = wdot.y;
         out[nd + b + 2] = wdot.z;
