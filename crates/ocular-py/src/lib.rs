@@ -81,6 +81,18 @@ struct Spec {
     config: FixationConfig,
 }
 
+/// The option named `value` of setting `what`, or a ConfigError listing both.
+fn choose<T>(what: &str, value: &str, options: [(&str, T); 2]) -> PyResult<T> {
+    let [(a, x), (b, y)] = options;
+    match value {
+        v if v == a => Ok(x),
+        v if v == b => Ok(y),
+        other => Err(ConfigError::new_err(format!(
+            "{what} must be '{a}' or '{b}', not '{other}'"
+        ))),
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn make_spec(
     model: Option<String>,
@@ -96,36 +108,27 @@ fn make_spec(
     paths: &str,
     plant_failure: &str,
 ) -> PyResult<Spec> {
-    let plant_failure = match plant_failure {
-        "truncate" => PlantFailure::Truncate,
-        "error" => PlantFailure::Error,
-        other => {
-            return Err(ConfigError::new_err(format!(
-                "plant_failure must be 'truncate' or 'error', not '{other}'"
-            )))
-        }
-    };
+    let plant_failure = choose(
+        "plant_failure",
+        plant_failure,
+        [
+            ("truncate", PlantFailure::Truncate),
+            ("error", PlantFailure::Error),
+        ],
+    )?;
     let paths: Paths = paths
         .parse()
         .map_err(|e: ocular_sim::SimError| ConfigError::new_err(e.to_string()))?;
-    let layout = match layout {
-        "paper" => ObsLayout::Paper,
-        "jeyerl" => ObsLayout::JEyeRL,
-        other => {
-            return Err(ConfigError::new_err(format!(
-                "layout must be 'paper' or 'jeyerl', not '{other}'"
-            )))
-        }
-    };
-    let reward = match reward {
-        "paper" => RewardKind::Paper,
-        "jeyerl" => RewardKind::JEyeRL,
-        other => {
-            return Err(ConfigError::new_err(format!(
-                "reward must be 'paper' or 'jeyerl', not '{other}'"
-            )))
-        }
-    };
+    let layout = choose(
+        "layout",
+        layout,
+        [("paper", ObsLayout::Paper), ("jeyerl", ObsLayout::JEyeRL)],
+    )?;
+    let reward = choose(
+        "reward",
+        reward,
+        [("paper", RewardKind::Paper), ("jeyerl", RewardKind::JEyeRL)],
+    )?;
     let mut w = RewardWeights::default();
     if let Some(d) = weights {
         for (k, v) in d.iter() {
