@@ -26,7 +26,8 @@ pub struct Args {
     /// Muscle paths: "exact" (the geometry every evaluation, as OpenSim), or
     /// "table" / "table:N" (interpolated from a grid of N nodes per
     /// coordinate range sampled from the exact geometry, default N = 25;
-    /// exact where a cell straddles a wrapping change or the grid ends).
+    /// on the straight and the wrapped branch where wrapping starts or stops;
+    /// exact where a cell straddles another change or the grid ends).
     #[arg(long, default_value = "exact")]
     paths: String,
     /// Start with elastic-tendon fibres in equilibrium (OpenSim's

@@ -5,7 +5,7 @@
 use glam::{DMat3, DVec3};
 use ocular_model::{BodyMotion, Model, PathPoint, PointLocation};
 
-use crate::wrap::{wrap_sphere, WrapOutcome};
+use crate::wrap::{continued_wrap, wrap_sphere, WrapOutcome};
 
 /// Pose and motion of one body at the current state.
 #[derive(Debug, Clone, Copy)]
@@ -103,7 +103,9 @@ pub struct PathState {
     pub length: f64,
     /// Lengthening speed, m/s.
     pub speed: f64,
-    /// Whether the path wraps over its sphere.
+    /// Whether the path wraps over its sphere (with a path table, in a cell
+    /// where no wrap starts or stops, whether it wraps at the cell's first
+    /// grid node).
     pub wrapped: bool,
     /// Previous tangent points in the sphere frame (OpenSim's fallback for a
     /// segment through the centre).
@@ -200,6 +202,74 @@ pub(crate) fn compute_path(
     } else {
         segments(nodes, 0.0, state);
     }
+}
+
+/// One smooth branch of a path near where its wrapping starts or stops.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Branch {
+    /// Straight segments, as if there were no wrap sphere.
+    Straight,
+    /// Wrapping the segment from point `segment` to the next, continued
+    /// past where it stops ([`continued_wrap`]).
+    Wrapped { segment: usize },
+}
+
+/// Computes the nodes, length and speed of one `branch` of a path (what a
+/// path table samples on both sides of a wrap onset), and the signed arc
+/// length, m (zero when straight); `None` where the branch is undefined.
+pub(crate) fn compute_branch(
+    model: &Model,
+    muscle: usize,
+    bodies: &[BodyKin],
+    spheres: &[SphereKin],
+    coord: &impl Fn(usize) -> CoordValue,
+    nodes: &mut Vec<Node>,
+    branch: Branch,
+) -> Option<(PathState, f64)> {
+    let mut state = PathState::default();
+    let path = &model.muscles[muscle].path;
+    nodes.clear();
+    for p in &path.points {
+        nodes.push(point_node(model, p, bodies, coord));
+    }
+    let Branch::Wrapped { segment: i } = branch else {
+        segments(nodes, 0.0, &mut state);
+        return Some((state, 0.0));
+    };
+    let w = path.wraps.first()?;
+    if i + 1 >= nodes.len() {
+        return None;
+    }
+    let sphere = &model.wrap_spheres[w.sphere];
+    let kb = &bodies[sphere.body];
+    let SphereKin {
+        rotation: rot,
+        rotation_t: rot_t,
+        centre,
+    } = spheres[w.sphere];
+    let (r1, r2, arc) = continued_wrap(
+        rot_t * (nodes[i].pos - centre),
+        rot_t * (nodes[i + 1].pos - centre),
+        sphere.radius,
+    )?;
+    for (k, r) in [(0, r1), (1, r2)] {
+        let pos = rot * r + centre;
+        nodes.insert(
+            i + 1 + k,
+            Node {
+                body: sphere.body,
+                pos,
+                vel: kb.velocity_of(pos),
+                moving: None,
+                wrap: Some(w.sphere),
+                dir: DVec3::ZERO,
+                len: 0.0,
+            },
+        );
+    }
+    state.wrapped = arc > 0.0;
+    segments(nodes, arc, &mut state);
+    Some((state, arc))
 }
 
 /// Segment directions and lengths, then path length and lengthening speed

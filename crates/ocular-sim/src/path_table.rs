@@ -7,11 +7,16 @@
 //! Why: the exact path (moving pulley points, sphere wrapping, segments) is
 //! about 70 % of an evaluation, while a path of this model depends only on its
 //! globe's pose, a smooth function of three angles away from the surfaces
-//! where its wrapping starts or stops. Where a cell's stencil straddles such a
-//! surface, or the globe leaves the grid (beyond the coordinate ranges, where
-//! clamped pulleys put a kink in the geometry), that muscle's path is computed
-//! exactly, so a table never interpolates across a kink. OpenSim has the same
-//! idea as `FunctionBasedPath`; here the functions are sampled, not fitted.
+//! where its wrapping starts or stops. Where a cell's stencil straddles the
+//! start of wrapping, both sides are smooth functions too: the straight path,
+//! and the wrapped path continued past its start
+//! ([`crate::wrap::continued_wrap`]); the table holds both there and picks
+//! one by the sign of the interpolated, continued arc. Where the stencil sees
+//! any other change (the wrap moves to another segment or jumps sides, a
+//! clamped pulley reaches its range end), or the globe leaves the grid, that
+//! muscle's path is computed exactly, so a table never interpolates across a
+//! kink. OpenSim has the same idea as `FunctionBasedPath`; here the functions
+//! are sampled, not fitted.
 
 use std::fmt;
 use std::str::FromStr;
@@ -21,7 +26,8 @@ use glam::DVec3;
 use ocular_model::{BodyMotion, Model, PointLocation};
 
 use crate::path::{
-    accumulate_tension, compute_path, BodyKin, CoordValue, Node, PathState, SphereKin,
+    accumulate_tension, compute_branch, compute_path, BodyKin, Branch, CoordValue, Node, PathState,
+    SphereKin,
 };
 use crate::plant::SimError;
 
@@ -144,11 +150,52 @@ pub(crate) struct JointTable {
     /// and twice the SIMD width of f64, at ~1e-7 relative rounding, far below
     /// the interpolation error.
     values: Vec<f32>,
-    /// Per cell, bit s: slot s wraps the same way over the cell's whole stencil.
+    /// Per cell, bit s: slot s is interpolated there (its stencil is one
+    /// smooth branch, or two in `branched`, and passed the build's checks).
     smooth: Vec<u64>,
-    /// Per cell, bit s: slot s wraps there.
+    /// Per cell, bit s: slot s wraps at the cell's first node.
     wrapped: Vec<u64>,
+    /// Slots (muscles) per node.
+    slots: usize,
+    /// Per cell, bit s: slot s's stencil spans where its wrapping starts or
+    /// stops, and it is interpolated on each smooth branch (`branches`).
+    branched: Vec<u64>,
+    /// Per node of the extended grid and slot, its record in `branches`
+    /// (0, a record of zeros, where no two-branch cell needs one).
+    branch_index: Vec<u32>,
+    /// Records of `BRANCH_VALUES` values: the continued wrapped path's length
+    /// (relative to `length_ref`), speed gradient (3) and force per tension
+    /// (3), the same seven of the straight path, and the continued wrap's
+    /// signed arc, m.
+    branches: Vec<f32>,
 }
+
+/// The current cell of a [`JointTable`]: its slot masks, and its stencil
+/// (first node of each run of four, and the 64 weights) for
+/// [`JointTable::branch_values`].
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Stencil {
+    pub smooth: u64,
+    pub wrapped: u64,
+    pub branched: u64,
+    nodes: [u32; 16],
+    w: [f32; 64],
+}
+
+impl Default for Stencil {
+    fn default() -> Self {
+        Stencil {
+            smooth: 0,
+            wrapped: 0,
+            branched: 0,
+            nodes: [0; 16],
+            w: [0.0; 64],
+        }
+    }
+}
+
+/// Values per slot and node in [`JointTable::branches`].
+const BRANCH_VALUES: usize = 16;
 
 /// A slot's values in a node: length and speed gradient at `offset`..+4,
 /// then the force per tension of each axis whose coordinate drives one of its
@@ -185,6 +232,34 @@ fn contract(values: &[f32], rows: &[usize; 16], w: &[f32; 64], stride: usize, ou
         }
         o.copy_from_slice(&acc);
     }
+}
+
+/// Weighted sum over the 64 stencil nodes of slot `s`'s branch records
+/// (`index` per node and slot, `slots` per node; the four nodes of a run
+/// have consecutive records), in the same fixed order as [`contract`].
+#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2", "x86_64+avx"))]
+fn contract_branch(
+    records: &[f32],
+    index: &[u32],
+    nodes: &[u32; 16],
+    w: &[f32; 64],
+    slots: usize,
+    s: usize,
+    out: &mut [f32; BRANCH_VALUES],
+) {
+    let mut acc = [0f32; BRANCH_VALUES];
+    for (r, &first) in nodes.iter().enumerate() {
+        let rec = index[first as usize * slots + s] as usize * BRANCH_VALUES;
+        let block = &records[rec..rec + 4 * BRANCH_VALUES];
+        for k in 0..4 {
+            let wk = w[4 * r + k];
+            let v = &block[k * BRANCH_VALUES..(k + 1) * BRANCH_VALUES];
+            for (a, x) in acc.iter_mut().zip(v) {
+                *a += wk * x;
+            }
+        }
+    }
+    *out = acc;
 }
 
 /// Grid nodes per axis a table accepts: at least a cubic stencil.
@@ -276,13 +351,13 @@ impl<'a> Sampler<'a> {
         }
     }
 
-    fn sample(&mut self, q: [f64; 3], out: &mut [f64], flags: &mut [u8]) {
+    /// Puts the globe at angles `q`.
+    fn set_pose(&mut self, q: [f64; 3]) -> BodyKin {
         let model = self.model;
         let jt = &model.joints[self.joint];
-        let b = jt.first_dof;
         let pose = jt.body_pose(DVec3::from_array(q));
         self.spheres.clear();
-        let mut kin = BodyKin {
+        let kin = BodyKin {
             rotation: pose.rotation,
             origin: pose.translation,
             omega: DVec3::ZERO,
@@ -293,61 +368,107 @@ impl<'a> Sampler<'a> {
         for k in 0..model.wrap_spheres.len() {
             self.spheres.push(SphereKin::new(model, k, &self.bodies));
         }
-        for (s, &m) in self.muscles.iter().enumerate() {
-            let v = &mut out[s * PER_MUSCLE..(s + 1) * PER_MUSCLE];
-            let mut path = PathState::default();
-            for axis in 0..3 {
-                let mut u = [0.0; 3];
-                u[axis] = 1.0;
-                kin.omega = jt.ground_to_f.rotation * DVec3::from_array(u);
-                self.bodies[jt.body] = kin;
-                let coord = |ci: usize| {
-                    let c = &model.coordinates[ci];
-                    match c.dof {
-                        Some(d) if d >= b && d < b + 3 => CoordValue {
-                            q: q[d - b],
-                            u: u[d - b],
-                        },
-                        _ => CoordValue {
-                            q: c.default_value,
-                            u: 0.0,
-                        },
-                    }
-                };
-                path.previous = None;
-                compute_path(
-                    model,
-                    m,
-                    &self.bodies,
-                    &self.spheres,
-                    &coord,
-                    &mut self.nodes,
-                    &mut path,
-                );
-                v[0] = path.length;
-                v[1 + axis] = path.speed;
+        kin
+    }
+
+    /// The `PER_MUSCLE` values of one path at angles `q` into `v`, from
+    /// `path` (which computes the nodes for one unit angular velocity);
+    /// returns what the last `path` call returned.
+    fn values<T>(
+        &mut self,
+        q: [f64; 3],
+        v: &mut [f64],
+        mut path: impl FnMut(&Self, &dyn Fn(usize) -> CoordValue, &mut Vec<Node>, &mut PathState) -> T,
+    ) -> (T, PathState) {
+        let model = self.model;
+        let jt = &model.joints[self.joint];
+        let b = jt.first_dof;
+        let mut kin = self.set_pose(q);
+        let mut state = PathState::default();
+        let mut nodes = std::mem::take(&mut self.nodes);
+        let mut last = None;
+        for axis in 0..3 {
+            let mut u = [0.0; 3];
+            u[axis] = 1.0;
+            kin.omega = jt.ground_to_f.rotation * DVec3::from_array(u);
+            self.bodies[jt.body] = kin;
+            let coord = |ci: usize| {
+                let c = &model.coordinates[ci];
+                match c.dof {
+                    Some(d) if d >= b && d < b + 3 => CoordValue {
+                        q: q[d - b],
+                        u: u[d - b],
+                    },
+                    _ => CoordValue {
+                        q: c.default_value,
+                        u: 0.0,
+                    },
+                }
+            };
+            state.previous = None;
+            last = Some(path(self, &coord, &mut nodes, &mut state));
+            v[0] = state.length;
+            v[1 + axis] = state.speed;
+        }
+        self.torque.iter_mut().for_each(|t| *t = DVec3::ZERO);
+        self.gen.iter_mut().for_each(|g| *g = 0.0);
+        accumulate_tension(
+            model,
+            &self.bodies,
+            &nodes,
+            1.0,
+            &mut self.torque,
+            &mut self.gen,
+        );
+        let t = jt.ground_to_f.rotation.transpose() * self.torque[self.joint];
+        for k in 0..3 {
+            v[4 + k] = t[k] + self.gen[b + k];
+        }
+        self.nodes = nodes;
+        let Some(last) = last else {
+            unreachable!("three axes")
+        };
+        (last, state)
+    }
+
+    /// Samples the slots in mask `slots` at angles `q`: their values into
+    /// `out`, their wrap flags into `flags`.
+    fn sample(&mut self, q: [f64; 3], slots: u64, out: &mut [f64], flags: &mut [u8]) {
+        let (model, muscles) = (self.model, self.muscles);
+        for (s, &m) in muscles.iter().enumerate() {
+            if slots >> s & 1 == 0 {
+                continue;
             }
-            flags[s] = if path.wrapped {
-                let first = self.nodes.iter().position(|n| n.wrap.is_some());
+            let v = &mut out[s * PER_MUSCLE..(s + 1) * PER_MUSCLE];
+            let (first, state) = self.values(q, v, |me, coord, nodes, state| {
+                compute_path(model, m, &me.bodies, &me.spheres, &coord, nodes, state);
+                nodes.iter().position(|n| n.wrap.is_some())
+            });
+            flags[s] = if state.wrapped {
                 first.map_or(1, |i| (i + 1).min(255) as u8)
             } else {
                 0
             };
-            self.torque.iter_mut().for_each(|t| *t = DVec3::ZERO);
-            self.gen.iter_mut().for_each(|g| *g = 0.0);
-            accumulate_tension(
-                model,
-                &self.bodies,
-                &self.nodes,
-                1.0,
-                &mut self.torque,
-                &mut self.gen,
-            );
-            let t = jt.ground_to_f.rotation.transpose() * self.torque[self.joint];
-            for k in 0..3 {
-                v[4 + k] = t[k] + self.gen[b + k];
-            }
         }
+    }
+
+    /// Slot `s`'s values on one `branch` at angles `q` into `v`, and the
+    /// signed arc, m; `None` where the branch is undefined.
+    fn sample_branch(
+        &mut self,
+        q: [f64; 3],
+        s: usize,
+        branch: Branch,
+        v: &mut [f64],
+    ) -> Option<f64> {
+        let (model, m) = (self.model, self.muscles[s]);
+        let (arc, _) = self.values(q, v, |me, coord, nodes, state| {
+            let (b, arc) =
+                compute_branch(model, m, &me.bodies, &me.spheres, &coord, nodes, branch)?;
+            *state = b;
+            Some(arc)
+        });
+        arc
     }
 }
 
@@ -452,7 +573,10 @@ impl PathTable {
     pub fn memory_bytes(&self) -> usize {
         self.joints
             .iter()
-            .map(|j| j.values.len() * 4 + (j.smooth.len() + j.wrapped.len()) * 8)
+            .map(|j| {
+                (j.values.len() + j.branches.len() + j.branch_index.len()) * 4
+                    + (j.smooth.len() + j.wrapped.len() + j.branched.len()) * 8
+            })
             .sum()
     }
 
@@ -524,7 +648,12 @@ impl JointTable {
                         start[1] + j as f64 * h[1],
                         start[2] + k as f64 * h[2],
                     ];
-                    sampler.sample(q, &mut real[node * used..(node + 1) * used], &mut wrap);
+                    sampler.sample(
+                        q,
+                        u64::MAX,
+                        &mut real[node * used..(node + 1) * used],
+                        &mut wrap,
+                    );
                     // Flag: the wrapping, and the side of each range its
                     // moving points are clamped to (tolerant of the node
                     // that sits on the range end).
@@ -635,6 +764,12 @@ impl JointTable {
         let n_cells = cells[0] * cells[1] * cells[2];
         let mut smooth = vec![0u64; n_cells];
         let mut wrapped = vec![0u64; n_cells];
+        // Stencils that see a slot's wrapping start or stop on one segment,
+        // with the same pulley clamping throughout, away from the ghost
+        // nodes: (cell, slot, segment) candidates for two-branch
+        // interpolation, and for each (node, slot) the segment it serves.
+        let mut candidates = Vec::new();
+        let mut segment_of = vec![0u8; total * ns];
         let span = |a: usize, c: usize| c.saturating_sub(1)..=(c + 2).min(n[a] - 1);
         for ci in 0..cells[0] {
             for cj in 0..cells[1] {
@@ -642,25 +777,143 @@ impl JointTable {
                     let cell = (ci * cells[1] + cj) * cells[2] + ck;
                     let first = index(ci, cj, ck) * ns;
                     let mut same = u64::MAX >> (64 - ns);
+                    // Per slot: the wrap flag seen on the stencil's wrapped
+                    // nodes (0 none yet, u16::MAX more than one).
+                    let mut onset = [0u16; MAX_SLOTS];
                     for i in span(0, ci) {
                         for j in span(1, cj) {
                             for k in span(2, ck) {
                                 let node = index(i, j, k) * ns;
                                 for s in 0..ns {
-                                    if flags[node + s] != flags[first + s] {
+                                    let (f, f0) = (flags[node + s], flags[first + s]);
+                                    if f != f0 {
                                         same &= !(1u64 << s);
+                                    }
+                                    let w = f & 0xff;
+                                    if f >> 8 != f0 >> 8 {
+                                        onset[s] = u16::MAX;
+                                    } else if w != 0 && onset[s] != w {
+                                        onset[s] = if onset[s] == 0 { w } else { u16::MAX };
                                     }
                                 }
                             }
                         }
                     }
                     smooth[cell] = same;
+                    let inner = (0..3).all(|a| {
+                        let c = [ci, cj, ck][a];
+                        c >= 1 && c + 2 < n[a]
+                    });
                     for s in 0..ns {
                         if flags[first + s] & 0xff != 0 {
                             wrapped[cell] |= 1u64 << s;
                         }
+                        let w = onset[s];
+                        if same >> s & 1 == 1 || !inner || !(2..=255).contains(&w) {
+                            continue;
+                        }
+                        let seg = (w - 2) as u8;
+                        let mut free = true;
+                        for i in span(0, ci) {
+                            for j in span(1, cj) {
+                                for k in span(2, ck) {
+                                    let e = segment_of[index(i, j, k) * ns + s];
+                                    free &= e == 0 || e == seg + 1;
+                                }
+                            }
+                        }
+                        if free {
+                            for i in span(0, ci) {
+                                for j in span(1, cj) {
+                                    for k in span(2, ck) {
+                                        segment_of[index(i, j, k) * ns + s] = seg + 1;
+                                    }
+                                }
+                            }
+                            candidates.push((cell, s, [ci, cj, ck]));
+                        }
                     }
                 }
+            }
+        }
+        // Both branches at every node a candidate needs. A node is usable
+        // when the branch it sits on is the path it has (the wrap chosen
+        // there is this continuation, on the side the arc's sign says).
+        let mut branch_index = vec![0u32; m[0] * m[1] * m[2] * ns];
+        let mut branches = vec![0f32; BRANCH_VALUES];
+        let mut usable = vec![false; total * ns];
+        let mut wv = [0.0; PER_MUSCLE];
+        let mut sv = [0.0; PER_MUSCLE];
+        // Slot-major, so that a slot's records of nodes consecutive along the
+        // last axis are consecutive too: one index lookup per run of four.
+        for s in 0..ns {
+            for i in 0..n[0] {
+                for j in 0..n[1] {
+                    for k in 0..n[2] {
+                        let node = index(i, j, k);
+                        let seg = segment_of[node * ns + s];
+                        if seg == 0 {
+                            continue;
+                        }
+                        let q = [
+                            start[0] + i as f64 * h[0],
+                            start[1] + j as f64 * h[1],
+                            start[2] + k as f64 * h[2],
+                        ];
+                        let branch = Branch::Wrapped {
+                            segment: usize::from(seg - 1),
+                        };
+                        let Some(arc) = sampler.sample_branch(q, s, branch, &mut wv) else {
+                            continue;
+                        };
+                        sampler.sample_branch(q, s, Branch::Straight, &mut sv);
+                        let is_wrapped = flags[node * ns + s] & 0xff != 0;
+                        let actual = &real[node * used + s * PER_MUSCLE..][..PER_MUSCLE];
+                        let own = if is_wrapped { &wv } else { &sv };
+                        let agree = (0..PER_MUSCLE).all(|c| {
+                            let a = if c == 0 {
+                                actual[0] + length_ref[s]
+                            } else {
+                                actual[c]
+                            };
+                            (a - own[c]).abs() <= 1e-12
+                        });
+                        if !agree || is_wrapped != (arc > 0.0) {
+                            continue;
+                        }
+                        usable[node * ns + s] = true;
+                        let ext = (((i + 1) * m[1] + j + 1) * m[2] + k + 1) * ns + s;
+                        branch_index[ext] = (branches.len() / BRANCH_VALUES) as u32;
+                        let mut record = [0f32; BRANCH_VALUES];
+                        for c in 0..PER_MUSCLE {
+                            let rel = if c == 0 { length_ref[s] } else { 0.0 };
+                            record[c] = (wv[c] - rel) as f32;
+                            record[PER_MUSCLE + c] = (sv[c] - rel) as f32;
+                        }
+                        record[2 * PER_MUSCLE] = arc as f32;
+                        branches.extend_from_slice(&record);
+                    }
+                }
+            }
+        }
+        let mut branched = vec![0u64; n_cells];
+        for &(cell, s, [ci, cj, ck]) in &candidates {
+            // Every node usable, each run's records consecutive (as
+            // `contract_branch` reads them).
+            let mut ok = true;
+            for i in span(0, ci) {
+                for j in span(1, cj) {
+                    let ext = |k: usize| (((i + 1) * m[1] + j + 1) * m[2] + k + 1) * ns + s;
+                    let first = branch_index[ext(ck - 1)];
+                    for k in span(2, ck) {
+                        ok &= usable[index(i, j, k) * ns + s]
+                            && branch_index[ext(k)] == first + (k + 1 - ck) as u32;
+                    }
+                }
+            }
+            if ok {
+                branched[cell] |= 1u64 << s;
+                smooth[cell] |= 1u64 << s;
             }
         }
         let mut table = JointTable {
@@ -674,49 +927,100 @@ impl JointTable {
             values,
             smooth,
             wrapped,
+            slots: ns,
+            branched,
+            branch_index,
+            branches,
         };
         // Check each cell at its centre, where the interpolation error of a
         // smooth function peaks; where it exceeds the tolerance (large
         // curvature, e.g. long wraps at extreme poses) that muscle is computed
-        // exactly in that cell.
+        // exactly in that cell. Two-branch slots are also checked at the
+        // eight points a quarter cell in from the corners, as the switch
+        // between branches may fall anywhere in the cell.
         let mut exact = vec![0.0; used];
         let mut interp = vec![0f32; stride];
+        let mut stencil = Stencil::default();
         for ci in 0..cells[0] {
             for cj in 0..cells[1] {
                 for ck in 0..cells[2] {
                     let cell = (ci * cells[1] + cj) * cells[2] + ck;
-                    if table.smooth[cell] == 0 {
-                        continue;
-                    }
-                    let q = [
-                        start[0] + (ci as f64 + 0.5) * h[0],
-                        start[1] + (cj as f64 + 0.5) * h[1],
-                        start[2] + (ck as f64 + 0.5) * h[2],
-                    ];
-                    sampler.sample(q, &mut exact, &mut wrap);
-                    if table.interpolate(q, &mut interp).is_none() {
-                        table.smooth[cell] = 0;
-                        continue;
-                    }
-                    for s in 0..ns {
-                        let off = s * PER_MUSCLE;
-                        let got = table.unpack(s, &interp);
-                        let bad = (0..PER_MUSCLE).any(|c| {
-                            let e = (exact[off + c] - got[c]).abs();
-                            e > if c == 0 {
-                                LENGTH_TOLERANCE
+                    let points = if table.branched[cell] == 0 { 1 } else { 9 };
+                    for p in 0..points {
+                        let slots = if p == 0 {
+                            table.smooth[cell]
+                        } else {
+                            table.smooth[cell] & table.branched[cell]
+                        };
+                        if slots == 0 {
+                            break;
+                        }
+                        let f = |a: usize| match p {
+                            0 => 0.5,
+                            _ if (p - 1) >> a & 1 == 1 => 0.75,
+                            _ => 0.25,
+                        };
+                        let q = [
+                            start[0] + (ci as f64 + f(0)) * h[0],
+                            start[1] + (cj as f64 + f(1)) * h[1],
+                            start[2] + (ck as f64 + f(2)) * h[2],
+                        ];
+                        sampler.sample(q, slots, &mut exact, &mut wrap);
+                        if !table.interpolate(q, &mut interp, &mut stencil) {
+                            table.smooth[cell] = 0;
+                            break;
+                        }
+                        for s in (0..ns).filter(|s| slots >> s & 1 == 1) {
+                            let off = s * PER_MUSCLE;
+                            let got = if stencil.branched >> s & 1 == 1 {
+                                table.branch_values(s, &stencil).0
                             } else {
-                                ARM_TOLERANCE
+                                table.unpack(s, &interp)
+                            };
+                            let bad = (0..PER_MUSCLE).any(|c| {
+                                let e = (exact[off + c] - got[c]).abs();
+                                e > if c == 0 {
+                                    LENGTH_TOLERANCE
+                                } else {
+                                    ARM_TOLERANCE
+                                }
+                            });
+                            if bad {
+                                table.smooth[cell] &= !(1u64 << s);
+                                table.branched[cell] &= !(1u64 << s);
                             }
-                        });
-                        if bad {
-                            table.smooth[cell] &= !(1u64 << s);
                         }
                     }
                 }
             }
         }
         table
+    }
+
+    /// Slot `s`'s values on the branch its interpolated arc selects in a
+    /// two-branch cell (`stencil` from [`JointTable::interpolate`]), and
+    /// whether that is the wrapped one.
+    #[inline]
+    pub(crate) fn branch_values(&self, s: usize, stencil: &Stencil) -> ([f64; PER_MUSCLE], bool) {
+        let mut acc = [0f32; BRANCH_VALUES];
+        contract_branch(
+            &self.branches,
+            &self.branch_index,
+            &stencil.nodes,
+            &stencil.w,
+            self.slots,
+            s,
+            &mut acc,
+        );
+        let wrapped = acc[2 * PER_MUSCLE] > 0.0;
+        let v = if wrapped {
+            &acc[..PER_MUSCLE]
+        } else {
+            &acc[PER_MUSCLE..2 * PER_MUSCLE]
+        };
+        let mut out: [f64; PER_MUSCLE] = std::array::from_fn(|c| f64::from(v[c]));
+        out[0] += self.length_ref[s];
+        (out, wrapped)
     }
 
     /// Slot `s`'s length (m), speed per unit angular velocity (3, m/rad) and
@@ -739,17 +1043,17 @@ impl JointTable {
     }
 
     /// Interpolates every slot's values at angles `q` into `out` (`stride`
-    /// long). Returns the cell's (smooth, wrapped) slot masks, or `None`
-    /// outside the grid (or for non-finite angles).
+    /// long) and describes the cell in `stencil`. Returns false outside the
+    /// grid (or for non-finite angles), where nothing is interpolated.
     #[inline]
-    pub fn interpolate(&self, q: [f64; 3], out: &mut [f32]) -> Option<(u64, u64)> {
+    pub(crate) fn interpolate(&self, q: [f64; 3], out: &mut [f32], stencil: &mut Stencil) -> bool {
         let n = self.n;
         let mut base = [0usize; 3];
         let mut w = [[0.0; 4]; 3];
         for a in 0..3 {
             let x = (q[a] - self.lo[a]) * self.inv_h[a];
             if !(0.0..=(n[a] - 1) as f64).contains(&x) {
-                return None;
+                return false;
             }
             let c = (x as usize).min(n[a] - 2);
             base[a] = c;
@@ -759,19 +1063,23 @@ impl JointTable {
         let m = [n[0] + 2, n[1] + 2, n[2] + 2];
         let stride = self.stride;
         let mut rows = [0usize; 16];
-        let mut wt = [0f32; 64];
         for i in 0..4 {
             for j in 0..4 {
                 let r = 4 * i + j;
-                rows[r] = (((base[0] + i) * m[1] + base[1] + j) * m[2] + base[2]) * stride;
+                let node = ((base[0] + i) * m[1] + base[1] + j) * m[2] + base[2];
+                stencil.nodes[r] = node as u32;
+                rows[r] = node * stride;
                 let wij = w[0][i] * w[1][j];
-                for k in 0..4 {
-                    wt[4 * r + k] = (wij * w[2][k]) as f32;
+                for (x, wk) in stencil.w[4 * r..4 * r + 4].iter_mut().zip(w[2]) {
+                    *x = (wij * wk) as f32;
                 }
             }
         }
-        contract(&self.values, &rows, &wt, stride, &mut out[..stride]);
-        Some((self.smooth[cell], self.wrapped[cell]))
+        contract(&self.values, &rows, &stencil.w, stride, &mut out[..stride]);
+        stencil.smooth = self.smooth[cell];
+        stencil.wrapped = self.wrapped[cell];
+        stencil.branched = self.branched[cell];
+        true
     }
 }
 
@@ -786,10 +1094,23 @@ mod tests {
         ocular_model::default_model().expect("embedded model")
     }
 
-    /// Largest interpolation errors over random poses in smooth cells:
+    /// Largest interpolation errors over random poses in tabulated cells:
     /// (length m, speed gradient m/rad, force per tension m), and the share
     /// of (pose, muscle) pairs that fell back to the exact path.
     fn errors(model: &Model, table: &PathTable, samples: usize, reach: f64) -> ([f64; 3], f64) {
+        let (worst, exact_share, _) = sampled_errors(model, table, samples, reach);
+        (worst, exact_share)
+    }
+
+    /// As [`errors`], and of the pairs interpolated on two branches: how
+    /// many, and how many of them chose a branch other than the exact path's.
+    fn sampled_errors(
+        model: &Model,
+        table: &PathTable,
+        samples: usize,
+        reach: f64,
+    ) -> ([f64; 3], f64, (usize, usize)) {
+        let mut branched = (0usize, 0usize);
         let mut worst = [0.0f64; 3];
         let mut exact_share = 0usize;
         let mut total = 0usize;
@@ -811,24 +1132,32 @@ mod tests {
             let mut exact = vec![0.0; muscles.len() * PER_MUSCLE];
             let mut flags = vec![0u8; muscles.len()];
             let mut interp = vec![0f32; jt.stride];
+            let mut stencil = Stencil::default();
             for _ in 0..samples {
                 let q: [f64; 3] = std::array::from_fn(|a| {
                     let c = &model.coordinates[model.joints[joint].rotation_coords[a]];
                     reach * (c.range[0] + rnd() * (c.range[1] - c.range[0]))
                 });
-                sampler.sample(q, &mut exact, &mut flags);
-                let Some((smooth, _)) = jt.interpolate(q, &mut interp) else {
+                sampler.sample(q, u64::MAX, &mut exact, &mut flags);
+                if !jt.interpolate(q, &mut interp, &mut stencil) {
                     exact_share += muscles.len();
                     total += muscles.len();
                     continue;
-                };
+                }
                 for s in 0..muscles.len() {
                     total += 1;
-                    if smooth >> s & 1 == 0 {
+                    if stencil.smooth >> s & 1 == 0 {
                         exact_share += 1;
                         continue;
                     }
-                    let got = jt.unpack(s, &interp);
+                    let got = if stencil.branched >> s & 1 == 1 {
+                        let (v, wrapped) = jt.branch_values(s, &stencil);
+                        branched.0 += 1;
+                        branched.1 += usize::from(wrapped != (flags[s] != 0));
+                        v
+                    } else {
+                        jt.unpack(s, &interp)
+                    };
                     for c in 0..PER_MUSCLE {
                         let e = (exact[s * PER_MUSCLE + c] - got[c]).abs();
                         let g = match c {
@@ -841,7 +1170,7 @@ mod tests {
                 }
             }
         }
-        (worst, exact_share as f64 / total as f64)
+        (worst, exact_share as f64 / total as f64, branched)
     }
 
     #[test]
@@ -862,7 +1191,8 @@ mod tests {
             force < 2.0 * ARM_TOLERANCE,
             "force per tension error {force:e} m"
         );
-        assert!(exact_share < 0.5, "exact share {exact_share}");
+        // Without two-branch cells it was 0.25.
+        assert!(exact_share < 0.2, "exact share {exact_share}");
         // A finer grid meets the same bounds.
         let fine = PathTable::build(&model, 33).unwrap();
         let ([l2, s2, f2], fine_share) = errors(&model, &fine, 3000, 1.5);
@@ -874,15 +1204,43 @@ mod tests {
     }
 
     #[test]
+    fn wrap_onsets_near_primary_gaze_are_interpolated_on_two_branches() {
+        // MR, SR, IR and SO start or stop wrapping near primary gaze: there
+        // the table switches between the continued wrap and the straight
+        // path by the interpolated arc's sign, within the same tolerances,
+        // and (nearly always) on the side the exact path is on.
+        let model = paper_model();
+        let table = PathTable::build(&model, Paths::DEFAULT_NODES).unwrap();
+        for jt in &table.joints {
+            let slots = jt.branched.iter().fold(0u64, |a, b| a | b);
+            assert!(slots.count_ones() >= 4, "two-branch slots {slots:b}");
+        }
+        let ([length, speed, force], exact_share, (n, wrong_side)) =
+            sampled_errors(&model, &table, 3000, 0.25);
+        assert!(length < 2.0 * LENGTH_TOLERANCE, "length error {length:e} m");
+        assert!(speed < 2.0 * ARM_TOLERANCE && force < 2.0 * ARM_TOLERANCE);
+        assert!(n > 3000, "only {n} two-branch samples");
+        assert!(
+            wrong_side * 100 < n,
+            "{wrong_side} of {n} on the other branch"
+        );
+        assert!(
+            exact_share < 0.05,
+            "exact share {exact_share} near primary gaze"
+        );
+    }
+
+    #[test]
     fn poses_off_the_grid_or_non_finite_are_not_interpolated() {
         let model = paper_model();
         let table = PathTable::build(&model, 9).unwrap();
         let jt = &table.joints[0];
         let mut out = vec![0f32; jt.stride];
-        assert!(jt.interpolate([0.1, 0.0, 0.0], &mut out).is_some());
-        assert!(jt.interpolate([f64::NAN, 0.0, 0.0], &mut out).is_none());
-        assert!(jt.interpolate([0.0, 1.5, 0.0], &mut out).is_none());
-        assert!(jt.interpolate([0.0, 0.0, -1.5], &mut out).is_none());
+        let mut st = Stencil::default();
+        assert!(jt.interpolate([0.1, 0.0, 0.0], &mut out, &mut st));
+        assert!(!jt.interpolate([f64::NAN, 0.0, 0.0], &mut out, &mut st));
+        assert!(!jt.interpolate([0.0, 1.5, 0.0], &mut out, &mut st));
+        assert!(!jt.interpolate([0.0, 0.0, -1.5], &mut out, &mut st));
     }
 
     #[test]

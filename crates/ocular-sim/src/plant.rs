@@ -232,8 +232,8 @@ pub struct Data {
     path_table: Option<SharedPathTable>,
     /// Interpolated table values of the current evaluation.
     table_values: Vec<f32>,
-    /// Per joint table: (smooth, wrapped) slot masks of the current cell.
-    table_masks: Vec<(u64, u64)>,
+    /// Per joint table: the current cell's slot masks and stencil.
+    table_cells: Vec<crate::path_table::Stencil>,
     /// Whether `k[0]` holds the derivative at the current state (with the
     /// excitations of its time in the activation entries): the adaptive
     /// integrator's last stage, reused as the next control step's first.
@@ -319,7 +319,7 @@ impl Data {
             joint_sin_cos: vec![[(0.0, 1.0); 3]; model.joints.len()],
             path_table: None,
             table_values: Vec::new(),
-            table_masks: Vec::new(),
+            table_cells: Vec::new(),
             fsal_valid: false,
         };
         d
@@ -362,7 +362,7 @@ impl Data {
                 ));
             }
             self.table_values = vec![0.0; t.scratch_len];
-            self.table_masks = vec![(0, 0); t.joints.len()];
+            self.table_cells = vec![Default::default(); t.joints.len()];
         }
         self.path_table = table;
         self.outputs_valid = false;
@@ -682,12 +682,14 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
         for (ti, jt) in t.joints.iter().enumerate() {
             let b = jt.first_dof;
             let off = t.offset[ti];
-            d.table_masks[ti] = jt
-                .interpolate(
-                    [q[b], q[b + 1], q[b + 2]],
-                    &mut d.table_values[off..off + jt.stride],
-                )
-                .unwrap_or((0, 0));
+            let cell = &mut d.table_cells[ti];
+            if !jt.interpolate(
+                [q[b], q[b + 1], q[b + 2]],
+                &mut d.table_values[off..off + jt.stride],
+                cell,
+            ) {
+                cell.smooth = 0;
+            }
         }
     }
 
@@ -697,11 +699,16 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
     for (i, m) in model.muscles.iter().enumerate() {
         let tabulated = table.and_then(|t| {
             let (ti, s) = t.slot[i]?;
-            let (smooth, wrapped) = d.table_masks[ti];
-            (smooth >> s & 1 == 1).then(|| {
+            let cell = &d.table_cells[ti];
+            (cell.smooth >> s & 1 == 1).then(|| {
                 let jt = &t.joints[ti];
-                let v = jt.unpack(s, &d.table_values[t.offset[ti]..]);
-                (jt.first_dof, v, wrapped >> s & 1 == 1)
+                let (v, wrapped) = if cell.branched >> s & 1 == 1 {
+                    jt.branch_values(s, cell)
+                } else {
+                    let v = jt.unpack(s, &d.table_values[t.offset[ti]..]);
+                    (v, cell.wrapped >> s & 1 == 1)
+                };
+                (jt.first_dof, v, wrapped)
             })
         });
         if let Some((b, v, wrapped)) = tabulated {

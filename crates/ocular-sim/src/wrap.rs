@@ -71,42 +71,85 @@ pub fn wrap_sphere(
     if !(0.0 < l1 && l1 < 1.0 && 0.0 < l2 && l2 < 1.0) {
         return WrapOutcome::NoWrap;
     }
-    let (n1, n2) = (s1.sqrt(), s2.sqrt());
-    let hp2 = (ri / a.sqrt()).cross(p2 / n2);
-    let hl = hp2.length();
-    let (r1, r2) = if hl < 1e-5 {
-        match previous {
+    let (r1, r2) = match closest_tangent_pair(p1, p2, radius) {
+        Some(pair) => pair,
+        None => match previous {
             Some(prev) => prev,
             None => return WrapOutcome::NoWrap,
-        }
-    } else {
-        let n = hp2 / hl;
-        let (r1a, r1b) = tangent_points(p1, n1, n, radius);
-        let (r2a, r2b) = tangent_points(p2, n2, n, radius);
-        // Tangent points lie on the sphere: their dot products over R² are the
-        // cosines between them. The closest pair gives the shortest wrap.
-        let j1 = r1a.dot(r2a);
-        let j2 = r1a.dot(r2b);
-        let j3 = r1b.dot(r2a);
-        let j4 = r1b.dot(r2b);
-        if j1 > j2 && j1 > j3 && j1 > j4 {
-            (r1a, r2a)
-        } else if j2 > j3 && j2 > j4 {
-            (r1a, r2b)
-        } else if j3 > j4 {
-            (r1b, r2a)
-        } else {
-            (r1b, r2b)
-        }
+        },
     };
-    let cos_angle = normalize_or_zero(r1)
-        .dot(normalize_or_zero(r2))
-        .clamp(-1.0, 1.0);
     WrapOutcome::Wrapped {
         r1,
         r2,
-        arc: radius * cos_angle.acos(),
+        arc: radius * unit_angle(r1, r2),
     }
+}
+
+/// The pair of tangent points, one from each end, in the plane through both
+/// ends and the centre that are closest to each other (the shortest wrap);
+/// `None` where that plane is undefined (a segment through the centre).
+#[inline(always)]
+fn closest_tangent_pair(p1: DVec3, p2: DVec3, radius: f64) -> Option<(DVec3, DVec3)> {
+    let (n1, n2) = (p1.length(), p2.length());
+    let ri = p1 - p2;
+    let hp2 = (ri / ri.length()).cross(p2 / n2);
+    let hl = hp2.length();
+    if hl < 1e-5 {
+        return None;
+    }
+    let n = hp2 / hl;
+    let (r1a, r1b) = tangent_points(p1, n1, n, radius);
+    let (r2a, r2b) = tangent_points(p2, n2, n, radius);
+    // Tangent points lie on the sphere: their dot products over R² are the
+    // cosines between them. The closest pair gives the shortest wrap.
+    let j1 = r1a.dot(r2a);
+    let j2 = r1a.dot(r2b);
+    let j3 = r1b.dot(r2a);
+    let j4 = r1b.dot(r2b);
+    Some(if j1 > j2 && j1 > j3 && j1 > j4 {
+        (r1a, r2a)
+    } else if j2 > j3 && j2 > j4 {
+        (r1a, r2b)
+    } else if j3 > j4 {
+        (r1b, r2a)
+    } else {
+        (r1b, r2b)
+    })
+}
+
+/// Angle between two vectors, rad.
+#[inline]
+fn unit_angle(a: DVec3, b: DVec3) -> f64 {
+    normalize_or_zero(a)
+        .dot(normalize_or_zero(b))
+        .clamp(-1.0, 1.0)
+        .acos()
+}
+
+/// The wrapped path of p1→p2 continued analytically to where the segment
+/// misses the sphere: the same tangent construction, with the arc's length
+/// signed, negative once the tangent points pass each other (the segment
+/// then clears the sphere). Where the segment crosses the sphere it is the
+/// wrap [`wrap_sphere`] gives. Its length and force directions are smooth
+/// through the start of wrapping, where the actual path only has a
+/// continuous moment arm — what lets a path table interpolate the wrapped
+/// and the straight path each on its own and switch between them there.
+/// Returns (r1, r2, signed arc length m), or `None` with an end point inside
+/// the sphere or the wrap plane undefined.
+pub fn continued_wrap(p1: DVec3, p2: DVec3, radius: f64) -> Option<(DVec3, DVec3, f64)> {
+    let r2 = radius * radius;
+    if p1.length_squared() <= r2 || p2.length_squared() <= r2 {
+        return None;
+    }
+    let (t1, t2) = closest_tangent_pair(p1, p2, radius)?;
+    // The tangent points run the same way round as the ends while the wrap
+    // is real, the other way once they have crossed.
+    let sign = if t1.cross(t2).dot(p1.cross(p2)) >= 0.0 {
+        1.0
+    } else {
+        -1.0
+    };
+    Some((t1, t2, sign * radius * unit_angle(t1, t2)))
 }
 
 #[inline]
@@ -139,6 +182,59 @@ mod tests {
         let expect = r * (angle - (r / p1.length()).acos() - (r / p2.length()).acos());
         assert!((arc - expect).abs() < 1e-14, "{arc} vs {expect}");
         assert!(r1.y > 0.0 && r2.y > 0.0, "wraps the short way, over +y");
+    }
+
+    #[test]
+    fn the_continued_wrap_is_the_wrap_where_it_wraps_and_smooth_where_it_stops() {
+        let r = 0.012;
+        let p1 = DVec3::new(-0.03, 0.004, 0.002);
+        let p2 = DVec3::new(0.02, 0.003, -0.004);
+        let WrapOutcome::Wrapped { r1, r2, arc } = wrap_sphere(p1, p2, r, None) else {
+            panic!("should wrap")
+        };
+        let (c1, c2, carc) = continued_wrap(p1, p2, r).unwrap();
+        assert!((c1 - r1).length() < 1e-15 && (c2 - r2).length() < 1e-15);
+        assert!((carc - arc).abs() < 1e-15);
+        // Lift the segment off the sphere (by h along +y): through the start
+        // of wrapping the actual length's third differences jump (its moment
+        // arm has a kink there), the continued length's stay small and the
+        // continued arc turns negative.
+        let lift = |h: f64| (p1 + DVec3::Y * h, p2 + DVec3::Y * h);
+        let continued = |h: f64| {
+            let (a, b) = lift(h);
+            let (t1, t2, arc) = continued_wrap(a, b, r).unwrap();
+            ((t1 - a).length() + arc + (b - t2).length(), arc)
+        };
+        let actual = |h: f64| {
+            let (a, b) = lift(h);
+            match wrap_sphere(a, b, r, None) {
+                WrapOutcome::Wrapped { r1, r2, arc } => (r1 - a).length() + arc + (b - r2).length(),
+                _ => (b - a).length(),
+            }
+        };
+        let third = |f: &dyn Fn(f64) -> f64, h: f64, dh: f64| {
+            f(h + 3.0 * dh) - 3.0 * f(h + 2.0 * dh) + 3.0 * f(h + dh) - f(h)
+        };
+        let (mut crossed, mut kink) = (false, 0.0f64);
+        let dh = 2e-4;
+        for i in 30..60 {
+            let h = i as f64 * dh;
+            if continued(h).1 < 0.0 {
+                crossed = true;
+                let (a, b) = lift(h);
+                assert_eq!(wrap_sphere(a, b, r, None), WrapOutcome::NoWrap);
+            } else {
+                assert!((continued(h).0 - actual(h)).abs() < 1e-15);
+            }
+            let smooth = third(&|h| continued(h).0, h, dh);
+            assert!(
+                smooth.abs() < 3e-8,
+                "third difference {smooth:e} m at h = {h}"
+            );
+            kink = kink.max(third(&actual, h, dh).abs());
+        }
+        assert!(kink > 1e-6, "the actual path shows no kink: {kink:e} m");
+        assert!(crossed, "the segment never left the sphere");
     }
 
     #[test]
