@@ -218,6 +218,8 @@ pub struct Data {
     /// Last accepted adaptive step size, s (first guess for the next interval).
     h_last: f64,
     tmp: Vec<f64>,
+    /// The adaptive step's error estimate per state entry.
+    err: Vec<f64>,
     start: Vec<f64>,
     outputs_valid: bool,
     /// Per joint: the joint frame M in the body frame (`body_to_m` inverted once).
@@ -304,6 +306,7 @@ impl Data {
             k: std::array::from_fn(|_| vec![0.0; n]),
             h_last: 0.0,
             tmp: vec![0.0; n],
+            err: vec![0.0; n],
             start: vec![0.0; n],
             outputs_valid: false,
             m_to_body: model.joints.iter().map(|j| j.body_to_m.inverse()).collect(),
@@ -850,21 +853,23 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
     for _ in 0..steps {
         match data.integrator {
             Integrator::Rk4 { .. } => {
+                // Whole-vector updates over zipped slices, which the compiler
+                // vectorises (indexing four vectors at once it did not).
+                let stage = |y: &mut [f64], x: &[f64], c: f64, k: &[f64]| {
+                    for ((yv, xv), kv) in y.iter_mut().zip(x).zip(k) {
+                        *yv = xv + c * kv;
+                    }
+                };
                 evaluate(model, data, &x, &mut k[0]);
-                for i in 0..n {
-                    y[i] = x[i] + 0.5 * h * k[0][i];
-                }
+                stage(&mut y, &x, 0.5 * h, &k[0]);
                 evaluate(model, data, &y, &mut k[1]);
-                for i in 0..n {
-                    y[i] = x[i] + 0.5 * h * k[1][i];
-                }
+                stage(&mut y, &x, 0.5 * h, &k[1]);
                 evaluate(model, data, &y, &mut k[2]);
-                for i in 0..n {
-                    y[i] = x[i] + h * k[2][i];
-                }
+                stage(&mut y, &x, h, &k[2]);
                 evaluate(model, data, &y, &mut k[3]);
-                for i in 0..n {
-                    x[i] += h / 6.0 * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]);
+                let [k0, k1, k2, k3, ..] = &k;
+                for ((((xv, a), b), c), d) in x.iter_mut().zip(k0).zip(k1).zip(k2).zip(k3) {
+                    *xv += h / 6.0 * (a + 2.0 * b + 2.0 * c + d);
                 }
             }
             Integrator::Dp5 { .. } | Integrator::Tsit5 { .. } => {
@@ -1092,27 +1097,33 @@ fn step_adaptive(
         if last {
             h = rest;
         }
+        // Stage by stage over whole vectors (the compiler vectorises these;
+        // the sums keep the order of the scalar Σ_j a_j k_j, same bits).
         for (s, a) in tableau.a.iter().enumerate() {
-            for i in 0..n {
-                let mut acc = 0.0;
-                for (aj, kj) in a.iter().zip(k.iter()).take(s + 1) {
-                    acc += aj * kj[i];
+            y.iter_mut().for_each(|v| *v = 0.0);
+            for (aj, kj) in a.iter().zip(k.iter()).take(s + 1) {
+                for (v, kv) in y.iter_mut().zip(kj) {
+                    *v += aj * kv;
                 }
-                y[i] = x[i] + h * acc;
+            }
+            for (v, xv) in y.iter_mut().zip(&x) {
+                *v = xv + h * *v;
             }
             evaluate(model, data, &y, &mut k[s + 1]);
         }
         // y is now the 5th-order solution; estimate the error.
+        let est = &mut data.err;
+        est.iter_mut().for_each(|v| *v = 0.0);
+        for (ej, kj) in tableau.e.iter().zip(k.iter()) {
+            for (v, kv) in est.iter_mut().zip(kj) {
+                *v += ej * kv;
+            }
+        }
         let mut err = 0.0;
         let mut finite = true;
-        for i in 0..n {
-            let mut e = 0.0;
-            for (j, kj) in k.iter().enumerate() {
-                e += tableau.e[j] * kj[i];
-            }
-            let sc = tol * data.error_scale[i];
-            let r = h * e / sc;
-            if !r.is_finite() || !y[i].is_finite() {
+        for ((e, sc), yv) in est.iter().zip(&data.error_scale).zip(&y) {
+            let r = h * e / (tol * sc);
+            if !r.is_finite() || !yv.is_finite() {
                 finite = false;
             }
             err += r * r;
