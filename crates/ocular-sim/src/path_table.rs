@@ -501,7 +501,7 @@ impl PathTable {
             }
             ranges.push((lo, hi));
         }
-        let built: Vec<Option<JointTable>> = std::thread::scope(|scope| {
+        let built: Result<Vec<Option<JointTable>>, SimError> = std::thread::scope(|scope| {
             let handles: Vec<_> = per_joint
                 .iter()
                 .enumerate()
@@ -513,11 +513,21 @@ impl PathTable {
                     })
                 })
                 .collect();
+            // A failed build is an error, not a silent fall-back to exact paths.
             handles
                 .into_iter()
-                .map(|h| h.join().unwrap_or(None))
+                .enumerate()
+                .map(|(j, h)| {
+                    h.join().map_err(|_| {
+                        SimError::InvalidPathTable(format!(
+                            "building the table of joint {} failed",
+                            model.joints[j].name
+                        ))
+                    })
+                })
                 .collect()
         });
+        let built = built?;
         let mut joints = Vec::new();
         let mut slot = vec![None; model.muscles.len()];
         let mut offset = Vec::new();
