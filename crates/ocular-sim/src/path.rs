@@ -178,21 +178,14 @@ pub(crate) fn compute_path(
         if let Some((i, r1, r2, _)) = best {
             state.previous = Some((r1, r2));
             state.wrapped = true;
-            for (k, r) in [(0, r1), (1, r2)] {
-                let pos = rot * r + centre;
-                nodes.insert(
-                    i + 1 + k,
-                    Node {
-                        body: sphere.body,
-                        pos,
-                        vel: kb.velocity_of(pos),
-                        moving: None,
-                        wrap: Some(w.sphere),
-                        dir: DVec3::ZERO,
-                        len: 0.0,
-                    },
-                );
-            }
+            insert_tangent_points(
+                nodes,
+                i,
+                [r1, r2],
+                (rot, centre),
+                (sphere.body, kb),
+                w.sphere,
+            );
             let arc = best.map_or(0.0, |b| b.3);
             segments(nodes, arc, state);
         } else {
@@ -242,34 +235,52 @@ pub(crate) fn compute_branch(
     }
     let sphere = &model.wrap_spheres[w.sphere];
     let kb = &bodies[sphere.body];
-    let SphereKin {
-        rotation: rot,
-        rotation_t: rot_t,
-        centre,
-    } = spheres[w.sphere];
+    let sk = &spheres[w.sphere];
     let (r1, r2, arc) = continued_wrap(
-        rot_t * (nodes[i].pos - centre),
-        rot_t * (nodes[i + 1].pos - centre),
+        sk.rotation_t * (nodes[i].pos - sk.centre),
+        sk.rotation_t * (nodes[i + 1].pos - sk.centre),
         sphere.radius,
     )?;
-    for (k, r) in [(0, r1), (1, r2)] {
-        let pos = rot * r + centre;
+    insert_tangent_points(
+        nodes,
+        i,
+        [r1, r2],
+        (sk.rotation, sk.centre),
+        (sphere.body, kb),
+        w.sphere,
+    );
+    state.wrapped = arc > 0.0;
+    segments(nodes, arc, &mut state);
+    Some((state, arc))
+}
+
+/// Inserts tangent points `r` (sphere frame, at `centre` with `rotation` in
+/// ground) of wrap sphere `index`, which rides on `body` with kinematics
+/// `kb`, after path node `i`.
+#[inline(always)] // in compute_path's hot loop
+fn insert_tangent_points(
+    nodes: &mut Vec<Node>,
+    i: usize,
+    r: [DVec3; 2],
+    (rotation, centre): (DMat3, DVec3),
+    (body, kb): (usize, &BodyKin),
+    index: usize,
+) {
+    for (k, r) in r.into_iter().enumerate() {
+        let pos = rotation * r + centre;
         nodes.insert(
             i + 1 + k,
             Node {
-                body: sphere.body,
+                body,
                 pos,
                 vel: kb.velocity_of(pos),
                 moving: None,
-                wrap: Some(w.sphere),
+                wrap: Some(index),
                 dir: DVec3::ZERO,
                 len: 0.0,
             },
         );
     }
-    state.wrapped = arc > 0.0;
-    segments(nodes, arc, &mut state);
-    Some((state, arc))
 }
 
 /// Segment directions and lengths, then path length and lengthening speed
