@@ -3,7 +3,7 @@
 //! of muscle physiology.
 
 use glam::{DMat3, DVec3};
-use ocular_model::{BodyMotion, Model, PathPoint, PointLocation};
+use ocular_model::{BodyMotion, GeometryPath, Model, PathPoint, PointLocation};
 
 use crate::wrap::{continued_wrap, wrap_sphere, WrapOutcome};
 
@@ -128,11 +128,7 @@ pub(crate) fn compute_path(
     nodes: &mut Vec<Node>,
     state: &mut PathState,
 ) {
-    let path = &model.muscles[muscle].path;
-    nodes.clear();
-    for p in &path.points {
-        nodes.push(point_node(model, p, bodies, coord));
-    }
+    let path = point_nodes(model, muscle, bodies, coord, nodes);
     state.wrapped = false;
     if let Some(w) = path.wraps.first() {
         let sphere = &model.wrap_spheres[w.sphere];
@@ -220,11 +216,7 @@ pub(crate) fn compute_branch(
     branch: Branch,
 ) -> Option<(PathState, f64)> {
     let mut state = PathState::default();
-    let path = &model.muscles[muscle].path;
-    nodes.clear();
-    for p in &path.points {
-        nodes.push(point_node(model, p, bodies, coord));
-    }
+    let path = point_nodes(model, muscle, bodies, coord, nodes);
     let Branch::Wrapped { segment: i } = branch else {
         segments(nodes, 0.0, &mut state);
         return Some((state, 0.0));
@@ -252,6 +244,24 @@ pub(crate) fn compute_branch(
     state.wrapped = arc > 0.0;
     segments(nodes, arc, &mut state);
     Some((state, arc))
+}
+
+/// Fills `nodes` with the path points of `muscle` (before any wrapping) and
+/// returns its path.
+#[inline(always)] // in compute_path's hot loop
+fn point_nodes<'m>(
+    model: &'m Model,
+    muscle: usize,
+    bodies: &[BodyKin],
+    coord: &impl Fn(usize) -> CoordValue,
+    nodes: &mut Vec<Node>,
+) -> &'m GeometryPath {
+    let path = &model.muscles[muscle].path;
+    nodes.clear();
+    for p in &path.points {
+        nodes.push(point_node(model, p, bodies, coord));
+    }
+    path
 }
 
 /// Inserts tangent points `r` (sphere frame, at `centre` with `rotation` in
