@@ -120,7 +120,7 @@ impl Section {
 }
 
 /// A smooth piecewise-quintic curve y(x) with linear extensions.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct SmoothCurve {
     name: String,
     sections: Arc<Vec<Section>>,
@@ -143,6 +143,26 @@ pub struct SmoothCurve {
     y1: f64,
     dydx0: f64,
     dydx1: f64,
+}
+
+/// Curves are equal when their definitions are: the Hermite table is derived
+/// from the sections. Comparing its 6 000 values per section made each
+/// path-table check of a model cost about a millisecond, and a NaN-marked
+/// interval would never compare equal.
+impl PartialEq for SmoothCurve {
+    fn eq(&self, other: &Self) -> bool {
+        self.name == other.name
+            && (Arc::ptr_eq(&self.sections, &other.sections) || self.sections == other.sections)
+            && [self.x0, self.x1, self.y0, self.y1, self.dydx0, self.dydx1]
+                == [
+                    other.x0,
+                    other.x1,
+                    other.y0,
+                    other.y1,
+                    other.dydx0,
+                    other.dydx1,
+                ]
+    }
 }
 
 /// Value and slope of a curve at one abscissa.
@@ -841,6 +861,33 @@ mod tests {
             },
         )
         .unwrap()
+    }
+
+    #[test]
+    fn curves_are_equal_when_their_definitions_are() {
+        let a = paper_fal();
+        // Built twice: equal definitions in separate allocations.
+        assert_eq!(a, paper_fal());
+        assert_eq!(a, a.clone());
+        assert_ne!(a, a.renamed("other"));
+        let narrower = active_force_length(
+            "fal",
+            &ActiveForceLengthParams {
+                min_norm_active_fiber_length: 0.53,
+                transition_norm_fiber_length: 0.93,
+                max_norm_active_fiber_length: 1.9,
+                shallow_ascending_slope: 2.35,
+                minimum_value: 0.0,
+            },
+        )
+        .unwrap();
+        assert_ne!(a, narrower);
+        let fv = force_velocity("fv", &ForceVelocityParams::default()).unwrap();
+        assert_eq!(
+            fv,
+            force_velocity("fv", &ForceVelocityParams::default()).unwrap()
+        );
+        assert_ne!(fv, a);
     }
 
     #[test]
