@@ -67,6 +67,130 @@ pub fn activation_derivative(m: &Muscle, a: f64, u: f64) -> f64 {
     (u - a) / tau
 }
 
+/// The activation state (raw, unclamped) after `t` seconds at constant
+/// excitation `u` from state `a0`: the exact solution of
+/// ȧ = [`activation_derivative`]. Fixed-step integrators take activations
+/// from here instead of from their stages, since ȧ depends on nothing else:
+/// activation was the largest part of their error (RK4 with 3 substeps,
+/// single_rIR: 0.153° with staged activations, 0.032° exact).
+///
+/// Inside [a_min, 1] activation (u > a) solves
+/// τ_act [(0.5 + 1.5u) ln(w₀/w) − 1.5 (w₀ − w)] = t for w = u − a, by
+/// Newton's method on ln w (convex and decreasing there, so it converges
+/// from any start); deactivation is a Riccati equation with roots u and −1/3:
+/// (a − u)/(a + 1/3) decays as exp(−1.5 (u + 1/3) t / τ_deact). Outside the
+/// interval the clamped â makes ȧ constant, so a moves linearly; an
+/// excitation beyond the interval carries a across its end at a finite time,
+/// where the next regime takes over.
+pub fn activation_at(m: &Muscle, a0: f64, u: f64, t: f64) -> f64 {
+    if m.ignore_activation_dynamics || t.is_nan() || t <= 0.0 {
+        return a0;
+    }
+    let (lo, hi) = (m.minimum_activation, 1.0);
+    let (mut a, mut left) = (a0, t);
+    // At most three regimes: below lo, inside, beyond hi (or the reverse).
+    for _ in 0..3 {
+        if a < lo || a > hi {
+            let edge = if a < lo { lo } else { hi };
+            let rate = activation_derivative(m, a, u);
+            let toward = (edge - a) * rate > 0.0;
+            let reach = if toward {
+                (edge - a) / rate
+            } else {
+                f64::INFINITY
+            };
+            if reach >= left {
+                return a + rate * left;
+            }
+            a = edge;
+            left -= reach;
+            continue;
+        }
+        if u > a {
+            let (end, reach) = if u > hi {
+                (hi, activation_time(m, a, u, u - hi))
+            } else {
+                (u, f64::INFINITY)
+            };
+            if reach >= left {
+                return activation_rise(m, a, u, left);
+            }
+            // Step just past the edge so the linear regime continues.
+            a = end;
+            left -= reach;
+            if left > 0.0 {
+                return a + activation_derivative(m, a, u) * left;
+            }
+            return a;
+        }
+        if u < a {
+            let kappa = 1.5 * (u + 1.0 / 3.0) / m.deactivation_time_constant;
+            if kappa.is_nan() || kappa <= 0.0 {
+                return numeric_activation(m, a, u, left);
+            }
+            let r0 = (a - u) / (a + 1.0 / 3.0);
+            let reach = if u < lo {
+                let r_lo = (lo - u) / (lo + 1.0 / 3.0);
+                (r0 / r_lo).ln() / kappa
+            } else {
+                f64::INFINITY
+            };
+            if reach >= left {
+                let r = r0 * (-kappa * left).exp();
+                return (u + r / 3.0) / (1.0 - r);
+            }
+            a = lo;
+            left -= reach;
+            return a + activation_derivative(m, a, u) * left;
+        }
+        return a;
+    }
+    a
+}
+
+/// Time for activation from `a` (inside [a_min, 1], below `u`) to bring
+/// u − a down to `w`, s.
+fn activation_time(m: &Muscle, a: f64, u: f64, w: f64) -> f64 {
+    let w0 = u - a;
+    m.activation_time_constant * ((0.5 + 1.5 * u) * (w0 / w).ln() - 1.5 * (w0 - w))
+}
+
+/// Activation from `a` toward `u` > a after `t` s, with no edge crossed.
+fn activation_rise(m: &Muscle, a: f64, u: f64, t: f64) -> f64 {
+    let b = 0.5 + 1.5 * u;
+    let w0 = u - a;
+    let z0 = w0.ln();
+    let rhs = t / m.activation_time_constant;
+    // F(z) = b (z0 − z) − 1.5 (w0 − e^z) − rhs, decreasing and convex in z.
+    let mut z = z0 - rhs / b;
+    for _ in 0..50 {
+        let w = z.exp();
+        let f = b * (z0 - z) - 1.5 * (w0 - w) - rhs;
+        let step = f / (1.5 * w - b);
+        z -= step;
+        if step.abs() <= 1e-14 * (1.0 + z.abs()) {
+            break;
+        }
+    }
+    u - z.exp()
+}
+
+/// Activation after `t` s by RK4 with fine steps: only for excitations
+/// below −1/3 (possible with a negative `min_control`), where the
+/// deactivation closed form does not apply.
+fn numeric_activation(m: &Muscle, mut a: f64, u: f64, t: f64) -> f64 {
+    let n = 256;
+    let h = t / n as f64;
+    for _ in 0..n {
+        let k1 = activation_derivative(m, a, u);
+        let k2 = activation_derivative(m, a + 0.5 * h * k1, u);
+        let k3 = activation_derivative(m, a + 0.5 * h * k2, u);
+        let k4 = activation_derivative(m, a + h * k3, u);
+        a += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+    }
+    a
+}
+
 /// Evaluates the rigid-tendon muscle for path length `lmt` (m) and lengthening
 /// speed `vmt` (m/s) at activation `a` (already clamped).
 #[inline]
@@ -334,5 +458,83 @@ pub fn static_equilibrium(m: &Muscle, lmt: f64, a: f64) -> Result<f64, NoEquilib
             error: p.ferr,
             fiber_length: lce,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn muscle() -> Muscle {
+        ocular_model::default_model()
+            .expect("embedded model")
+            .muscles
+            .remove(0)
+    }
+
+    /// The activation ODE by RK4 with `n` steps.
+    fn fine(m: &Muscle, mut a: f64, u: f64, t: f64, n: usize) -> f64 {
+        let h = t / n as f64;
+        for _ in 0..n {
+            let k1 = activation_derivative(m, a, u);
+            let k2 = activation_derivative(m, a + 0.5 * h * k1, u);
+            let k3 = activation_derivative(m, a + 0.5 * h * k2, u);
+            let k4 = activation_derivative(m, a + h * k3, u);
+            a += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+        }
+        a
+    }
+
+    #[test]
+    fn activation_in_closed_form_solves_the_activation_ode() {
+        let m = muscle();
+        let lo = m.minimum_activation;
+        // Every regime: below a_min, inside, at and beyond both ends, rising
+        // and falling, crossing an end within the interval or not.
+        let starts = [-0.05, 0.5 * lo, lo, 0.05, 0.5, 0.999, 1.0, 1.2];
+        let excitations = [0.0, 0.5 * lo, lo, 0.05, 0.5, 1.0];
+        let times = [1e-4, 1.6e-3, 5e-3, 0.01, 0.1];
+        for &a0 in &starts {
+            for &u in &excitations {
+                for &t in &times {
+                    let exact = activation_at(&m, a0, u, t);
+                    // The ODE is only C⁰ at the interval's ends: many steps.
+                    let reference = fine(&m, a0, u, t, 20_000);
+                    assert!(
+                        (exact - reference).abs() < 1e-9,
+                        "a0 {a0} u {u} t {t}: {exact} against {reference}"
+                    );
+                }
+            }
+        }
+        assert_eq!(activation_at(&m, 0.3, 1.0, 0.0), 0.3);
+    }
+
+    #[test]
+    fn activation_in_closed_form_composes_over_time() {
+        let m = muscle();
+        for &(a0, u) in &[
+            (0.05, 1.0),
+            (0.9, 0.0),
+            (0.3, 0.3),
+            (0.5 * m.minimum_activation, 0.7),
+        ] {
+            let whole = activation_at(&m, a0, u, 0.01);
+            let mut a = a0;
+            for _ in 0..6 {
+                a = activation_at(&m, a, u, 0.01 / 6.0);
+            }
+            assert!(
+                (whole - a).abs() < 1e-13,
+                "a0 {a0} u {u}: {whole} against {a}"
+            );
+        }
+    }
+
+    #[test]
+    fn ignored_activation_dynamics_hold_the_state() {
+        let mut m = muscle();
+        m.ignore_activation_dynamics = true;
+        assert_eq!(activation_at(&m, 0.2, 1.0, 0.01), 0.2);
     }
 }
