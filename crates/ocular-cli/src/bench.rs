@@ -17,7 +17,7 @@ pub struct Args {
     /// Control steps to time (per measurement; the vector env runs this many per env).
     #[arg(long, default_value_t = 4000)]
     steps: usize,
-    /// Integrator spec (tsit5:TOL, dp5:TOL, rk4:N, rk3:N) or "default".
+    /// Integrator spec (tsit5:TOL, dp5:TOL, rk4:N, rk4:M-N, rk3:N) or "default".
     #[arg(long, default_value = "default")]
     integrator: String,
     /// Muscle paths: exact, table or table:N (see `simulate --help`).

@@ -40,7 +40,8 @@ pub fn parse_precision(s: &str) -> Result<ocular_rl::mlp::Precision> {
     Ok(p)
 }
 
-/// Parses an integrator spec: `rk4:N`, `rk3:N` (N substeps per 10 ms) or
+/// Parses an integrator spec: `rk4:N`, `rk3:N` (N substeps per 10 ms),
+/// `rk4:M-N` (M to N substeps by the eyes' speed) or
 /// `dp5:TOL` / `tsit5:TOL` (adaptive Dormand–Prince or Tsitouras 5(4) with
 /// absolute tolerance TOL).
 pub fn parse_integrator(s: &str) -> Result<Integrator> {
@@ -61,6 +62,18 @@ pub fn parse_integrator(s: &str) -> Result<Integrator> {
         Ok(v)
     };
     Ok(match name {
+        "rk4" if n.contains('-') => {
+            let (a, b) = n.split_once('-').unwrap_or((n, n));
+            let count = |v: &str| -> Result<u32> {
+                v.parse()
+                    .with_context(|| format!("bad substep count in '{s}'"))
+            };
+            let (fewest, most) = (count(a)?, count(b)?);
+            if fewest == 0 || most < fewest {
+                bail!("substep range '{n}' must be M-N with 1 <= M <= N");
+            }
+            Integrator::Rk4Paced { fewest, most }
+        }
         "rk4" => Integrator::Rk4 {
             substeps: substeps()?,
         },
@@ -83,7 +96,7 @@ pub fn parse_integrator(s: &str) -> Result<Integrator> {
                 Integrator::Tsit5 { tolerance }
             }
         }
-        _ => bail!("unknown integrator '{name}' (rk4:N, rk3:N, dp5:TOL or tsit5:TOL)"),
+        _ => bail!("unknown integrator '{name}' (rk4:N, rk4:M-N, rk3:N, dp5:TOL or tsit5:TOL)"),
     })
 }
 
@@ -124,5 +137,26 @@ impl PlantSetup {
     /// Short description, e.g. `Tsit5 { tolerance: 0.001 }, paths table:25`.
     pub fn describe(&self) -> String {
         format!("{:?}, paths {}", self.integrator, self.paths)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn integrator_specs_parse_and_bad_ones_are_errors() {
+        let ok = |s: &str| parse_integrator(s).unwrap_or_else(|e| panic!("{s}: {e}"));
+        assert_eq!(ok("rk4:3"), Integrator::Rk4 { substeps: 3 });
+        assert_eq!(ok("rk3:2"), Integrator::Rk3 { substeps: 2 });
+        assert_eq!(ok("rk4:2-3"), Integrator::Rk4Paced { fewest: 2, most: 3 });
+        assert_eq!(ok("rk4:3-3"), Integrator::Rk4Paced { fewest: 3, most: 3 });
+        assert_eq!(ok("tsit5:1e-4"), Integrator::Tsit5 { tolerance: 1e-4 });
+        assert_eq!(ok("default"), Integrator::default());
+        for bad in [
+            "rk4:3-2", "rk4:0-2", "rk4:a-3", "rk4:2-", "rk4:-3", "rk4:0", "rk5:3", "dp5:2",
+        ] {
+            assert!(parse_integrator(bad).is_err(), "{bad}");
+        }
     }
 }

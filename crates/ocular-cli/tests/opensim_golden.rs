@@ -98,6 +98,23 @@ fn fixed_rk4_with_four_substeps_matches_opensim_too() {
 }
 
 #[test]
+fn speed_paced_rk4_matches_opensim_too() {
+    // Two substeps while the eyes are slow, three while faster, the default
+    // integrator beyond: the fastest setting of the README's table, with
+    // tabulated paths as it is benchmarked and with the exact geometry.
+    let model = default_model().unwrap();
+    let integrator = Integrator::Rk4Paced { fewest: 2, most: 3 };
+    assert_suite_within_limits(&model, &PlantSetup::exact(integrator));
+    assert_suite_within_limits(
+        &model,
+        &PlantSetup {
+            integrator,
+            paths: Paths::TABLE,
+        },
+    );
+}
+
+#[test]
 fn opensim_agreement_converges_with_tighter_tolerance() {
     // The remaining difference is integration error, not modelling error.
     let model = default_model().unwrap();

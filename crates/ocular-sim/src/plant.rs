@@ -5,8 +5,8 @@ use ocular_model::{Model, MotionType, Transform};
 use thiserror::Error;
 
 use crate::muscle::{
-    activation_derivative, effective_activation, elastic_tendon, rigid_tendon, static_equilibrium,
-    MuscleState,
+    activation_at, activation_derivative, effective_activation, elastic_tendon, rigid_tendon,
+    static_equilibrium, MuscleState,
 };
 use crate::path::{
     accumulate_tension, compute_path, BodyKin, CoordValue, Node, PathState, SphereKin,
@@ -95,16 +95,29 @@ pub const DEFAULT_TOLERANCE: f64 = 1e-3;
 /// Explicit integrators. Fixed-step ones split each control interval into
 /// `substeps` equal steps, and hand an interval to the default integrator
 /// when an eye starts or ends it within 20° of the Euler singularity or
-/// turning more than 0.1 rad per substep; the adaptive ones
-/// control their local error. Fixed steps are for rigid-tendon models: the
-/// fibre-length ODE of an elastic tendon is stiff, and `rk4:4` misses
-/// OpenSim by degrees on the elastic golden variants.
+/// turning more than 0.1 rad per substep; they take activations from their
+/// closed-form solution ([`crate::muscle::activation_at`]), not from their
+/// stages. The adaptive ones control their local error. Fixed steps are for
+/// rigid-tendon models: the fibre-length ODE of an elastic tendon is stiff,
+/// and `rk4:4` misses OpenSim by degrees on the elastic golden variants.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Integrator {
     /// Classic 4th-order Runge–Kutta (4 evaluations per substep).
     Rk4 {
         /// Substeps per control interval.
         substeps: u32,
+    },
+    /// RK4 with as few substeps as the eyes' speed allows: `fewest` while
+    /// every eye turns at most 0.1 rad per substep at both ends of the
+    /// interval, more up to `most`, which is kept while the turn is at most
+    /// 0.2 rad per substep; faster intervals go to the default integrator.
+    /// `rk4:2-3` meets the accuracy limits with 2.4 evaluations per step fewer than `rk4:3` on
+    /// the bench load (README, Integrators).
+    Rk4Paced {
+        /// Fewest substeps per control interval.
+        fewest: u32,
+        /// Most substeps per control interval.
+        most: u32,
     },
     /// Kutta's 3rd-order method (3 evaluations per substep).
     Rk3 {
@@ -151,14 +164,21 @@ impl Integrator {
         match *self {
             Integrator::Dp5 { tolerance } => Some((&DOPRI5, tolerance)),
             Integrator::Tsit5 { tolerance } => Some((&TSIT5, tolerance)),
-            Integrator::Rk4 { .. } | Integrator::Rk3 { .. } => None,
+            Integrator::Rk4 { .. } | Integrator::Rk4Paced { .. } | Integrator::Rk3 { .. } => None,
         }
     }
 
-    fn substeps(&self) -> u32 {
+    /// Fixed substep counts to try, fewest first, and the turn per substep
+    /// (rad) allowed at the most.
+    fn substeps(&self) -> (u32, u32, f64) {
         match *self {
-            Integrator::Rk4 { substeps } | Integrator::Rk3 { substeps } => substeps.max(1),
-            Integrator::Dp5 { .. } | Integrator::Tsit5 { .. } => 1,
+            Integrator::Rk4 { substeps } | Integrator::Rk3 { substeps } => {
+                (substeps.max(1), substeps.max(1), MAX_TURN)
+            }
+            Integrator::Rk4Paced { fewest, most } => {
+                (fewest.max(1), most.max(fewest).max(1), PACED_MAX_TURN)
+            }
+            Integrator::Dp5 { .. } | Integrator::Tsit5 { .. } => (1, 1, MAX_TURN),
         }
     }
 }
@@ -221,6 +241,11 @@ pub struct Data {
     /// The adaptive step's error estimate per state entry.
     err: Vec<f64>,
     start: Vec<f64>,
+    /// Fixed steps: each muscle's activation at every half substep of the
+    /// interval, time-major.
+    activation_path: Vec<f64>,
+    /// The fixed substep being taken, s (0 otherwise).
+    fixed_substep: f64,
     outputs_valid: bool,
     /// Per joint: the joint frame M in the body frame (`body_to_m` inverted once).
     m_to_body: Vec<Transform>,
@@ -308,6 +333,8 @@ impl Data {
             tmp: vec![0.0; n],
             err: vec![0.0; n],
             start: vec![0.0; n],
+            activation_path: Vec::new(),
+            fixed_substep: 0.0,
             outputs_valid: false,
             m_to_body: model.joints.iter().map(|j| j.body_to_m.inverse()).collect(),
             isotropic_inertia: model
@@ -769,20 +796,37 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
         let c = &model.coordinates[lf.coordinate];
         let Some(k) = c.dof else { continue };
         let (qv, qd) = (q[k], u[k]);
-        let k_up = smooth_step(
+        let mut k_up = smooth_step(
             0.0,
             lf.upper_stiffness,
             lf.upper_limit,
             lf.upper_limit + lf.transition,
             qv,
         );
-        let k_low = smooth_step(
+        let mut k_low = smooth_step(
             lf.lower_stiffness,
             0.0,
             lf.lower_limit - lf.transition,
             lf.lower_limit,
             qv,
         );
+        // A fixed step cannot sample a stiffness ramp that the coordinate
+        // crosses within a fraction of a substep (the paper's tissue ramps
+        // over 0.01° on both sides of 0°, with no damping between): a stage
+        // landing in it stands for a third of the substep, and missed the
+        // damping by up to 30°/s of globe speed (random_iid). The ramp's far
+        // side stands for it instead. That omits the crossing's own effect,
+        // damping missing over one ramp width (a globe speed change of
+        // d·transition/I, 1.4°/s here), which beyond three ramp widths per
+        // substep is smaller than a mid stage's sampling error.
+        if qd.abs() * d.fixed_substep > RAMP_WIDTHS * lf.transition {
+            if k_up > 0.0 && k_up < lf.upper_stiffness {
+                k_up = lf.upper_stiffness;
+            }
+            if k_low > 0.0 && k_low < lf.lower_stiffness {
+                k_low = lf.lower_stiffness;
+            }
+        }
         let f_up = -k_up * (qv - lf.upper_limit);
         let f_low = k_low * (lf.lower_limit - qv);
         let f_damp = -lf.damping * (k_up / lf.upper_stiffness + k_low / lf.lower_stiffness) * qd;
@@ -838,21 +882,55 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
     if let Some((tableau, tolerance)) = data.integrator.pair() {
         return step_adaptive(model, data, dt, tableau, tolerance);
     }
-    if near_singular(data, dt / data.integrator.substeps() as f64) {
-        return hand_over(model, data, dt);
+    let (fewest, most, top_turn) = data.integrator.substeps();
+    for steps in fewest..=most {
+        let turn = if steps < most { MAX_TURN } else { top_turn };
+        if near_singular(&data.state, data.n_dof, dt / steps as f64, turn) {
+            continue;
+        }
+        if fixed_interval(model, data, dt, steps, turn) {
+            return Ok(());
+        }
     }
+    // Fixed steps cannot follow q̇ ~ 1/cos q₂ near the Euler-angle
+    // singularity, nor a tumbling eye: this interval runs with error control.
+    hand_over(model, data, dt)
+}
+
+/// One control interval in `steps` fixed substeps. False, with the state
+/// unchanged, when it ends non-finite, near the singularity or turning more
+/// than `turn` rad per substep.
+fn fixed_interval(model: &Model, data: &mut Data, dt: f64, steps: u32, turn: f64) -> bool {
     let n = data.state.len();
-    let steps = data.integrator.substeps();
+    let nd = data.n_dof;
+    let nm = model.muscles.len();
     data.fsal_valid = false;
     let h = dt / steps as f64;
+    // Activations at every half substep, solved exactly: the stages then
+    // integrate the rest of the state with activation as a known input.
+    let points = 2 * steps as usize + 1;
+    let mut path = std::mem::take(&mut data.activation_path);
+    path.resize(points * nm, 0.0);
+    path[..nm].copy_from_slice(&data.state[2 * nd..2 * nd + nm]);
+    for j in 1..points {
+        for (i, m) in model.muscles.iter().enumerate() {
+            let a = path[(j - 1) * nm + i];
+            path[j * nm + i] = activation_at(m, a, data.excitation[i], 0.5 * h);
+        }
+    }
+    let at = |y: &mut [f64], j: usize| {
+        y[2 * nd..2 * nd + nm].copy_from_slice(&path[j * nm..(j + 1) * nm]);
+    };
     let mut start = std::mem::take(&mut data.start);
     start.copy_from_slice(&data.state);
     let mut y = std::mem::take(&mut data.tmp);
     let mut k = std::mem::take(&mut data.k);
     let mut x = std::mem::take(&mut data.state);
-    for _ in 0..steps {
+    data.fixed_substep = h;
+    for sub in 0..steps as usize {
+        let (mid, end) = (2 * sub + 1, 2 * sub + 2);
         match data.integrator {
-            Integrator::Rk4 { .. } => {
+            Integrator::Rk4 { .. } | Integrator::Rk4Paced { .. } => {
                 // Whole-vector updates over zipped slices, which the compiler
                 // vectorises (indexing four vectors at once it did not).
                 let stage = |y: &mut [f64], x: &[f64], c: f64, k: &[f64]| {
@@ -862,10 +940,13 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
                 };
                 evaluate(model, data, &x, &mut k[0]);
                 stage(&mut y, &x, 0.5 * h, &k[0]);
+                at(&mut y, mid);
                 evaluate(model, data, &y, &mut k[1]);
                 stage(&mut y, &x, 0.5 * h, &k[1]);
+                at(&mut y, mid);
                 evaluate(model, data, &y, &mut k[2]);
                 stage(&mut y, &x, h, &k[2]);
+                at(&mut y, end);
                 evaluate(model, data, &y, &mut k[3]);
                 let [k0, k1, k2, k3, ..] = &k;
                 for ((((xv, a), b), c), d) in x.iter_mut().zip(k0).zip(k1).zip(k2).zip(k3) {
@@ -873,47 +954,43 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
                 }
             }
             Integrator::Dp5 { .. } | Integrator::Tsit5 { .. } => {
-                unreachable!("handled above")
+                unreachable!("adaptive integrators do not take fixed steps")
             }
             Integrator::Rk3 { .. } => {
                 evaluate(model, data, &x, &mut k[0]);
                 for i in 0..n {
                     y[i] = x[i] + 0.5 * h * k[0][i];
                 }
+                at(&mut y, mid);
                 evaluate(model, data, &y, &mut k[1]);
                 for i in 0..n {
                     y[i] = x[i] - h * k[0][i] + 2.0 * h * k[1][i];
                 }
+                at(&mut y, end);
                 evaluate(model, data, &y, &mut k[2]);
                 for i in 0..n {
                     x[i] += h / 6.0 * (k[0][i] + 4.0 * k[1][i] + k[2][i]);
                 }
             }
         }
+        at(&mut x, end);
     }
-    let ok = x.iter().all(|v| v.is_finite());
+    data.activation_path = path;
     data.k = k;
     data.tmp = y;
-    if !ok || near_singular_state(&x, data.n_dof, h) {
-        // Fixed steps cannot follow q̇ ~ 1/cos q₂ near the Euler-angle
-        // singularity, nor a tumbling eye: redo this interval with error control.
-        data.state = start;
-        data.start = x;
-        return hand_over(model, data, dt);
-    }
+    data.fixed_substep = 0.0;
+    let ok = x.iter().all(|v| v.is_finite()) && !near_singular(&x, nd, h, turn);
     if ok {
         data.state = x;
         data.start = start;
         data.time += dt;
-        data.outputs_valid = false;
-        Ok(())
     } else {
         data.state = start;
         data.start = x;
-        // Caches describe the failed trial state; rebuild them for the kept one.
-        data.outputs_valid = false;
-        Err(SimError::NonFiniteState { time: data.time })
     }
+    // Caches describe the last trial state; rebuild them for the kept one.
+    data.outputs_valid = false;
+    ok
 }
 
 /// Fibre-length error scale as a fraction of the tendon's toe stretch: the
@@ -928,13 +1005,20 @@ const SINGULAR_COS: f64 = 0.342;
 /// steps there feed energy into it until it runs away.
 const MAX_TURN: f64 = 0.1;
 
-fn near_singular_state(x: &[f64], n_dof: usize, h: f64) -> bool {
-    (0..n_dof / 3).any(|j| x[3 * j + 1].cos().abs() < SINGULAR_COS)
-        || x[n_dof..2 * n_dof].iter().any(|w| w.abs() * h > MAX_TURN)
-}
+/// The same for the most substeps of [`Integrator::Rk4Paced`], rad: with
+/// exact activations `rk4:3` meets the limits up to 0.3 rad on the golden
+/// suite; fewer substeps do not beyond 0.1 rad (`rk4:2` reached 0.28° at 0.15).
+const PACED_MAX_TURN: f64 = 0.2;
 
-fn near_singular(data: &Data, h: f64) -> bool {
-    near_singular_state(&data.state, data.n_dof, h)
+/// Ramp widths per fixed substep above which a tissue ramp is stepped over
+/// (see the passive tissue in `evaluate`).
+const RAMP_WIDTHS: f64 = 3.0;
+
+/// Whether state `x` is within 20° of the singularity or turns faster than
+/// `turn` rad per step of `h` s.
+fn near_singular(x: &[f64], n_dof: usize, h: f64, turn: f64) -> bool {
+    (0..n_dof / 3).any(|j| x[3 * j + 1].cos().abs() < SINGULAR_COS)
+        || x[n_dof..2 * n_dof].iter().any(|w| w.abs() * h > turn)
 }
 
 /// A seven-stage, first-same-as-last embedded pair of order 5(4): stage

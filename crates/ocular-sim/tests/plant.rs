@@ -611,32 +611,105 @@ fn fixed_steps_hand_a_tumbling_eye_over_instead_of_spinning_it_up() {
     // singularity at thousands of °/s, where fixed steps that hand over only
     // near the singularity fed energy into it until it spun at 2·10⁸ °/s
     // (rk4:4 here; rk4:6 until DP5 gave up with StepTooSmall in the bench).
+    // The speed-paced RK4 allows twice the turn per substep at its most.
     let model = default_model().unwrap();
-    let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
-    let mut u = vec![0.05; 12];
-    let mut d = Data::new(&model);
-    let mut fastest: f64 = 0.0;
-    for k in 0..8000 {
-        if k % 100 == 0 {
-            d = Data::new(&model);
-            d.integrator = Integrator::Rk4 { substeps: 4 };
-        }
-        if k % 5 == 0 {
-            for v in u.iter_mut() {
-                x ^= x << 13;
-                x ^= x >> 7;
-                x ^= x << 17;
-                *v = f64::from(((x >> 11) as f64 / (1u64 << 53) as f64) as f32);
+    for integrator in [
+        Integrator::Rk4 { substeps: 4 },
+        Integrator::Rk4Paced { fewest: 2, most: 3 },
+    ] {
+        let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+        let mut u = vec![0.05; 12];
+        let mut d = Data::new(&model);
+        let mut fastest: f64 = 0.0;
+        for k in 0..8000 {
+            if k % 100 == 0 {
+                d = Data::new(&model);
+                d.integrator = integrator;
             }
+            if k % 5 == 0 {
+                for v in u.iter_mut() {
+                    x ^= x << 13;
+                    x ^= x >> 7;
+                    x ^= x << 17;
+                    *v = f64::from(((x >> 11) as f64 / (1u64 << 53) as f64) as f32);
+                }
+            }
+            d.set_excitations(&model, &u).unwrap();
+            step(&model, &mut d).unwrap_or_else(|e| panic!("{integrator:?} step {k}: {e}"));
+            fastest = fastest.max(d.u().iter().fold(0.0, |m, w| m.max(w.abs())));
         }
-        d.set_excitations(&model, &u).unwrap();
-        step(&model, &mut d).unwrap_or_else(|e| panic!("step {k}: {e}"));
-        fastest = fastest.max(d.u().iter().fold(0.0, |m, w| m.max(w.abs())));
+        // Tumbles stay tumbles (OpenSim's reference sequence reaches 10 000°/s).
+        assert!(
+            fastest.to_degrees() < 50_000.0,
+            "{integrator:?}: {}°/s",
+            fastest.to_degrees()
+        );
     }
-    // Tumbles stay tumbles (OpenSim's reference sequence reaches 10 000°/s).
-    assert!(
-        fastest.to_degrees() < 50_000.0,
-        "{}°/s",
-        fastest.to_degrees()
-    );
+}
+
+/// One control interval from `state` at excitations `u` under `integrator`.
+fn one_interval(model: &Model, state: &[f64], u: &[f64], integrator: Integrator) -> Data {
+    let mut d = Data::new(model);
+    d.integrator = integrator;
+    d.set_state(state).unwrap();
+    d.set_excitations(model, u).unwrap();
+    step(model, &mut d).unwrap();
+    d
+}
+
+#[test]
+fn fixed_steps_take_activations_from_the_closed_form() {
+    // Rising, falling and below the minimum activation: RK4's own stages
+    // left activation errors of 1e-4 after an excitation switch.
+    let model = default_model().unwrap();
+    let mut state = Data::new(&model).state().to_vec();
+    // Antagonists alike, so that the eyes stay slow and no interval hands over.
+    let u: Vec<f64> = (0..12).map(|i| if i < 2 { 0.0 } else { 0.3 }).collect();
+    let starts = [
+        0.0005, 0.05, 0.0005, 0.9, 0.5, 0.5, 0.05, 0.05, 0.9, 0.9, 0.3, 0.3,
+    ];
+    state[12..24].copy_from_slice(&starts);
+    let reference = one_interval(&model, &state, &u, Integrator::Tsit5 { tolerance: 1e-10 });
+    for integrator in [
+        Integrator::Rk4 { substeps: 3 },
+        Integrator::Rk3 { substeps: 4 },
+        Integrator::Rk4Paced { fewest: 2, most: 3 },
+    ] {
+        let d = one_interval(&model, &state, &u, integrator);
+        assert!(d.steps_accepted == 0, "{integrator:?} handed over");
+        for (i, (a, b)) in d
+            .activation_state()
+            .iter()
+            .zip(reference.activation_state())
+            .enumerate()
+        {
+            assert!(
+                (a - b).abs() < 1e-9,
+                "{integrator:?} muscle {i}: {a} against {b}"
+            );
+        }
+    }
+}
+
+#[test]
+fn fixed_steps_step_over_a_tissue_ramp_they_cannot_resolve() {
+    // The left eye starts inside the 0.01° ramp of its abduction tissue
+    // (limits 0°, no damping inside) at 10 rad/s: RK4's first stage sampled
+    // the ramp for a sixth of the substep and missed the damping there.
+    let model = default_model().unwrap();
+    let mut state = Data::new(&model).state().to_vec();
+    let k = model
+        .coordinates
+        .iter()
+        .position(|c| c.name == "lab_ad_duction")
+        .and_then(|c| model.coordinates[c].dof)
+        .unwrap();
+    state[k] = 0.005f64.to_radians();
+    state[6 + k] = -10.0;
+    let u = vec![0.05; 12];
+    let reference = one_interval(&model, &state, &u, Integrator::Tsit5 { tolerance: 1e-10 });
+    let d = one_interval(&model, &state, &u, Integrator::Rk4 { substeps: 3 });
+    let err = (d.u()[k] - reference.u()[k]).abs().to_degrees();
+    // 1.0°/s when the first stage sampled the ramp; 0.09°/s stepping over it.
+    assert!(err < 0.3, "speed error {err}°/s");
 }
