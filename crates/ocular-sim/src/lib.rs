@@ -23,7 +23,7 @@ mod path_table;
 mod plant;
 pub mod wrap;
 
-pub use muscle::{activation_at, MuscleState};
+pub use muscle::{activation_at, activation_path, MuscleState};
 pub use path::PathState;
 pub use path_table::{PathTable, Paths, SharedPathTable};
 pub use plant::{step, step_for};

@@ -148,6 +148,65 @@ pub fn activation_at(m: &Muscle, a0: f64, u: f64, t: f64) -> f64 {
     a
 }
 
+/// [`activation_at`] at `dt`, 2·`dt`, … into `out`, from `a0` at excitation
+/// `u`. When `a0` and `u` both lie in [a_min, 1] no end is crossed, and the
+/// points follow one another cheaply: deactivation multiplies its decaying
+/// ratio by one exponential per call, and activation takes a few Halley
+/// steps per point on the time it advances. The fixed-step integrators need
+/// 4–6 points per muscle and control step; one [`activation_at`] each cost
+/// 10 % of a step.
+pub fn activation_path(m: &Muscle, a0: f64, u: f64, dt: f64, out: &mut [f64]) {
+    let (lo, hi) = (m.minimum_activation, 1.0);
+    let inside = (lo..=hi).contains(&a0) && (lo..=hi).contains(&u);
+    if m.ignore_activation_dynamics || dt.is_nan() || dt <= 0.0 || (inside && u == a0) {
+        out.fill(a0);
+    } else if inside && u < a0 {
+        // (a − u)/(a + 1/3) decays by the same factor each dt.
+        let decay = (-1.5 * (u + 1.0 / 3.0) / m.deactivation_time_constant * dt).exp();
+        let mut r = (a0 - u) / (a0 + 1.0 / 3.0);
+        for o in out.iter_mut() {
+            r *= decay;
+            *o = (u + r / 3.0) / (1.0 - r);
+        }
+    } else if inside {
+        // w = u − a shrinks by e^(−δ) per dt, where
+        // F(δ) = b δ − 1.5 w (1 − e^(−δ)) − dt/τ_act = 0, increasing and convex.
+        let b = 0.5 + 1.5 * u;
+        let rhs = dt / m.activation_time_constant;
+        let mut w = u - a0;
+        for o in out.iter_mut() {
+            // F to second order in δ gives the start, kept within the
+            // root's bounds rhs/b ≤ δ ≤ rhs/(b − 1.5 w).
+            let beta = b - 1.5 * w;
+            let d0 = rhs / beta;
+            let mut d = (d0 - 0.75 * w * d0 * d0 / beta).max(rhs / b);
+            let mut e = (-d).exp();
+            for _ in 0..20 {
+                let f = b * d - 1.5 * w * (1.0 - e) - rhs;
+                let f1 = b - 1.5 * w * e;
+                let f2 = 1.5 * w * e;
+                let step = 2.0 * f * f1 / (2.0 * f1 * f1 - f * f2);
+                d -= step;
+                if step.abs() <= 1e-5 {
+                    // Halley's error after a step s is O(s³), below 1e-15
+                    // here, and e^s to third order is exact at this size.
+                    e *= 1.0 + step * (1.0 + step * (0.5 + step / 6.0));
+                    break;
+                }
+                e = (-d).exp();
+            }
+            w *= e;
+            *o = u - w;
+        }
+    } else {
+        let mut a = a0;
+        for o in out.iter_mut() {
+            a = activation_at(m, a, u, dt);
+            *o = a;
+        }
+    }
+}
+
 /// Time for activation from `a` (inside [a_min, 1], below `u`) to bring
 /// u − a down to `w`, s.
 fn activation_time(m: &Muscle, a: f64, u: f64, w: f64) -> f64 {
@@ -528,6 +587,27 @@ mod tests {
                 (whole - a).abs() < 1e-13,
                 "a0 {a0} u {u}: {whole} against {a}"
             );
+        }
+    }
+
+    #[test]
+    fn activation_paths_follow_the_closed_form_point_by_point() {
+        let m = muscle();
+        let lo = m.minimum_activation;
+        for &a0 in &[0.5 * lo, lo, 0.05, 0.3, 0.5, 0.999, 1.0, 1.2] {
+            for &u in &[0.0, 0.5 * lo, lo, 0.05, 0.3, 0.7, 1.0] {
+                for &dt in &[1e-4, 0.01 / 6.0, 0.0025, 0.01] {
+                    let mut path = [0.0; 6];
+                    activation_path(&m, a0, u, dt, &mut path);
+                    for (j, p) in path.iter().enumerate() {
+                        let exact = activation_at(&m, a0, u, dt * (j + 1) as f64);
+                        assert!(
+                            (p - exact).abs() < 1e-13,
+                            "a0 {a0} u {u} dt {dt} point {j}: {p} against {exact}"
+                        );
+                    }
+                }
+            }
         }
     }
 

@@ -5,7 +5,7 @@ use ocular_model::{Model, MotionType, Transform};
 use thiserror::Error;
 
 use crate::muscle::{
-    activation_at, activation_derivative, effective_activation, elastic_tendon, rigid_tendon,
+    activation_derivative, activation_path, effective_activation, elastic_tendon, rigid_tendon,
     static_equilibrium, MuscleState,
 };
 use crate::path::{
@@ -242,7 +242,7 @@ pub struct Data {
     err: Vec<f64>,
     start: Vec<f64>,
     /// Fixed steps: each muscle's activation at every half substep of the
-    /// interval, time-major.
+    /// interval, muscle-major.
     activation_path: Vec<f64>,
     /// The fixed substep being taken, s (0 otherwise).
     fixed_substep: f64,
@@ -911,15 +911,20 @@ fn fixed_interval(model: &Model, data: &mut Data, dt: f64, steps: u32, turn: f64
     let points = 2 * steps as usize + 1;
     let mut path = std::mem::take(&mut data.activation_path);
     path.resize(points * nm, 0.0);
-    path[..nm].copy_from_slice(&data.state[2 * nd..2 * nd + nm]);
-    for j in 1..points {
-        for (i, m) in model.muscles.iter().enumerate() {
-            let a = path[(j - 1) * nm + i];
-            path[j * nm + i] = activation_at(m, a, data.excitation[i], 0.5 * h);
-        }
+    for (i, (m, muscle_path)) in model
+        .muscles
+        .iter()
+        .zip(path.chunks_mut(points))
+        .enumerate()
+    {
+        let a0 = data.state[2 * nd + i];
+        muscle_path[0] = a0;
+        activation_path(m, a0, data.excitation[i], 0.5 * h, &mut muscle_path[1..]);
     }
     let at = |y: &mut [f64], j: usize| {
-        y[2 * nd..2 * nd + nm].copy_from_slice(&path[j * nm..(j + 1) * nm]);
+        for (v, muscle_path) in y[2 * nd..2 * nd + nm].iter_mut().zip(path.chunks(points)) {
+            *v = muscle_path[j];
+        }
     };
     let mut start = std::mem::take(&mut data.start);
     start.copy_from_slice(&data.state);
