@@ -119,6 +119,7 @@ pub fn run(a: &Args) -> Result<()> {
     let train_args = crate::train::Args {
         num_envs: None,
         paths: None,
+        integrator: None,
         precision: None,
         config: (!train_dir.join("checkpoint").exists()).then(|| config_path.clone()),
         episodes: Some(episodes),

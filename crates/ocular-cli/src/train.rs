@@ -27,6 +27,10 @@ pub struct Args {
     /// Muscle paths: exact, table or table:N (overrides `task.paths`).
     #[arg(long)]
     pub paths: Option<String>,
+    /// Plant integrator spec, e.g. rk4:2-3 (overrides `task.integrator`;
+    /// see `simulate --help`).
+    #[arg(long)]
+    pub integrator: Option<String>,
     /// Number format of the critic's matrix products: f32 or bf16 (AMX-BF16
     /// CPUs only; overrides `ddpg.precision`).
     #[arg(long)]
@@ -54,10 +58,11 @@ pub fn run(a: &Args) -> Result<Trainer> {
             || a.seed.is_some()
             || a.num_envs.is_some()
             || a.paths.is_some()
+            || a.integrator.is_some()
             || a.precision.is_some()
         {
             anyhow::bail!(
-                "--resume takes the run's own config.toml; drop --config, --seed, --num-envs, --paths and --precision"
+                "--resume takes the run's own config.toml; drop --config, --seed, --num-envs, --paths, --integrator and --precision"
             );
         }
         Trainer::resume(model, &a.out, a.episodes)
@@ -82,6 +87,9 @@ pub fn run(a: &Args) -> Result<Trainer> {
         }
         if let Some(p) = &a.paths {
             config.task.paths = p.clone();
+        }
+        if let Some(i) = &a.integrator {
+            config.task.integrator = i.clone();
         }
         if let Some(p) = &a.precision {
             config.ddpg.precision = crate::parse_precision(p)?;

@@ -20,7 +20,7 @@ pub use fixation::{
     EnvSnapshot, EnvState, EyeEnv, Fixation, FixationConfig, Info, ObsLayout, PlantFailure,
     ResetOptions, RewardKind, RewardTerms, RewardWeights, Step,
 };
-pub use ocular_sim::Paths;
+pub use ocular_sim::{Integrator, Paths};
 pub use spaces::BoxSpace;
 pub use vec_env::{VecEnv, VecStep};
 

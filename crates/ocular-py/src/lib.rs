@@ -93,6 +93,23 @@ fn choose<T>(what: &str, value: &str, options: [(&str, T); 2]) -> PyResult<T> {
     }
 }
 
+/// The default integrator at `tolerance`, or the one `spec` names
+/// (`"rk4:2-3"`, `"tsit5:1e-4"`, … as `ocular simulate --integrator`).
+fn choose_integrator(tolerance: f64, spec: Option<&str>) -> PyResult<Integrator> {
+    if !(tolerance > 0.0 && tolerance < 1.0) {
+        return Err(ConfigError::new_err("tolerance must be in (0, 1)"));
+    }
+    match spec {
+        None => Ok(Integrator::adaptive(tolerance)),
+        Some(_) if tolerance != ocular_sim::DEFAULT_TOLERANCE => Err(ConfigError::new_err(
+            "give tolerance (the default integrator's) or integrator, not both",
+        )),
+        Some(spec) => spec
+            .parse()
+            .map_err(|e: ocular_sim::SimError| ConfigError::new_err(e.to_string())),
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn make_spec(
     model: Option<String>,
@@ -107,6 +124,7 @@ fn make_spec(
     tolerance: f64,
     paths: &str,
     plant_failure: &str,
+    integrator: Option<&str>,
 ) -> PyResult<Spec> {
     let plant_failure = choose(
         "plant_failure",
@@ -148,9 +166,7 @@ fn make_spec(
             }
         }
     }
-    if !(tolerance > 0.0 && tolerance < 1.0) {
-        return Err(ConfigError::new_err("tolerance must be in (0, 1)"));
-    }
+    let integrator = choose_integrator(tolerance, integrator)?;
     Ok(Spec {
         model,
         config: FixationConfig {
@@ -162,7 +178,7 @@ fn make_spec(
             reward,
             weights: w,
             normalized_actions,
-            integrator: Integrator::adaptive(tolerance),
+            integrator,
             paths,
             plant_failure,
             ..FixationConfig::default()
@@ -207,11 +223,7 @@ fn spec_dict<'py>(py: Python<'py>, s: &Spec) -> PyResult<Bound<'py, PyDict>> {
     w.set_item("crossed", c.weights.crossed)?;
     d.set_item("weights", w)?;
     d.set_item("normalized_actions", c.normalized_actions)?;
-    let tol = match c.integrator {
-        Integrator::Dp5 { tolerance } | Integrator::Tsit5 { tolerance } => tolerance,
-        _ => ocular_sim::DEFAULT_TOLERANCE,
-    };
-    d.set_item("tolerance", tol)?;
+    d.set_item("integrator", c.integrator.to_string())?;
     d.set_item("paths", c.paths.to_string())?;
     d.set_item(
         "plant_failure",
@@ -353,7 +365,7 @@ struct FixationEnv {
 #[pymethods]
 impl FixationEnv {
     #[new]
-    #[pyo3(signature = (model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=ocular_sim::DEFAULT_TOLERANCE, paths="exact", plant_failure="truncate"))]
+    #[pyo3(signature = (model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=ocular_sim::DEFAULT_TOLERANCE, paths="exact", plant_failure="truncate", integrator=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         model: Option<String>,
@@ -368,6 +380,7 @@ impl FixationEnv {
         tolerance: f64,
         paths: &str,
         plant_failure: &str,
+        integrator: Option<&str>,
     ) -> PyResult<Self> {
         let spec = make_spec(
             model,
@@ -382,6 +395,7 @@ impl FixationEnv {
             tolerance,
             paths,
             plant_failure,
+            integrator,
         )?;
         let m = load_model(spec.model.as_deref())?;
         let inner = EyeEnv::new(m, spec.config.clone()).map_err(env_err)?;
@@ -528,7 +542,7 @@ struct FixationVecEnv {
 #[pymethods]
 impl FixationVecEnv {
     #[new]
-    #[pyo3(signature = (num_envs, threads=0, model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=ocular_sim::DEFAULT_TOLERANCE, paths="exact", plant_failure="truncate"))]
+    #[pyo3(signature = (num_envs, threads=0, model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=ocular_sim::DEFAULT_TOLERANCE, paths="exact", plant_failure="truncate", integrator=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         num_envs: usize,
@@ -545,6 +559,7 @@ impl FixationVecEnv {
         tolerance: f64,
         paths: &str,
         plant_failure: &str,
+        integrator: Option<&str>,
     ) -> PyResult<Self> {
         let spec = make_spec(
             model,
@@ -559,6 +574,7 @@ impl FixationVecEnv {
             tolerance,
             paths,
             plant_failure,
+            integrator,
         )?;
         let m = load_model(spec.model.as_deref())?;
         let inner = VecEnv::new(m, spec.config.clone(), num_envs, threads).map_err(env_err)?;
@@ -680,7 +696,7 @@ impl Plant {
     /// default state (with `equilibrate`, elastic-tendon fibres first set to
     /// equilibrium, as OpenSim's `equilibrateMuscles`); returns {column: array
     /// of T + 1 values} with the columns of `ocular simulate`.
-    #[pyo3(signature = (excitations, tolerance=ocular_sim::DEFAULT_TOLERANCE, equilibrate=false, paths="exact"))]
+    #[pyo3(signature = (excitations, tolerance=ocular_sim::DEFAULT_TOLERANCE, equilibrate=false, paths="exact", integrator=None))]
     fn simulate<'py>(
         &self,
         py: Python<'py>,
@@ -688,7 +704,9 @@ impl Plant {
         tolerance: f64,
         equilibrate: bool,
         paths: &str,
+        integrator: Option<&str>,
     ) -> PyResult<Bound<'py, PyDict>> {
+        let integrator = choose_integrator(tolerance, integrator)?;
         let paths: Paths = paths
             .parse()
             .map_err(|e: ocular_sim::SimError| ConfigError::new_err(e.to_string()))?;
@@ -704,7 +722,7 @@ impl Plant {
         let model = self.model.clone();
         let result = py.allow_threads(move || -> Result<(Vec<String>, Vec<Vec<f64>>), String> {
             let mut d = Data::new(&model);
-            d.integrator = Integrator::adaptive(tolerance);
+            d.integrator = integrator;
             d.set_paths(&model, paths).map_err(|e| e.to_string())?;
             if equilibrate {
                 d.equilibrate_muscles(&model).map_err(|e| e.to_string())?;

@@ -261,3 +261,26 @@ def test_tabulated_paths_pass_check_env_and_track_the_exact_plant() -> None:
             np.testing.assert_allclose(table[col], exact[col], rtol=0, atol=1e-4)
     with pytest.raises(ocular.ConfigError):
         ocular.FixationEnv(paths="tables")
+
+
+def test_the_integrator_can_be_chosen_and_is_kept_in_the_spec() -> None:
+    env = gym.make("ocular/Fixation-v0", paths="table", integrator="rk4:2-3")
+    check_env(env.unwrapped)
+    assert env.unwrapped._env.spec()["integrator"] == "rk4:2-3"
+    again = pickle.loads(pickle.dumps(env.unwrapped))
+    assert again._env.spec()["integrator"] == "rk4:2-3"
+    assert ocular._native.FixationEnv().spec()["integrator"] == "tsit5:1e-3"
+    exc = np.loadtxt(GOLDEN / "pulse_step.excitations.csv", delimiter=",", skiprows=1)
+    plant = ocular.Plant()
+    reference = plant.simulate(exc, tolerance=1e-8)
+    fast = plant.simulate(exc, integrator="rk4:2-3", paths="table")
+    for eye in ["R", "L"]:
+        for axis in "xyz":
+            col = f"{eye}POG.{axis}"
+            # 0.05° of gaze is 8.7e-4 m at 1 m.
+            np.testing.assert_allclose(fast[col], reference[col], rtol=0, atol=8.7e-4)
+    for bad in [{"integrator": "rk4:3-2"}, {"integrator": "rk9"}, {"integrator": "rk4:3", "tolerance": 1e-4}]:
+        with pytest.raises(ocular.ConfigError):
+            ocular.FixationEnv(**bad)
+    with pytest.raises(ocular.ConfigError):
+        ocular.FixationVecEnv(2, integrator="nope")

@@ -16,7 +16,9 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use ocular_env::{Env, EyeEnv, FixationConfig, ObsLayout, Paths, PlantFailure, RewardKind};
+use ocular_env::{
+    Env, EyeEnv, FixationConfig, Integrator, ObsLayout, Paths, PlantFailure, RewardKind,
+};
 use ocular_model::Model;
 use serde::{Deserialize, Serialize};
 
@@ -83,6 +85,10 @@ pub struct TaskConfig {
     /// Muscle paths of the plant: "exact", or "table" / "table:N" (faster,
     /// interpolated from the exact geometry; see `ocular simulate --help`).
     pub paths: String,
+    /// Plant integrator: "tsit5:1e-3" (the default), or any spec of
+    /// `ocular simulate --help`, e.g. "rk4:2-3" (the fastest within the
+    /// accuracy limits, rigid tendons only).
+    pub integrator: String,
     /// When the plant fails (the model's dynamics can run away in a
     /// tumbling globe): "truncate" the episode (default) or stop with an "error".
     pub plant_failure: OnPlantFailure,
@@ -98,6 +104,7 @@ impl Default for TaskConfig {
             dy_range: f.dy_range,
             dz_range: f.dz_range,
             paths: f.paths.to_string(),
+            integrator: f.integrator.to_string(),
             plant_failure: OnPlantFailure::Truncate,
         }
     }
@@ -110,6 +117,10 @@ impl TaskConfig {
             .paths
             .parse()
             .map_err(|e| PolicyError::Config(format!("task.paths: {e}")))?;
+        let integrator: Integrator = self
+            .integrator
+            .parse()
+            .map_err(|e| PolicyError::Config(format!("task.integrator: {e}")))?;
         Ok(FixationConfig {
             layout: self.layout.into(),
             reward: match self.reward {
@@ -120,6 +131,7 @@ impl TaskConfig {
             dy_range: self.dy_range,
             dz_range: self.dz_range,
             paths,
+            integrator,
             plant_failure: match self.plant_failure {
                 OnPlantFailure::Truncate => PlantFailure::Truncate,
                 OnPlantFailure::Error => PlantFailure::Error,

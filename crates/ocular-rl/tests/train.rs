@@ -255,3 +255,23 @@ fn plant_failure_setting_reaches_the_environment() {
     let bad = TrainConfig::from_toml("[task]\nplant_failure = \"ignore\"\n");
     assert!(bad.is_err());
 }
+
+#[test]
+fn integrator_setting_reaches_the_environment() {
+    let default = TrainConfig::from_toml("").unwrap();
+    assert_eq!(
+        default.task.fixation().unwrap().integrator,
+        ocular_env::Integrator::default()
+    );
+    let fast = TrainConfig::from_toml("[task]\nintegrator = \"rk4:2-3\"\n").unwrap();
+    assert_eq!(
+        fast.task.fixation().unwrap().integrator,
+        ocular_env::Integrator::Rk4Paced { fewest: 2, most: 3 }
+    );
+    let mut bad = fast.clone();
+    bad.task.integrator = "rk4:3-2".into();
+    let err = bad.validate().unwrap_err().to_string();
+    assert!(err.contains("task.integrator"), "{err}");
+    // The saved configuration reads back with the same integrator.
+    assert_eq!(TrainConfig::from_toml(&fast.to_toml()).unwrap(), fast);
+}

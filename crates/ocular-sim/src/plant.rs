@@ -79,6 +79,9 @@ pub enum SimError {
     /// A path table that cannot be built, or was built for another model.
     #[error("path table: {0}")]
     InvalidPathTable(String),
+    /// An integrator spec that does not parse ([`Integrator`]'s `FromStr`).
+    #[error("integrator: {0}")]
+    InvalidIntegrator(String),
     /// The adaptive integrator could not meet its tolerance.
     #[error("integrator step size fell below {h} s at t = {time} s")]
     StepTooSmall {
@@ -179,6 +182,78 @@ impl Integrator {
                 (fewest.max(1), most.max(fewest).max(1), PACED_MAX_TURN)
             }
             Integrator::Dp5 { .. } | Integrator::Tsit5 { .. } => (1, 1, MAX_TURN),
+        }
+    }
+}
+
+impl std::fmt::Display for Integrator {
+    /// The spec that [`Integrator`]'s `FromStr` reads back.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            Integrator::Rk4 { substeps } => write!(f, "rk4:{substeps}"),
+            Integrator::Rk4Paced { fewest, most } => write!(f, "rk4:{fewest}-{most}"),
+            Integrator::Rk3 { substeps } => write!(f, "rk3:{substeps}"),
+            Integrator::Dp5 { tolerance } => write!(f, "dp5:{tolerance:e}"),
+            Integrator::Tsit5 { tolerance } => write!(f, "tsit5:{tolerance:e}"),
+        }
+    }
+}
+
+impl std::str::FromStr for Integrator {
+    type Err = SimError;
+
+    /// `default` (`tsit5:1e-3`), `tsit5:TOL`, `dp5:TOL` (absolute
+    /// tolerance in (0, 1); 1e-6 without one), `rk4:N`, `rk3:N` (N ≥ 1
+    /// substeps per control step; 4 without one) or `rk4:M-N`
+    /// ([`Integrator::Rk4Paced`], 1 ≤ M ≤ N).
+    fn from_str(s: &str) -> Result<Self, SimError> {
+        let bad = |why: &str| SimError::InvalidIntegrator(format!("'{s}': {why}"));
+        if s == "default" {
+            return Ok(Integrator::default());
+        }
+        let (name, arg) = s.split_once(':').unwrap_or((s, ""));
+        let count = |v: &str| -> Result<u32, SimError> {
+            match v.parse::<u32>() {
+                Ok(n) if n >= 1 => Ok(n),
+                _ => Err(bad("substeps must be a whole number of at least 1")),
+            }
+        };
+        match name {
+            "rk4" if arg.contains('-') => {
+                let (a, b) = arg.split_once('-').unwrap_or((arg, ""));
+                let (fewest, most) = (count(a)?, count(b)?);
+                if most < fewest {
+                    return Err(bad("a substep range M-N needs M <= N"));
+                }
+                Ok(Integrator::Rk4Paced { fewest, most })
+            }
+            "rk4" | "rk3" => {
+                let substeps = if arg.is_empty() { 4 } else { count(arg)? };
+                Ok(if name == "rk4" {
+                    Integrator::Rk4 { substeps }
+                } else {
+                    Integrator::Rk3 { substeps }
+                })
+            }
+            "dp5" | "tsit5" => {
+                let tolerance = if arg.is_empty() {
+                    1e-6
+                } else {
+                    arg.parse::<f64>()
+                        .map_err(|_| bad("the tolerance is not a number"))?
+                };
+                if !(tolerance > 0.0 && tolerance < 1.0) {
+                    return Err(bad("the tolerance must be in (0, 1)"));
+                }
+                Ok(if name == "dp5" {
+                    Integrator::Dp5 { tolerance }
+                } else {
+                    Integrator::Tsit5 { tolerance }
+                })
+            }
+            _ => Err(bad(
+                "unknown integrator (default, tsit5:TOL, dp5:TOL, rk4:N, rk4:M-N or rk3:N)",
+            )),
         }
     }
 }

@@ -713,3 +713,39 @@ fn fixed_steps_step_over_a_tissue_ramp_they_cannot_resolve() {
     // 1.0°/s when the first stage sampled the ramp; 0.09°/s stepping over it.
     assert!(err < 0.3, "speed error {err}°/s");
 }
+
+#[test]
+fn integrator_specs_parse_print_back_and_bad_ones_are_typed_errors() {
+    let ok = |s: &str| {
+        s.parse::<Integrator>()
+            .unwrap_or_else(|e| panic!("{s}: {e}"))
+    };
+    assert_eq!(ok("rk4:3"), Integrator::Rk4 { substeps: 3 });
+    assert_eq!(ok("rk4"), Integrator::Rk4 { substeps: 4 });
+    assert_eq!(ok("rk3:2"), Integrator::Rk3 { substeps: 2 });
+    assert_eq!(ok("rk4:2-3"), Integrator::Rk4Paced { fewest: 2, most: 3 });
+    assert_eq!(ok("tsit5:1e-4"), Integrator::Tsit5 { tolerance: 1e-4 });
+    assert_eq!(ok("dp5:0.001"), Integrator::Dp5 { tolerance: 1e-3 });
+    assert_eq!(ok("default"), Integrator::default());
+    for i in [
+        Integrator::Rk4 { substeps: 3 },
+        Integrator::Rk4Paced { fewest: 2, most: 3 },
+        Integrator::Rk3 { substeps: 5 },
+        Integrator::Tsit5 { tolerance: 1.25e-3 },
+        Integrator::Dp5 { tolerance: 1e-8 },
+    ] {
+        assert_eq!(ok(&i.to_string()), i, "{i}");
+    }
+    for bad in [
+        "rk4:3-2", "rk4:0-2", "rk4:a-3", "rk4:2-", "rk4:-3", "rk4:0", "rk5:3", "dp5:2", "tsit5:x",
+        "",
+    ] {
+        assert!(
+            matches!(
+                bad.parse::<Integrator>(),
+                Err(SimError::InvalidIntegrator(_))
+            ),
+            "{bad}"
+        );
+    }
+}

@@ -27,6 +27,7 @@ class FixationEnv:
         tolerance: float = 1e-3,
         paths: str = "exact",
         plant_failure: str = "truncate",
+        integrator: str | None = None,
     ) -> None: ...
     def spec(self) -> dict[str, Any]: ...
     @property
@@ -85,4 +86,5 @@ class Plant:
         tolerance: float = 1e-3,
         equilibrate: bool = False,
         paths: str = "exact",
+        integrator: str | None = None,
     ) -> dict[str, npt.NDArray[np.float64]]: ...
