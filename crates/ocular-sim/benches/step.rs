@@ -1,4 +1,6 @@
-//! Criterion benches: one 10 ms control step and one evaluation (exact and
+//! Criterion benches: one 10 ms control step (the default integrator with
+//! exact and tabulated paths, RK4 × 6, and the fastest setting within the
+//! accuracy limits, `rk4:2-3` with tables) and one evaluation (exact and
 //! tabulated paths), the muscle curves, and sphere wrapping.
 
 #![allow(clippy::expect_used, missing_docs)] // a bench binary; criterion_main! generates undocumented items
@@ -22,6 +24,11 @@ fn bench_step(c: &mut Criterion) {
             "step_10ms_rk4x6",
             Integrator::Rk4 { substeps: 6 },
             Paths::Exact,
+        ),
+        (
+            "step_10ms_rk4_2_3_table",
+            Integrator::Rk4Paced { fewest: 2, most: 3 },
+            Paths::TABLE,
         ),
     ] {
         // Built outside the timing (shared by later Data).
