@@ -283,4 +283,4 @@ def test_the_integrator_can_be_chosen_and_is_kept_in_the_spec() -> None:
         with pytest.raises(ocular.ConfigError):
             ocular.FixationEnv(**bad)
     with pytest.raises(ocular.ConfigError):
-        ocular.FixationVecEnv(2, integrator="nope")
+        ocular._native.FixationVecEnv(2, integrator="nope")
