@@ -34,12 +34,14 @@ fn bench_step(c: &mut Criterion) {
         // Built outside the timing (shared by later Data).
         paths.table(&model).expect("table");
         // RL-like load: 100-step episodes from rest, uniform random
-        // excitations held for 5 steps (fixed xorshift stream).
+        // excitations held for 5 steps, the same 80 episodes (fixed xorshift
+        // streams) over and over, so that every run times the same load
+        // however many iterations criterion takes.
         let mut d = Data::new(&model);
         d.integrator = integ;
         d.set_paths(&model, paths).expect("table");
         let mut k = 0u64;
-        let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+        let mut x: u64 = 0;
         let mut u = vec![0.05; 12];
         c.bench_function(name, |b| {
             b.iter(|| {
@@ -47,6 +49,8 @@ fn bench_step(c: &mut Criterion) {
                     d = Data::new(&model);
                     d.integrator = integ;
                     d.set_paths(&model, paths).expect("table");
+                    x = 0x9E37_79B9_7F4A_7C15
+                        ^ (k / 100 % 80 + 1).wrapping_mul(0x2545_F491_4F6C_DD1D);
                 }
                 if k.is_multiple_of(5) {
                     for v in u.iter_mut() {
@@ -58,7 +62,7 @@ fn bench_step(c: &mut Criterion) {
                 }
                 k += 1;
                 d.set_excitations(&model, &u).expect("valid");
-                step(&model, black_box(&mut d)).expect("finite");
+                step(&model, black_box(&mut d)).expect("no episode of the load runs away");
             })
         });
     }
