@@ -126,7 +126,7 @@ pub fn activation_at(m: &Muscle, a0: f64, u: f64, t: f64) -> f64 {
         if u < a {
             let kappa = 1.5 * (u + 1.0 / 3.0) / m.deactivation_time_constant;
             if kappa.is_nan() || kappa <= 0.0 {
-                return numeric_activation(m, a, u, left);
+                return activation_by_rk4(m, a, u, left, 256);
             }
             let r0 = (a - u) / (a + 1.0 / 3.0);
             let reach = if u < lo {
@@ -234,11 +234,10 @@ fn activation_rise(m: &Muscle, a: f64, u: f64, t: f64) -> f64 {
     u - z.exp()
 }
 
-/// Activation after `t` s by RK4 with fine steps: only for excitations
-/// below −1/3 (possible with a negative `min_control`), where the
-/// deactivation closed form does not apply.
-fn numeric_activation(m: &Muscle, mut a: f64, u: f64, t: f64) -> f64 {
-    let n = 256;
+/// Activation after `t` s by RK4 in `n` steps: for excitations below −1/3
+/// (possible with a negative `min_control`), where the deactivation closed
+/// form does not apply, and as the tests' reference.
+fn activation_by_rk4(m: &Muscle, mut a: f64, u: f64, t: f64, n: usize) -> f64 {
     let h = t / n as f64;
     for _ in 0..n {
         let k1 = activation_derivative(m, a, u);
@@ -531,19 +530,6 @@ mod tests {
             .remove(0)
     }
 
-    /// The activation ODE by RK4 with `n` steps.
-    fn fine(m: &Muscle, mut a: f64, u: f64, t: f64, n: usize) -> f64 {
-        let h = t / n as f64;
-        for _ in 0..n {
-            let k1 = activation_derivative(m, a, u);
-            let k2 = activation_derivative(m, a + 0.5 * h * k1, u);
-            let k3 = activation_derivative(m, a + 0.5 * h * k2, u);
-            let k4 = activation_derivative(m, a + h * k3, u);
-            a += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
-        }
-        a
-    }
-
     #[test]
     fn activation_in_closed_form_solves_the_activation_ode() {
         let m = muscle();
@@ -558,7 +544,7 @@ mod tests {
                 for &t in &times {
                     let exact = activation_at(&m, a0, u, t);
                     // The ODE is only C⁰ at the interval's ends: many steps.
-                    let reference = fine(&m, a0, u, t, 20_000);
+                    let reference = activation_by_rk4(&m, a0, u, t, 20_000);
                     assert!(
                         (exact - reference).abs() < 1e-9,
                         "a0 {a0} u {u} t {t}: {exact} against {reference}"
