@@ -1,15 +1,16 @@
 //! Soak test: 10⁶ control steps (≈ 2.8 h of simulated time) of random
 //! excitations in [0, 1], checking that the state stays finite.
 //!
-//!     cargo run --release -p ocular-sim --example soak [-- STEPS [episodes]]
+//!     cargo run --release -p ocular-sim --example soak [-- STEPS [episodes|continuous [INTEGRATOR]]]
 //!
 //! One continuous run by default, which stops at the first error; with
 //! `episodes`, the plant restarts from the default state every 100 steps, as
 //! the environment's episodes do, and an error (the state left finite and
 //! unchanged) ends its episode early, as the environment's truncation does.
+//! INTEGRATOR is a spec as `ocular simulate --integrator` (default `default`).
 
 use ocular_model::default_model;
-use ocular_sim::{step, Data};
+use ocular_sim::{step, Data, Integrator};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let steps: u64 = std::env::args()
@@ -18,8 +19,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .transpose()?
         .unwrap_or(1_000_000);
     let episodic = std::env::args().nth(2).as_deref() == Some("episodes");
+    let integrator: Integrator = std::env::args()
+        .nth(3)
+        .as_deref()
+        .unwrap_or("default")
+        .parse()?;
     let model = default_model()?;
-    let mut d = Data::new(&model);
+    let fresh = || {
+        let mut d = Data::new(&model);
+        d.integrator = integrator;
+        d
+    };
+    let mut d = fresh();
     // A small deterministic generator (xorshift) keeps the example dependency-free.
     let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
     let mut next = || {
@@ -36,7 +47,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut skip = false;
     for k in 0..steps {
         if episodic && k % 100 == 0 {
-            d = Data::new(&model);
+            d = fresh();
             skip = false;
         }
         // Hold each random pattern for 7 steps, a fifth of values on the rails.
