@@ -75,9 +75,8 @@ pub fn activation_derivative(m: &Muscle, a: f64, u: f64) -> f64 {
 /// single_rIR: 0.153° with staged activations, 0.032° exact).
 ///
 /// Inside [a_min, 1] activation (u > a) solves
-/// τ_act [(0.5 + 1.5u) ln(w₀/w) − 1.5 (w₀ − w)] = t for w = u − a, by
-/// Newton's method on ln w (convex and decreasing there, so it converges
-/// from any start); deactivation is a Riccati equation with roots u and −1/3:
+/// τ_act [(0.5 + 1.5u) ln(w₀/w) − 1.5 (w₀ − w)] = t for w = u − a
+/// (`rise_factor`); deactivation is a Riccati equation with roots u and −1/3:
 /// (a − u)/(a + 1/3) decays as exp(−1.5 (u + 1/3) t / τ_deact). Outside the
 /// interval the clamped â makes ȧ constant, so a moves linearly; an
 /// excitation beyond the interval carries a across its end at a finite time,
@@ -151,8 +150,8 @@ pub fn activation_at(m: &Muscle, a0: f64, u: f64, t: f64) -> f64 {
 /// [`activation_at`] at `dt`, 2·`dt`, … into `out`, from `a0` at excitation
 /// `u`. When `a0` and `u` both lie in [a_min, 1] no end is crossed, and the
 /// points follow one another cheaply: deactivation multiplies its decaying
-/// ratio by one exponential per call, and activation takes a few Halley
-/// steps per point on the time it advances. The fixed-step integrators need
+/// ratio by one exponential per call, and activation shrinks u − a by
+/// `rise_factor` per point. The fixed-step integrators need
 /// 4–6 points per muscle and control step; one [`activation_at`] each cost
 /// 10 % of a step.
 pub fn activation_path(m: &Muscle, a0: f64, u: f64, dt: f64, out: &mut [f64]) {
@@ -169,33 +168,12 @@ pub fn activation_path(m: &Muscle, a0: f64, u: f64, dt: f64, out: &mut [f64]) {
             *o = (u + r / 3.0) / (1.0 - r);
         }
     } else if inside {
-        // w = u − a shrinks by e^(−δ) per dt, where
-        // F(δ) = b δ − 1.5 w (1 − e^(−δ)) − dt/τ_act = 0, increasing and convex.
+        // w = u − a shrinks by the same rule over each dt.
         let b = 0.5 + 1.5 * u;
         let rhs = dt / m.activation_time_constant;
         let mut w = u - a0;
         for o in out.iter_mut() {
-            // F to second order in δ gives the start, kept within the
-            // root's bounds rhs/b ≤ δ ≤ rhs/(b − 1.5 w).
-            let beta = b - 1.5 * w;
-            let d0 = rhs / beta;
-            let mut d = (d0 - 0.75 * w * d0 * d0 / beta).max(rhs / b);
-            let mut e = (-d).exp();
-            for _ in 0..20 {
-                let f = b * d - 1.5 * w * (1.0 - e) - rhs;
-                let f1 = b - 1.5 * w * e;
-                let f2 = 1.5 * w * e;
-                let step = 2.0 * f * f1 / (2.0 * f1 * f1 - f * f2);
-                d -= step;
-                if step.abs() <= 1e-5 {
-                    // Halley's error after a step s is O(s³), below 1e-15
-                    // here, and e^s to third order is exact at this size.
-                    e *= 1.0 + step * (1.0 + step * (0.5 + step / 6.0));
-                    break;
-                }
-                e = (-d).exp();
-            }
-            w *= e;
+            w *= rise_factor(b, w, rhs);
             *o = u - w;
         }
     } else {
@@ -216,22 +194,36 @@ fn activation_time(m: &Muscle, a: f64, u: f64, w: f64) -> f64 {
 
 /// Activation from `a` toward `u` > a after `t` s, with no edge crossed.
 fn activation_rise(m: &Muscle, a: f64, u: f64, t: f64) -> f64 {
-    let b = 0.5 + 1.5 * u;
-    let w0 = u - a;
-    let z0 = w0.ln();
-    let rhs = t / m.activation_time_constant;
-    // F(z) = b (z0 − z) − 1.5 (w0 − e^z) − rhs, decreasing and convex in z.
-    let mut z = z0 - rhs / b;
+    let w = u - a;
+    u - w * rise_factor(0.5 + 1.5 * u, w, t / m.activation_time_constant)
+}
+
+/// The factor e^(−δ) by which w = u − a shrinks while activation advances
+/// τ_act·`rhs` seconds from w, with `b` = 0.5 + 1.5u: the root of
+/// F(δ) = b δ − 1.5 w (1 − e^(−δ)) − rhs, increasing and convex, by Halley's
+/// method.
+fn rise_factor(b: f64, w: f64, rhs: f64) -> f64 {
+    // F to second order in δ gives the start, kept within the root's bounds
+    // rhs/b ≤ δ ≤ rhs/(b − 1.5 w).
+    let beta = b - 1.5 * w;
+    let d0 = rhs / beta;
+    let mut d = (d0 - 0.75 * w * d0 * d0 / beta).max(rhs / b);
+    let mut e = (-d).exp();
     for _ in 0..50 {
-        let w = z.exp();
-        let f = b * (z0 - z) - 1.5 * (w0 - w) - rhs;
-        let step = f / (1.5 * w - b);
-        z -= step;
-        if step.abs() <= 1e-14 * (1.0 + z.abs()) {
+        let f = b * d - 1.5 * w * (1.0 - e) - rhs;
+        let f1 = b - 1.5 * w * e;
+        let f2 = 1.5 * w * e;
+        let step = 2.0 * f * f1 / (2.0 * f1 * f1 - f * f2);
+        d -= step;
+        if step.abs() <= 1e-5 {
+            // Halley's error after a step s is O(s³), below 1e-15 here, and
+            // e^s to third order is exact at this size.
+            e *= 1.0 + step * (1.0 + step * (0.5 + step / 6.0));
             break;
         }
+        e = (-d).exp();
     }
-    u - z.exp()
+    e
 }
 
 /// Activation after `t` s by RK4 in `n` steps: for excitations below −1/3

@@ -99,7 +99,7 @@ pub const DEFAULT_TOLERANCE: f64 = 1e-3;
 /// `substeps` equal steps, and hand an interval to the default integrator
 /// when an eye starts or ends it within 20° of the Euler singularity or
 /// turning more than 0.1 rad per substep; they take activations from their
-/// closed-form solution ([`crate::muscle::activation_at`]), not from their
+/// closed-form solution ([`crate::activation_path`]), not from their
 /// stages. The adaptive ones control their local error. Fixed steps are for
 /// rigid-tendon models: the fibre-length ODE of an elastic tendon is stiff,
 /// and `rk4:4` misses OpenSim by degrees on the elastic golden variants.
@@ -114,8 +114,8 @@ pub enum Integrator {
     /// every eye turns at most 0.1 rad per substep at both ends of the
     /// interval, more up to `most`, which is kept while the turn is at most
     /// 0.2 rad per substep; faster intervals go to the default integrator.
-    /// `rk4:2-3` meets the accuracy limits with 2.4 evaluations per step fewer than `rk4:3` on
-    /// the bench load (README, Integrators).
+    /// `rk4:2-3` meets the accuracy limits at 11.9 evaluations per bench-load
+    /// step, against 15.4 for `rk4:3` (README, Accuracy / speed trade-off).
     Rk4Paced {
         /// Fewest substeps per control interval.
         fewest: u32,
@@ -1086,8 +1086,9 @@ const SINGULAR_COS: f64 = 0.342;
 const MAX_TURN: f64 = 0.1;
 
 /// The same for the most substeps of [`Integrator::Rk4Paced`], rad: with
-/// exact activations `rk4:3` meets the limits up to 0.3 rad on the golden
-/// suite; fewer substeps do not beyond 0.1 rad (`rk4:2` reached 0.28° at 0.15).
+/// exact activations (before the tissue-ramp stepping) `rk4:3` met the limits
+/// up to 0.3 rad on the golden suite; fewer substeps did not beyond 0.1 rad
+/// (`rk4:2` reached 0.28° at 0.15).
 const PACED_MAX_TURN: f64 = 0.2;
 
 /// Ramp widths per fixed substep above which a tissue ramp is stepped over
