@@ -158,16 +158,21 @@ pub(crate) struct JointTable {
     /// Slots (muscles) per node.
     slots: usize,
     /// Per cell, bit s: slot s's stencil spans where its wrapping starts or
-    /// stops, and it is interpolated on each smooth branch (`branches`).
+    /// stops, and it is interpolated on each smooth branch (`wrapped_branch`
+    /// and `straight_branch`).
     branched: Vec<u64>,
-    /// Per node of the extended grid and slot, its record in `branches`
+    /// Per node of the extended grid and slot, its record in the branches
     /// (0, a record of zeros, where no two-branch cell needs one).
     branch_index: Vec<u32>,
     /// Records of `BRANCH_VALUES` values: the continued wrapped path's length
     /// (relative to `length_ref`), speed gradient (3) and force per tension
-    /// (3), the same seven of the straight path, and the continued wrap's
-    /// signed arc, m.
-    branches: Vec<f32>,
+    /// (3), then the continued wrap's signed arc, m.
+    wrapped_branch: Vec<f32>,
+    /// The same for the straight path (the same arc last): an evaluation
+    /// reads the branch its cell's first node is on and, only where the arc
+    /// says otherwise, the other one. Half the bytes of a record of both
+    /// keep an evaluation's working set nearer the L1 cache.
+    straight_branch: Vec<f32>,
 }
 
 /// The current cell of a [`JointTable`]: its slot masks, and its stencil
@@ -194,8 +199,8 @@ impl Default for Stencil {
     }
 }
 
-/// Values per slot and node in [`JointTable::branches`].
-const BRANCH_VALUES: usize = 16;
+/// Values per slot and node in each branch's records.
+const BRANCH_VALUES: usize = 8;
 
 /// A slot's values in a node: length and speed gradient at `offset`..+4,
 /// then the force per tension of each axis whose coordinate drives one of its
@@ -216,22 +221,43 @@ pub(crate) const LANES: usize = 16;
 /// order, so every target gives the same bits.
 #[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2", "x86_64+avx"))]
 fn contract(values: &[f32], rows: &[usize; 16], w: &[f32; 64], stride: usize, out: &mut [f32]) {
-    // One LANES-wide chunk at a time: its accumulator stays in registers
-    // (wider accumulator arrays get split into odd pieces by the compiler).
-    for (c, o) in out[..stride].chunks_exact_mut(LANES).enumerate() {
-        let mut acc = [0f32; LANES];
-        for (r, &row) in rows.iter().enumerate() {
-            let block = &values[row + c * LANES..row + c * LANES + 3 * stride + LANES];
-            for k in 0..4 {
-                let wk = w[4 * r + k];
-                let v = &block[k * stride..k * stride + LANES];
-                for (a, x) in acc.iter_mut().zip(v) {
-                    *a += wk * x;
-                }
+    // Two LANES-wide chunks at a time: their accumulators are independent
+    // add chains, so one chunk's latency hides behind the other's (one chunk
+    // at a time was latency-bound). A fixed-size accumulator stays in
+    // registers where a wider or runtime-sized one gets split into odd pieces.
+    let mut c = 0;
+    while c + 2 * LANES <= stride {
+        let acc = weighted_sum::<{ 2 * LANES }>(values, rows, w, stride, c);
+        out[c..c + 2 * LANES].copy_from_slice(&acc);
+        c += 2 * LANES;
+    }
+    if c < stride {
+        let acc = weighted_sum::<LANES>(values, rows, w, stride, c);
+        out[c..c + LANES].copy_from_slice(&acc);
+    }
+}
+
+/// [`contract`]'s sum for the `W` values from offset `c` of each node.
+#[inline(always)]
+fn weighted_sum<const W: usize>(
+    values: &[f32],
+    rows: &[usize; 16],
+    w: &[f32; 64],
+    stride: usize,
+    c: usize,
+) -> [f32; W] {
+    let mut acc = [0f32; W];
+    for (r, &row) in rows.iter().enumerate() {
+        let block = &values[row + c..row + c + 3 * stride + W];
+        for k in 0..4 {
+            let wk = w[4 * r + k];
+            let v = &block[k * stride..k * stride + W];
+            for (a, x) in acc.iter_mut().zip(v) {
+                *a += wk * x;
             }
         }
-        o.copy_from_slice(&acc);
     }
+    acc
 }
 
 /// Weighted sum over the 64 stencil nodes of slot `s`'s branch records
@@ -584,7 +610,11 @@ impl PathTable {
         self.joints
             .iter()
             .map(|j| {
-                (j.values.len() + j.branches.len() + j.branch_index.len()) * 4
+                (j.values.len()
+                    + j.wrapped_branch.len()
+                    + j.straight_branch.len()
+                    + j.branch_index.len())
+                    * 4
                     + (j.smooth.len() + j.wrapped.len() + j.branched.len()) * 8
             })
             .sum()
@@ -850,7 +880,8 @@ impl JointTable {
         // when the branch it sits on is the path it has (the wrap chosen
         // there is this continuation, on the side the arc's sign says).
         let mut branch_index = vec![0u32; m[0] * m[1] * m[2] * ns];
-        let mut branches = vec![0f32; BRANCH_VALUES];
+        let mut wrapped_branch = vec![0f32; BRANCH_VALUES];
+        let mut straight_branch = vec![0f32; BRANCH_VALUES];
         let mut usable = vec![false; total * ns];
         let mut wv = [0.0; PER_MUSCLE];
         let mut sv = [0.0; PER_MUSCLE];
@@ -893,15 +924,18 @@ impl JointTable {
                         }
                         usable[node * ns + s] = true;
                         let ext = (((i + 1) * m[1] + j + 1) * m[2] + k + 1) * ns + s;
-                        branch_index[ext] = (branches.len() / BRANCH_VALUES) as u32;
-                        let mut record = [0f32; BRANCH_VALUES];
+                        branch_index[ext] = (wrapped_branch.len() / BRANCH_VALUES) as u32;
+                        let mut w_record = [0f32; BRANCH_VALUES];
+                        let mut s_record = [0f32; BRANCH_VALUES];
                         for c in 0..PER_MUSCLE {
                             let rel = if c == 0 { length_ref[s] } else { 0.0 };
-                            record[c] = (wv[c] - rel) as f32;
-                            record[PER_MUSCLE + c] = (sv[c] - rel) as f32;
+                            w_record[c] = (wv[c] - rel) as f32;
+                            s_record[c] = (sv[c] - rel) as f32;
                         }
-                        record[2 * PER_MUSCLE] = arc as f32;
-                        branches.extend_from_slice(&record);
+                        w_record[PER_MUSCLE] = arc as f32;
+                        s_record[PER_MUSCLE] = arc as f32;
+                        wrapped_branch.extend_from_slice(&w_record);
+                        straight_branch.extend_from_slice(&s_record);
                     }
                 }
             }
@@ -940,7 +974,8 @@ impl JointTable {
             slots: ns,
             branched,
             branch_index,
-            branches,
+            wrapped_branch,
+            straight_branch,
         };
         // Check each cell at its centre, where the interpolation error of a
         // smooth function peaks; where it exceeds the tolerance (large
@@ -1012,23 +1047,34 @@ impl JointTable {
     /// whether that is the wrapped one.
     #[inline]
     pub(crate) fn branch_values(&self, s: usize, stencil: &Stencil) -> ([f64; PER_MUSCLE], bool) {
-        let mut acc = [0f32; BRANCH_VALUES];
-        contract_branch(
-            &self.branches,
-            &self.branch_index,
-            &stencil.nodes,
-            &stencil.w,
-            self.slots,
-            s,
-            &mut acc,
-        );
-        let wrapped = acc[2 * PER_MUSCLE] > 0.0;
-        let v = if wrapped {
-            &acc[..PER_MUSCLE]
-        } else {
-            &acc[PER_MUSCLE..2 * PER_MUSCLE]
+        let sum = |records: &[f32]| {
+            let mut acc = [0f32; BRANCH_VALUES];
+            contract_branch(
+                records,
+                &self.branch_index,
+                &stencil.nodes,
+                &stencil.w,
+                self.slots,
+                s,
+                &mut acc,
+            );
+            acc
         };
-        let mut out: [f64; PER_MUSCLE] = std::array::from_fn(|c| f64::from(v[c]));
+        let first_wrapped = stencil.wrapped >> s & 1 == 1;
+        let guess = sum(if first_wrapped {
+            &self.wrapped_branch
+        } else {
+            &self.straight_branch
+        });
+        let wrapped = guess[PER_MUSCLE] > 0.0;
+        let acc = if wrapped == first_wrapped {
+            guess
+        } else if wrapped {
+            sum(&self.wrapped_branch)
+        } else {
+            sum(&self.straight_branch)
+        };
+        let mut out: [f64; PER_MUSCLE] = std::array::from_fn(|c| f64::from(acc[c]));
         out[0] += self.length_ref[s];
         (out, wrapped)
     }
@@ -1059,7 +1105,9 @@ impl JointTable {
     pub(crate) fn interpolate(&self, q: [f64; 3], out: &mut [f32], stencil: &mut Stencil) -> bool {
         let n = self.n;
         let mut base = [0usize; 3];
-        let mut w = [[0.0; 4]; 3];
+        // f32 like the values they weigh: their rounding (~1e-7 relative) is
+        // the values' own, and the 64 products vectorise.
+        let mut w = [[0f32; 4]; 3];
         for a in 0..3 {
             let x = (q[a] - self.lo[a]) * self.inv_h[a];
             if !(0.0..=(n[a] - 1) as f64).contains(&x) {
@@ -1067,7 +1115,7 @@ impl JointTable {
             }
             let c = (x as usize).min(n[a] - 2);
             base[a] = c;
-            w[a] = weights(x - c as f64);
+            w[a] = weights(x - c as f64).map(|v| v as f32);
         }
         let cell = (base[0] * (n[1] - 1) + base[1]) * (n[2] - 1) + base[2];
         let m = [n[0] + 2, n[1] + 2, n[2] + 2];
@@ -1081,7 +1129,7 @@ impl JointTable {
                 rows[r] = node * stride;
                 let wij = w[0][i] * w[1][j];
                 for (x, wk) in stencil.w[4 * r..4 * r + 4].iter_mut().zip(w[2]) {
-                    *x = (wij * wk) as f32;
+                    *x = wij * wk;
                 }
             }
         }

@@ -798,6 +798,10 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
         }
     }
 
+    // Fixed steps take each stage's activations from the closed form
+    // (`fixed_interval`), so activation rates would only be overwritten.
+    let activation_rates = d.fixed_substep == 0.0;
+
     // Stages 2–4: paths, muscles, forces.
     let bodies = &d.bodies;
     let torque = &mut d.torque;
@@ -848,7 +852,11 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
             _ => rigid_tendon(m, d.paths[i].length, d.paths[i].speed, a),
         };
         d.muscles[i] = ms;
-        out[2 * nd + i] = activation_derivative(m, act[i], d.excitation[i]);
+        out[2 * nd + i] = if activation_rates {
+            activation_derivative(m, act[i], d.excitation[i])
+        } else {
+            0.0
+        };
         if let Some((b, v, _)) = tabulated {
             let t = ms.tendon_force;
             out[nd + b] += t * v[4];
