@@ -123,13 +123,21 @@ impl Section {
 #[derive(Debug, Clone)]
 pub struct SmoothCurve {
     name: String,
-    sections: Arc<Vec<Section>>,
+    /// Everything but the name, shared by the muscles whose curves have the
+    /// same definition: an evaluation of all muscles then reads one copy of
+    /// the fields it needs, not one per muscle (fewer L1 cache misses).
+    shape: Arc<Shape>,
+}
+
+#[derive(Debug)]
+struct Shape {
+    sections: Vec<Section>,
     /// Per section and interval: power-basis coefficients in the local
     /// coordinate s ∈ [0, 1) of the quintic Hermite interpolant of the exact
     /// (y, dy/dx, d²y/dx²) at uniform nodes; nodes fall on section joins,
     /// where higher derivatives jump.
     /// Intervals where the interpolant would miss TABLE_TOL hold NaN.
-    table: Arc<Vec<[f64; 6]>>,
+    table: Vec<[f64; 6]>,
     /// Where each section after the first starts, padded with +∞: the
     /// section holding x is the count of joins at or below it, found without
     /// a branch (the search loop it replaced mispredicted on every crossing).
@@ -152,16 +160,12 @@ pub struct SmoothCurve {
 impl PartialEq for SmoothCurve {
     fn eq(&self, other: &Self) -> bool {
         self.name == other.name
-            && (Arc::ptr_eq(&self.sections, &other.sections) || self.sections == other.sections)
-            && [self.x0, self.x1, self.y0, self.y1, self.dydx0, self.dydx1]
-                == [
-                    other.x0,
-                    other.x1,
-                    other.y0,
-                    other.y1,
-                    other.dydx0,
-                    other.dydx1,
-                ]
+            && (Arc::ptr_eq(&self.shape, &other.shape) || {
+                let (a, b) = (&*self.shape, &*other.shape);
+                a.sections == b.sections
+                    && [a.x0, a.x1, a.y0, a.y1, a.dydx0, a.dydx1]
+                        == [b.x0, b.x1, b.y0, b.y1, b.dydx0, b.dydx1]
+            })
     }
 }
 
@@ -252,17 +256,19 @@ impl SmoothCurve {
         }
         Self {
             name: name.to_owned(),
-            sections: Arc::new(sections),
-            table: Arc::new(table),
-            joins,
-            starts,
-            inv_h,
-            x0,
-            x1,
-            y0,
-            y1,
-            dydx0,
-            dydx1,
+            shape: Arc::new(Shape {
+                sections,
+                table,
+                joins,
+                starts,
+                inv_h,
+                x0,
+                x1,
+                y0,
+                y1,
+                dydx0,
+                dydx1,
+            }),
         }
     }
 
@@ -283,16 +289,17 @@ impl SmoothCurve {
     /// coordinate in it and dx→ds scale; `None` where `x` is evaluated exactly.
     #[inline(always)]
     fn locate(&self, x: f64) -> Option<(&[f64; 6], f64, f64)> {
-        if !(x >= self.x0 && x <= self.x1) {
+        let c = &*self.shape;
+        if !(x >= c.x0 && x <= c.x1) {
             return None;
         }
-        let k = self.joins.iter().filter(|&&j| x >= j).count();
-        let inv_h = self.inv_h[k];
-        let s = ((x - self.starts[k]) * inv_h).max(0.0);
+        let k = c.joins.iter().filter(|&&j| x >= j).count();
+        let inv_h = c.inv_h[k];
+        let s = ((x - c.starts[k]) * inv_h).max(0.0);
         // Truncation is floor here (s >= 0); through u32 it is a single
         // conversion where usize needs a range fix-up.
         let i = (s as u32 as usize).min(TABLE_INTERVALS - 1);
-        let c = &self.table[k * (TABLE_INTERVALS + 1) + i];
+        let c = &c.table[k * (TABLE_INTERVALS + 1) + i];
         if c[0].is_nan() {
             return None;
         }
@@ -306,7 +313,7 @@ impl SmoothCurve {
 
     /// Domain covered by Bézier sections; outside it the curve is linear.
     pub fn domain(&self) -> (f64, f64) {
-        (self.x0, self.x1)
+        (self.shape.x0, self.shape.x1)
     }
 
     /// Value and slope at `x`, from a quintic Hermite table of the exact curve
@@ -326,27 +333,28 @@ impl SmoothCurve {
     /// Value and slope at `x` by Newton inversion of the quintic Bézier
     /// sections (OpenSim's evaluation, to ~1e-14).
     pub fn eval_exact(&self, x: f64) -> CurvePoint {
-        if x < self.x0 {
+        let c = &*self.shape;
+        if x < c.x0 {
             return CurvePoint {
-                value: self.y0 + self.dydx0 * (x - self.x0),
-                slope: self.dydx0,
+                value: c.y0 + c.dydx0 * (x - c.x0),
+                slope: c.dydx0,
             };
         }
-        if x > self.x1 {
+        if x > c.x1 {
             return CurvePoint {
-                value: self.y1 + self.dydx1 * (x - self.x1),
-                slope: self.dydx1,
+                value: c.y1 + c.dydx1 * (x - c.x1),
+                slope: c.dydx1,
             };
         }
-        let n = self.sections.len();
+        let n = c.sections.len();
         let mut idx = n - 1;
-        for (i, s) in self.sections.iter().enumerate() {
+        for (i, s) in c.sections.iter().enumerate() {
             if x >= s.x_start && x < s.x_end {
                 idx = i;
                 break;
             }
         }
-        let s = &self.sections[idx];
+        let s = &c.sections[idx];
         let t = s.solve_t(x);
         let dxdt = dpoly(&s.ax, t);
         CurvePoint {
