@@ -232,31 +232,47 @@ pub struct GeometryPath {
 }
 
 /// A Millard 2012 equilibrium muscle (Millard et al. 2013).
+///
+/// Laid out with what an evaluation of a rigid-tendon muscle reads first,
+/// from a cache-line boundary: three cache lines per muscle, not five.
 #[derive(Debug, Clone, PartialEq)]
+#[repr(C, align(64))]
 pub struct Muscle {
-    /// Name as in the model file.
-    pub name: String,
-    /// Line of action.
-    pub path: GeometryPath,
     /// F_max, N.
     pub max_isometric_force: f64,
     /// l_opt, m.
     pub optimal_fiber_length: f64,
     /// l_ts, m.
     pub tendon_slack_length: f64,
-    /// Pennation at l_opt, rad.
-    pub pennation_angle_at_optimal: f64,
     /// Largest pennation angle, rad (sets the minimum fibre length).
     pub maximum_pennation_angle: f64,
     /// v_max in l_opt per second.
     pub max_contraction_velocity: f64,
-    /// Rigid tendon when true.
-    pub ignore_tendon_compliance: bool,
-    /// Activation equals the (clamped) excitation when true.
-    pub ignore_activation_dynamics: bool,
     /// Parallel damping, normalised (β); 0 selects the classic Hill model
     /// for an elastic tendon (values below 0.001 are read as 0, as OpenSim does).
     pub fiber_damping: f64,
+    /// Floor of activation.
+    pub minimum_activation: f64,
+    /// Fibre length below which the fibre is clamped, m.
+    pub minimum_fiber_length: f64,
+    /// Fixed-width parallelogram height l_opt·sin α_opt, m.
+    pub parallelogram_height: f64,
+    /// Active force–length curve.
+    pub active_force_length: SmoothCurve,
+    /// Force–velocity curve.
+    pub force_velocity: SmoothCurve,
+    /// Passive fibre force–length curve.
+    pub fiber_force_length: SmoothCurve,
+    /// Activation equals the (clamped) excitation when true.
+    pub ignore_activation_dynamics: bool,
+    /// Name as in the model file.
+    pub name: String,
+    /// Line of action.
+    pub path: GeometryPath,
+    /// Pennation at l_opt, rad.
+    pub pennation_angle_at_optimal: f64,
+    /// Rigid tendon when true.
+    pub ignore_tendon_compliance: bool,
     /// Activation at `initializeState()`.
     pub default_activation: f64,
     /// Fibre length at `initializeState()` (compliant tendon only), m.
@@ -265,26 +281,14 @@ pub struct Muscle {
     pub activation_time_constant: f64,
     /// τ_deact, s.
     pub deactivation_time_constant: f64,
-    /// Floor of activation.
-    pub minimum_activation: f64,
     /// Smallest admissible excitation.
     pub min_control: f64,
     /// Largest admissible excitation.
     pub max_control: f64,
-    /// Active force–length curve.
-    pub active_force_length: SmoothCurve,
-    /// Force–velocity curve.
-    pub force_velocity: SmoothCurve,
     /// Inverse force–velocity curve (elastic tendon only).
     pub force_velocity_inverse: Option<SmoothCurve>,
-    /// Passive fibre force–length curve.
-    pub fiber_force_length: SmoothCurve,
     /// Tendon force–length curve.
     pub tendon_force_length: SmoothCurve,
-    /// Fibre length below which the fibre is clamped, m.
-    pub minimum_fiber_length: f64,
-    /// Fixed-width parallelogram height l_opt·sin α_opt, m.
-    pub parallelogram_height: f64,
 }
 
 /// OpenSim's `CoordinateLimitForce`, in SI units (file values are per degree
