@@ -1232,6 +1232,35 @@ mod tests {
     }
 
     #[test]
+    fn the_contraction_sums_in_the_same_order_at_every_stride() {
+        // This model's tables have a stride of 32 (one two-chunk pass); other
+        // models reach the one-chunk remainder too.
+        let mut x = 0x2545_F491_4F6C_DD1Du64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+        };
+        for stride in [16, 32, 48, 64] {
+            let values: Vec<f32> = (0..70 * stride).map(|_| next()).collect();
+            let rows: [usize; 16] = std::array::from_fn(|r| (r * 4 + r % 3) * stride);
+            let w: [f32; 64] = std::array::from_fn(|_| next());
+            let mut out = vec![0f32; stride];
+            contract(&values, &rows, &w, stride, &mut out);
+            for (l, &got) in out.iter().enumerate() {
+                let mut want = 0f32;
+                for (r, &row) in rows.iter().enumerate() {
+                    for k in 0..4 {
+                        want += w[4 * r + k] * values[row + k * stride + l];
+                    }
+                }
+                assert_eq!(got.to_bits(), want.to_bits(), "stride {stride} lane {l}");
+            }
+        }
+    }
+
+    #[test]
     fn interpolated_paths_match_the_exact_geometry() {
         // The build checks cell centres against LENGTH_TOLERANCE and
         // ARM_TOLERANCE; random poses anywhere on the grid must meet them too

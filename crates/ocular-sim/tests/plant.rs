@@ -749,3 +749,33 @@ fn integrator_specs_parse_print_back_and_bad_ones_are_typed_errors() {
         );
     }
 }
+
+#[test]
+fn the_state_derivative_has_activation_rates_after_fixed_steps_too() {
+    // Fixed steps skip the activation rates (they take activations from the
+    // closed form); the derivative a caller asks for must still hold them.
+    let model = default_model().unwrap();
+    let mut d = Data::new(&model);
+    d.integrator = "rk4:2-3".parse().unwrap();
+    let u: Vec<f64> = (0..12)
+        .map(|i| if i % 2 == 0 { 0.9 } else { 0.0 })
+        .collect();
+    d.set_excitations(&model, &u).unwrap();
+    for _ in 0..3 {
+        step(&model, &mut d).unwrap();
+    }
+    let f = d.state_derivative(&model);
+    let n = 2 * model.dof_count();
+    for (i, m) in model.muscles.iter().enumerate() {
+        let a = d.activation_state()[i];
+        let dt = 1e-7;
+        let rate = (ocular_sim::activation_at(m, a, u[i], dt) - a) / dt;
+        assert!(rate.abs() > 0.1, "{}: {rate}", m.name);
+        assert!(
+            (f[n + i] - rate).abs() <= 1e-4 * rate.abs(),
+            "{}: {} against {rate}",
+            m.name,
+            f[n + i]
+        );
+    }
+}
