@@ -18,7 +18,6 @@
 pub mod actions;
 mod muscle;
 pub mod output;
-mod parts;
 mod path;
 mod path_table;
 mod plant;
