@@ -139,7 +139,7 @@ pub fn run(a: &Args) -> Result<()> {
     // Bare plant.
     let mut d = Data::new(&model);
     let mut acts = Actions::new(0, n);
-    let mut evals = 0u64;
+    let mut evals = 0.0;
     let mut u = vec![0.0; n];
     let t0 = Instant::now();
     for k in 0..a.steps {
@@ -158,8 +158,8 @@ pub fn run(a: &Args) -> Result<()> {
     let plant = a.steps as f64 / t0.elapsed().as_secs_f64();
     evals += d.evaluations;
     tabulated += d.tabulated_paths;
-    let per_step = evals as f64 / a.steps as f64;
-    let tabulated_share = tabulated as f64 / (evals as f64 * n as f64);
+    let per_step = evals / a.steps as f64;
+    let tabulated_share = tabulated as f64 / (evals * n as f64);
 
     // One environment.
     let cfg = FixationConfig {

@@ -35,7 +35,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "{:.3} µs per evaluation, {} of {} paths tabulated",
         t0.elapsed().as_secs_f64() * 1e6 / n as f64,
         d.tabulated_paths,
-        d.evaluations * model.muscles.len() as u64
+        d.evaluations * model.muscles.len() as f64
     );
     println!("q = {:?}", &d.state()[..6]);
     Ok(())

@@ -14,7 +14,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let model = default_model()?;
     let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
     let mut u = vec![0.05; 12];
-    let (mut acc, mut rej, mut ev, mut n) = (0, 0, 0, 0);
+    let (mut acc, mut rej, mut ev, mut n) = (0, 0, 0.0, 0);
     for ep in 0..20 {
         let mut d = Data::new(&model);
         d.integrator = Integrator::adaptive(tol);
@@ -40,7 +40,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "tol {tol:e}: {:.2} accepted + {:.2} rejected steps and {:.1} evaluations per 10 ms",
         acc as f64 / n as f64,
         rej as f64 / n as f64,
-        ev as f64 / n as f64
+        ev / n as f64
     );
     Ok(())
 }

@@ -18,6 +18,7 @@
 pub mod actions;
 mod muscle;
 pub mod output;
+mod parts;
 mod path;
 mod path_table;
 mod plant;

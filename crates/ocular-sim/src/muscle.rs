@@ -243,7 +243,7 @@ fn activation_by_rk4(m: &Muscle, mut a: f64, u: f64, t: f64, n: usize) -> f64 {
 
 /// Evaluates the rigid-tendon muscle for path length `lmt` (m) and lengthening
 /// speed `vmt` (m/s) at activation `a` (already clamped).
-#[inline]
+#[inline(always)]
 pub fn rigid_tendon(m: &Muscle, lmt: f64, vmt: f64, a: f64) -> MuscleState {
     let lopt = m.optimal_fiber_length;
     let h = m.parallelogram_height;

@@ -1114,7 +1114,7 @@ impl JointTable {
     /// Interpolates every slot's values at angles `q` into `out` (`stride`
     /// long) and describes the cell in `stencil`. Returns false outside the
     /// grid (or for non-finite angles), where nothing is interpolated.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn interpolate(&self, q: [f64; 3], out: &mut [f32], stencil: &mut Stencil) -> bool {
         let n = self.n;
         let mut base = [0usize; 3];

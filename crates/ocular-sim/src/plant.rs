@@ -8,6 +8,7 @@ use crate::muscle::{
     activation_derivative, activation_path, effective_activation, elastic_tendon, rigid_tendon,
     static_equilibrium, MuscleState,
 };
+use crate::parts::{independent_parts, Part};
 use crate::path::{
     accumulate_tension, compute_path, BodyKin, CoordValue, Node, PathState, SphereKin,
 };
@@ -283,8 +284,11 @@ pub struct Data {
     pub time: f64,
     /// Integrator used by [`step`].
     pub integrator: Integrator,
-    /// Derivative evaluations so far (for cost accounting).
-    pub evaluations: u64,
+    /// Derivative evaluations so far, in whole-plant evaluations (for cost
+    /// accounting): fixed steps evaluate each independent part of the plant
+    /// on its own (see [`Integrator::Rk4Paced`]), counted as its share of
+    /// the muscles.
+    pub evaluations: f64,
     /// Muscle paths evaluated from the path table so far (the rest of
     /// `evaluations × muscles` used the exact geometry).
     pub tabulated_paths: u64,
@@ -340,6 +344,11 @@ pub struct Data {
     /// excitations of its time in the activation entries): the adaptive
     /// integrator's last stage, reused as the next control step's first.
     fsal_valid: bool,
+    /// The whole plant, then its independent parts if it has several
+    /// ([`crate::parts`]).
+    parts: Vec<Part>,
+    /// The state at the start of a control step taken part by part.
+    step_start: Vec<f64>,
 }
 
 impl Data {
@@ -379,6 +388,7 @@ impl Data {
             }
         }
         let n = state.len();
+        let parts = independent_parts(model, &fiber_state);
         let max_nodes = model
             .muscles
             .iter()
@@ -388,7 +398,7 @@ impl Data {
         let d = Self {
             time: 0.0,
             integrator: Integrator::default(),
-            evaluations: 0,
+            evaluations: 0.0,
             tabulated_paths: 0,
             steps_accepted: 0,
             steps_rejected: 0,
@@ -426,6 +436,8 @@ impl Data {
             table_values: Vec::new(),
             table_cells: Vec::new(),
             fsal_valid: false,
+            parts,
+            step_start: vec![0.0; n],
         };
         d
     }
@@ -589,7 +601,7 @@ impl Data {
             let mut s = std::mem::take(&mut self.tmp);
             s.copy_from_slice(&self.state);
             let mut deriv = std::mem::take(&mut self.k[0]);
-            evaluate(model, self, &s, &mut deriv);
+            evaluate(model, self, &s, &mut deriv, WHOLE);
             self.tmp = s;
             self.k[0] = deriv;
             self.outputs_valid = true;
@@ -603,7 +615,7 @@ impl Data {
     pub fn state_derivative(&mut self, model: &Model) -> Vec<f64> {
         let s = self.state.clone();
         let mut out = vec![0.0; s.len()];
-        evaluate(model, self, &s, &mut out);
+        evaluate(model, self, &s, &mut out, WHOLE);
         self.outputs_valid = true;
         out
     }
@@ -730,17 +742,55 @@ fn smooth_step(y0: f64, y1: f64, x0: f64, x1: f64, x: f64) -> f64 {
     y0 + (y1 - y0) * t * t * t * (10.0 + t * (6.0 * t - 15.0))
 }
 
-/// Evaluates the state derivative at `s`, filling the caches of `d`.
-fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
-    d.evaluations += 1;
+/// Index of the whole plant in `Data::parts`.
+const WHOLE: usize = 0;
+
+/// Evaluates the state derivative at `s` of part `part` of the plant
+/// (`WHOLE` or one of its independent parts), filling the caches of `d` for
+/// that part. Another part's entries of `out` are zero.
+fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64], part: usize) {
+    let parts = std::mem::take(&mut d.parts);
+    evaluate_part(model, d, s, out, &parts[part], part == WHOLE);
+    d.parts = parts;
+}
+
+/// [`evaluate`] of part `p` (`whole`: the whole plant, with no part masks
+/// in its loops).
+#[inline(always)]
+fn evaluate_part(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64], p: &Part, whole: bool) {
+    if whole {
+        evaluate_masked::<true>(model, d, s, out, p);
+    } else {
+        evaluate_masked::<false>(model, d, s, out, p);
+    }
+}
+
+/// [`evaluate_part`] (`WHOLE`: `p` is the whole plant). Out of line:
+/// inlined into each integrator stage, the code grew and its callees were
+/// no longer inlined (+7 % instructions per step).
+#[inline(never)]
+fn evaluate_masked<const WHOLE: bool>(
+    model: &Model,
+    d: &mut Data,
+    s: &[f64],
+    out: &mut [f64],
+    p: &Part,
+) {
+    d.evaluations += p.weight;
     let nd = d.n_dof;
     let (q, rest) = s.split_at(nd);
     let (u, act) = rest.split_at(nd);
     let act = &act[..model.muscles.len()];
+    if !WHOLE {
+        out.fill(0.0);
+    }
 
     // Stage 1: body kinematics (as RotatingJoint::body_pose, keeping the
     // sines and cosines for q̇ = N(q)·ω below).
     for (j, joint) in model.joints.iter().enumerate() {
+        if !WHOLE && !p.joint[j] {
+            continue;
+        }
         let b = 3 * j;
         let sc = [q[b].sin_cos(), q[b + 1].sin_cos(), q[b + 2].sin_cos()];
         d.joint_sin_cos[j] = sc;
@@ -786,6 +836,9 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
     if let Some(t) = table {
         for (ti, jt) in t.joints.iter().enumerate() {
             let b = jt.first_dof;
+            if !WHOLE && !p.joint[b / 3] {
+                continue;
+            }
             let off = t.offset[ti];
             let cell = &mut d.table_cells[ti];
             if !jt.interpolate(
@@ -806,6 +859,9 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
     let bodies = &d.bodies;
     let torque = &mut d.torque;
     for (i, m) in model.muscles.iter().enumerate() {
+        if !WHOLE && !p.muscle[i] {
+            continue;
+        }
         let tabulated = table.and_then(|t| {
             let (ti, s) = t.slot[i]?;
             let cell = &d.table_cells[ti];
@@ -822,10 +878,10 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
         });
         if let Some((b, v, wrapped)) = tabulated {
             d.tabulated_paths += 1;
-            let p = &mut d.paths[i];
-            p.length = v[0];
-            p.speed = v[1] * u[b] + v[2] * u[b + 1] + v[3] * u[b + 2];
-            p.wrapped = wrapped;
+            let path = &mut d.paths[i];
+            path.length = v[0];
+            path.speed = v[1] * u[b] + v[2] * u[b + 1] + v[3] * u[b + 2];
+            path.wrapped = wrapped;
         } else {
             if d.spheres.is_empty() {
                 for k in 0..model.wrap_spheres.len() {
@@ -875,7 +931,10 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
     }
 
     // Passive tissue (CoordinateLimitForce).
-    for lf in &model.limit_forces {
+    for (f, lf) in model.limit_forces.iter().enumerate() {
+        if !WHOLE && !p.limit_force[f] {
+            continue;
+        }
         let c = &model.coordinates[lf.coordinate];
         let Some(k) = c.dof else { continue };
         let (qv, qd) = (q[k], u[k]);
@@ -919,6 +978,9 @@ fn evaluate(model: &Model, d: &mut Data, s: &[f64], out: &mut [f64]) {
 
     // Stage 5: accelerations and kinematic derivatives.
     for (j, joint) in model.joints.iter().enumerate() {
+        if !WHOLE && !p.joint[j] {
+            continue;
+        }
         let b = 3 * j;
         let kb = &d.bodies[joint.body];
         let r_gf = joint.ground_to_f.rotation;
@@ -963,54 +1025,132 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
         return Err(SimError::InvalidStep(dt));
     }
     if let Some((tableau, tolerance)) = data.integrator.pair() {
-        return step_adaptive(model, data, dt, tableau, tolerance);
+        step_adaptive(model, data, dt, tableau, tolerance, WHOLE)?;
+        data.time += dt;
+        return Ok(());
     }
-    let (fewest, most, top_turn) = data.integrator.substeps();
-    for steps in fewest..=most {
-        let turn = if steps < most { MAX_TURN } else { top_turn };
-        if near_singular(&data.state, data.n_dof, dt / steps as f64, turn) {
-            continue;
-        }
-        if fixed_interval(model, data, dt, steps, turn) {
-            return Ok(());
-        }
+    let mut start = std::mem::take(&mut data.step_start);
+    start.copy_from_slice(&data.state);
+    let result = step_fixed(model, data, dt, &start);
+    if result.is_err() {
+        data.state.copy_from_slice(&start);
+        data.outputs_valid = false;
+        data.fsal_valid = false;
+    } else {
+        data.time += dt;
     }
-    // Fixed steps cannot follow q̇ ~ 1/cos q₂ near the Euler-angle
-    // singularity, nor a tumbling eye: this interval runs with error control.
-    hand_over(model, data, dt)
+    data.step_start = start;
+    result
 }
 
-/// One control interval in `steps` fixed substeps. False, with the state
-/// unchanged, when it ends non-finite, near the singularity or turning more
-/// than `turn` rad per substep.
-fn fixed_interval(model: &Model, data: &mut Data, dt: f64, steps: u32, turn: f64) -> bool {
+/// One control interval in fixed substeps from state `start`, each
+/// independent part (each globe) at its own pace: the fewest substeps its
+/// turn rate allows at both ends, or error control where none does. Parts
+/// that start out alike run as one plant, which gives each part the same
+/// bits as running it alone (they share no force), at the cost of one
+/// evaluation instead of several.
+fn step_fixed(model: &Model, data: &mut Data, dt: f64, start: &[f64]) -> Result<(), SimError> {
+    let (fewest, most, top_turn) = data.integrator.substeps();
+    let turn = |steps: u32| if steps < most { MAX_TURN } else { top_turn };
+    let nd = data.n_dof;
+    // The first substep count from `from` that part `p` admits at the start.
+    let first = |data: &Data, p: usize, from: u32| {
+        (from..=most)
+            .find(|&s| !near_singular(start, nd, &data.parts[p].joints, dt / s as f64, turn(s)))
+    };
+    let singles = if data.parts.len() > 1 {
+        1..data.parts.len()
+    } else {
+        WHOLE..WHOLE + 1
+    };
+    let mut joint_pass = None;
+    if singles.len() > 1 && singles.len() <= 64 {
+        let s0 = first(data, singles.start, fewest);
+        if s0.is_some() && singles.clone().all(|p| first(data, p, fewest) == s0) {
+            joint_pass = s0;
+        }
+    }
+    // Parts still to step (a bit each).
+    let mut todo = u64::MAX;
+    if let Some(steps) = joint_pass {
+        fixed_interval(model, data, dt, steps, WHOLE);
+        for p in singles.clone() {
+            if part_ok(data, p, dt / steps as f64, turn(steps)) {
+                todo &= !(1u64 << (p - singles.start));
+            } else {
+                restore(data, p, start);
+            }
+        }
+    }
+    for p in singles.clone() {
+        if todo >> ((p - singles.start) % 64) & 1 == 0 {
+            continue;
+        }
+        let mut from = joint_pass.map_or(fewest, |s| s + 1);
+        loop {
+            let Some(steps) = first(data, p, from) else {
+                // Fixed steps cannot follow q̇ ~ 1/cos q₂ near the Euler-angle
+                // singularity, nor a tumbling eye: this part's interval runs
+                // with error control.
+                hand_over(model, data, dt, p)?;
+                break;
+            };
+            fixed_interval(model, data, dt, steps, p);
+            if part_ok(data, p, dt / steps as f64, turn(steps)) {
+                break;
+            }
+            restore(data, p, start);
+            from = steps + 1;
+        }
+    }
+    // Caches describe the last trial state; rebuild them for the kept one.
+    data.outputs_valid = false;
+    Ok(())
+}
+
+/// Whether part `p` of the state ended a fixed interval finite, away from
+/// the singularity and turning at most `turn` rad per substep of `h` s.
+fn part_ok(data: &Data, p: usize, h: f64, turn: f64) -> bool {
+    let part = &data.parts[p];
+    part.states.iter().all(|&i| data.state[i].is_finite())
+        && !near_singular(&data.state, data.n_dof, &part.joints, h, turn)
+}
+
+/// Puts part `p` of the state back to `start`.
+fn restore(data: &mut Data, p: usize, start: &[f64]) {
+    for &i in &data.parts[p].states {
+        data.state[i] = start[i];
+    }
+}
+
+/// One control interval of `part` in `steps` fixed substeps, in place (the
+/// other parts' entries stay as they are).
+fn fixed_interval(model: &Model, data: &mut Data, dt: f64, steps: u32, part: usize) {
     let n = data.state.len();
     let nd = data.n_dof;
     let nm = model.muscles.len();
     data.fsal_valid = false;
     let h = dt / steps as f64;
+    let parts = std::mem::take(&mut data.parts);
+    let (p, whole) = (&parts[part], part == WHOLE);
+    let muscles = &p.muscles;
     // Activations at every half substep, solved exactly: the stages then
     // integrate the rest of the state with activation as a known input.
     let points = 2 * steps as usize + 1;
     let mut path = std::mem::take(&mut data.activation_path);
     path.resize(points * nm, 0.0);
-    for (i, (m, muscle_path)) in model
-        .muscles
-        .iter()
-        .zip(path.chunks_mut(points))
-        .enumerate()
-    {
+    for &i in muscles {
+        let muscle_path = &mut path[i * points..(i + 1) * points];
         let a0 = data.state[2 * nd + i];
         muscle_path[0] = a0;
+        let m = &model.muscles[i];
         activation_path(m, a0, data.excitation[i], 0.5 * h, &mut muscle_path[1..]);
     }
     let at = |y: &mut [f64], j: usize| {
-        for (v, muscle_path) in y[2 * nd..2 * nd + nm].iter_mut().zip(path.chunks(points)) {
-            *v = muscle_path[j];
+        for &i in muscles {
+            y[2 * nd + i] = path[i * points + j];
         }
     };
-    let mut start = std::mem::take(&mut data.start);
-    start.copy_from_slice(&data.state);
     let mut y = std::mem::take(&mut data.tmp);
     let mut k = std::mem::take(&mut data.k);
     let mut x = std::mem::take(&mut data.state);
@@ -1026,16 +1166,16 @@ fn fixed_interval(model: &Model, data: &mut Data, dt: f64, steps: u32, turn: f64
                         *yv = xv + c * kv;
                     }
                 };
-                evaluate(model, data, &x, &mut k[0]);
+                evaluate_part(model, data, &x, &mut k[0], p, whole);
                 stage(&mut y, &x, 0.5 * h, &k[0]);
                 at(&mut y, mid);
-                evaluate(model, data, &y, &mut k[1]);
+                evaluate_part(model, data, &y, &mut k[1], p, whole);
                 stage(&mut y, &x, 0.5 * h, &k[1]);
                 at(&mut y, mid);
-                evaluate(model, data, &y, &mut k[2]);
+                evaluate_part(model, data, &y, &mut k[2], p, whole);
                 stage(&mut y, &x, h, &k[2]);
                 at(&mut y, end);
-                evaluate(model, data, &y, &mut k[3]);
+                evaluate_part(model, data, &y, &mut k[3], p, whole);
                 let [k0, k1, k2, k3, ..] = &k;
                 for ((((xv, a), b), c), d) in x.iter_mut().zip(k0).zip(k1).zip(k2).zip(k3) {
                     *xv += h / 6.0 * (a + 2.0 * b + 2.0 * c + d);
@@ -1045,17 +1185,17 @@ fn fixed_interval(model: &Model, data: &mut Data, dt: f64, steps: u32, turn: f64
                 unreachable!("adaptive integrators do not take fixed steps")
             }
             Integrator::Rk3 { .. } => {
-                evaluate(model, data, &x, &mut k[0]);
+                evaluate_part(model, data, &x, &mut k[0], p, whole);
                 for i in 0..n {
                     y[i] = x[i] + 0.5 * h * k[0][i];
                 }
                 at(&mut y, mid);
-                evaluate(model, data, &y, &mut k[1]);
+                evaluate_part(model, data, &y, &mut k[1], p, whole);
                 for i in 0..n {
                     y[i] = x[i] - h * k[0][i] + 2.0 * h * k[1][i];
                 }
                 at(&mut y, end);
-                evaluate(model, data, &y, &mut k[2]);
+                evaluate_part(model, data, &y, &mut k[2], p, whole);
                 for i in 0..n {
                     x[i] += h / 6.0 * (k[0][i] + 4.0 * k[1][i] + k[2][i]);
                 }
@@ -1067,18 +1207,8 @@ fn fixed_interval(model: &Model, data: &mut Data, dt: f64, steps: u32, turn: f64
     data.k = k;
     data.tmp = y;
     data.fixed_substep = 0.0;
-    let ok = x.iter().all(|v| v.is_finite()) && !near_singular(&x, nd, h, turn);
-    if ok {
-        data.state = x;
-        data.start = start;
-        data.time += dt;
-    } else {
-        data.state = start;
-        data.start = x;
-    }
-    // Caches describe the last trial state; rebuild them for the kept one.
-    data.outputs_valid = false;
-    ok
+    data.parts = parts;
+    data.state = x;
 }
 
 /// Fibre-length error scale as a fraction of the tendon's toe stretch: the
@@ -1103,11 +1233,15 @@ const PACED_MAX_TURN: f64 = 0.2;
 /// (see the passive tissue in `evaluate`).
 const RAMP_WIDTHS: f64 = 3.0;
 
-/// Whether state `x` is within 20° of the singularity or turns faster than
-/// `turn` rad per step of `h` s.
-fn near_singular(x: &[f64], n_dof: usize, h: f64, turn: f64) -> bool {
-    (0..n_dof / 3).any(|j| x[3 * j + 1].cos().abs() < SINGULAR_COS)
-        || x[n_dof..2 * n_dof].iter().any(|w| w.abs() * h > turn)
+/// Whether in state `x` one of `joints` is within 20° of the singularity or
+/// turns faster than `turn` rad per step of `h` s.
+fn near_singular(x: &[f64], n_dof: usize, joints: &[usize], h: f64, turn: f64) -> bool {
+    joints.iter().any(|&j| {
+        x[3 * j + 1].cos().abs() < SINGULAR_COS
+            || x[n_dof + 3 * j..n_dof + 3 * j + 3]
+                .iter()
+                .any(|w| w.abs() * h > turn)
+    })
 }
 
 /// A seven-stage, first-same-as-last embedded pair of order 5(4): stage
@@ -1215,21 +1349,27 @@ const MAX_ADAPTIVE_STEPS: usize = 100_000;
 /// which meets the accuracy limits on its own (DP5 at 1e-4, the hand-over of
 /// session 8, cost 45 evaluations per hand-over on the bench load against 31
 /// for DP5 at 1e-3, for no gain that the golden suite shows).
-fn hand_over(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError> {
+fn hand_over(model: &Model, data: &mut Data, dt: f64, part: usize) -> Result<(), SimError> {
     let (tableau, tolerance) = Integrator::default()
         .pair()
         .unwrap_or((&TSIT5, DEFAULT_TOLERANCE));
-    step_adaptive(model, data, dt, tableau, tolerance)
+    step_adaptive(model, data, dt, tableau, tolerance, part)
 }
 
+/// One control interval of `part` with error control (its own entries'
+/// RMS error), leaving the other parts' state as it is. The caller advances
+/// the time.
 fn step_adaptive(
     model: &Model,
     data: &mut Data,
     dt: f64,
     tableau: &Tableau,
     tol: f64,
+    part: usize,
 ) -> Result<(), SimError> {
-    let n = data.state.len();
+    let parts = std::mem::take(&mut data.parts);
+    let p = &parts[part];
+    let whole = part == WHOLE;
 
     let mut k = std::mem::take(&mut data.k);
     let mut y = std::mem::take(&mut data.tmp);
@@ -1246,13 +1386,14 @@ fn step_adaptive(
     // k[0] holds f(x) at the current point (first-same-as-last afterwards).
     // A new control step changes only the excitations, which only the
     // activation derivatives read — unless a muscle's force takes them directly.
-    if data.fsal_valid && model.muscles.iter().all(|m| !m.ignore_activation_dynamics) {
+    // (A part's k[0] would hold the other parts' derivatives: not reused.)
+    if whole && data.fsal_valid && model.muscles.iter().all(|m| !m.ignore_activation_dynamics) {
         let nd = data.n_dof;
         for (i, m) in model.muscles.iter().enumerate() {
             k[0][2 * nd + i] = activation_derivative(m, x[2 * nd + i], data.excitation[i]);
         }
     } else {
-        evaluate(model, data, &x, &mut k[0]);
+        evaluate_part(model, data, &x, &mut k[0], p, whole);
     }
     let mut result = Ok(());
     let mut count = 0;
@@ -1282,7 +1423,7 @@ fn step_adaptive(
             for (v, xv) in y.iter_mut().zip(&x) {
                 *v = xv + h * *v;
             }
-            evaluate(model, data, &y, &mut k[s + 1]);
+            evaluate_part(model, data, &y, &mut k[s + 1], p, whole);
         }
         // y is now the 5th-order solution; estimate the error.
         let est = &mut data.err;
@@ -1294,14 +1435,30 @@ fn step_adaptive(
         }
         let mut err = 0.0;
         let mut finite = true;
-        for ((e, sc), yv) in est.iter().zip(&data.error_scale).zip(&y) {
-            let r = h * e / (tol * sc);
-            if !r.is_finite() || !yv.is_finite() {
-                finite = false;
+        if whole {
+            for ((e, sc), yv) in est.iter().zip(&data.error_scale).zip(&y) {
+                let r = h * e / (tol * sc);
+                if !r.is_finite() || !yv.is_finite() {
+                    finite = false;
+                }
+                err += r * r;
             }
-            err += r * r;
+        } else {
+            for &i in &p.states {
+                let r = h * est[i] / (tol * data.error_scale[i]);
+                if !r.is_finite() || !y[i].is_finite() {
+                    finite = false;
+                }
+                err += r * r;
+            }
         }
-        let err = (err / n as f64).sqrt();
+        // A part's error is measured as the whole plant's would be with the
+        // other parts exact: the RMS over every state entry, which the
+        // default tolerance was chosen and validated for. (Over the part's
+        // own entries, √2 tighter for a globe, random_walk's tumbling eye
+        // took another step sequence and ended 0.13° off under `rk4:3`,
+        // against 0.035°: its error is an erratic function of the steps.)
+        let err = (err / x.len() as f64).sqrt();
         if finite && err <= 1.0 {
             data.steps_accepted += 1;
             t = if last { dt } else { t + h };
@@ -1328,13 +1485,13 @@ fn step_adaptive(
     }
     data.k = k;
     data.tmp = y;
+    data.parts = parts;
     data.outputs_valid = false;
     match result {
         Ok(()) => {
             data.state = x;
             data.start = start;
-            data.time += dt;
-            data.fsal_valid = true;
+            data.fsal_valid = whole;
             Ok(())
         }
         Err(e) => {

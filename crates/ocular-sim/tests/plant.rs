@@ -282,7 +282,7 @@ fn reusing_the_last_stage_across_control_steps_is_bit_identical() {
         assert_eq!(reused.state(), fresh.state());
     }
     assert_eq!(
-        reused.evaluations + rows.len() as u64 - 1,
+        reused.evaluations + rows.len() as f64 - 1.0,
         fresh.evaluations
     );
 }
@@ -556,7 +556,7 @@ fn tabulated_paths_follow_the_exact_plant() {
         worst_force < 1e-3,
         "tendon force differs by {worst_force} F_max"
     );
-    let share = table.tabulated_paths as f64 / (table.evaluations as f64 * 12.0);
+    let share = table.tabulated_paths as f64 / (table.evaluations * 12.0);
     assert!(share > 0.5, "only {share} of paths from the table");
     assert_eq!(exact.tabulated_paths, 0);
 }
@@ -643,6 +643,88 @@ fn fixed_steps_hand_a_tumbling_eye_over_instead_of_spinning_it_up() {
             fastest.to_degrees() < 50_000.0,
             "{integrator:?}: {}°/s",
             fastest.to_degrees()
+        );
+    }
+}
+
+#[test]
+fn each_globe_takes_fixed_steps_at_its_own_pace() {
+    // The globes share no force, so fixed steps take each at its own pace:
+    // the right eye's trajectory is the same to the bit whether the left eye
+    // rests or makes fast saccades (which need more substeps, or error
+    // control), and the resting eye costs fewer evaluations.
+    let model = default_model().unwrap();
+    let nd = model.dof_count();
+    let right = model
+        .joints
+        .iter()
+        .position(|j| model.bodies[j.body].name == "reye")
+        .unwrap();
+    let mut own: Vec<usize> = (3 * right..3 * right + 3)
+        .chain(nd + 3 * right..nd + 3 * right + 3)
+        .collect();
+    own.extend(
+        (0..model.muscles.len())
+            .filter(|&i| is_right(&model.muscles[i].name))
+            .map(|i| 2 * nd + i),
+    );
+    let rows = |left_moves: bool| -> Vec<Vec<f64>> {
+        (0..60)
+            .map(|k| {
+                model
+                    .muscles
+                    .iter()
+                    .enumerate()
+                    .map(|(i, m)| {
+                        if is_right(&m.name) {
+                            0.3 + 0.2 * ((k * 5 + i * 11) as f64 * 0.21).sin()
+                        } else if left_moves {
+                            // Bang-bang: all on, then all off, every 4 steps.
+                            if (k / 4 + i) % 2 == 0 {
+                                1.0
+                            } else {
+                                0.0
+                            }
+                        } else {
+                            0.05
+                        }
+                    })
+                    .collect()
+            })
+            .collect()
+    };
+    for integrator in [
+        Integrator::Rk4Paced { fewest: 2, most: 3 },
+        Integrator::Rk4 { substeps: 3 },
+    ] {
+        let mut moving = Data::new(&model);
+        let mut resting = Data::new(&model);
+        moving.integrator = integrator;
+        resting.integrator = integrator;
+        let mut fastest: f64 = 0.0;
+        for (a, b) in rows(true).iter().zip(&rows(false)) {
+            moving.set_excitations(&model, a).unwrap();
+            resting.set_excitations(&model, b).unwrap();
+            step(&model, &mut moving).unwrap();
+            step(&model, &mut resting).unwrap();
+            for &i in &own {
+                assert_eq!(
+                    moving.state()[i].to_bits(),
+                    resting.state()[i].to_bits(),
+                    "{integrator:?}, state entry {i} at t = {}",
+                    moving.time
+                );
+            }
+            fastest = fastest.max(moving.u().iter().fold(0.0, |m, w| m.max(w.abs())));
+        }
+        // The moving eye went beyond two substeps' pace (0.1 rad per 5 ms)...
+        assert!(fastest > 20.0, "{integrator:?}: {fastest} rad/s at most");
+        // ... which cost the resting plant nothing.
+        assert!(
+            resting.evaluations < moving.evaluations,
+            "{integrator:?}: {} ≥ {}",
+            resting.evaluations,
+            moving.evaluations
         );
     }
 }
