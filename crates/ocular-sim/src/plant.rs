@@ -111,12 +111,14 @@ pub enum Integrator {
         /// Substeps per control interval.
         substeps: u32,
     },
-    /// RK4 with as few substeps as the eyes' speed allows: `fewest` while
-    /// every eye turns at most 0.1 rad per substep at both ends of the
+    /// RK4 with as few substeps as each eye's speed allows: `fewest` while
+    /// the eye turns at most 0.1 rad per substep at both ends of the
     /// interval, more up to `most`, which is kept while the turn is at most
     /// 0.2 rad per substep; faster intervals go to the default integrator.
-    /// `rk4:2-3` meets the accuracy limits at 11.9 evaluations per bench-load
-    /// step, against 15.4 for `rk4:3` (README, Accuracy / speed trade-off).
+    /// Like every fixed-step method it paces each globe (each independent
+    /// part of the plant) on its own. `rk4:2-3` meets the accuracy limits at
+    /// 10.3 evaluations per bench-load step, against 13.8 for `rk4:3`
+    /// (README, Accuracy / speed trade-off).
     Rk4Paced {
         /// Fewest substeps per control interval.
         fewest: u32,
