@@ -15,10 +15,9 @@ pub(crate) struct Part {
     /// The same per muscle and per tissue force.
     pub muscle: Vec<bool>,
     pub limit_force: Vec<bool>,
-    /// Its joints, muscles and tissue forces, ascending.
+    /// Its joints and muscles, ascending.
     pub joints: Vec<usize>,
     pub muscles: Vec<usize>,
-    pub limit_forces: Vec<usize>,
     /// Its entries of the state vector, ascending.
     pub states: Vec<usize>,
     /// Its share of an evaluation of the whole plant (its share of the
@@ -55,10 +54,13 @@ pub(crate) fn independent_parts(model: &Model, fiber_state: &[Option<usize>]) ->
     let nd = model.dof_count();
     let make = |joint: Vec<bool>, muscles: Vec<usize>| {
         let joints: Vec<usize> = (0..nj).filter(|&j| joint[j]).collect();
-        let limit_forces: Vec<usize> = (0..model.limit_forces.len())
-            .filter(|&f| {
-                let c = &model.coordinates[model.limit_forces[f].coordinate];
-                c.dof.is_some_and(|d| joint[d / 3])
+        let limit_force: Vec<bool> = model
+            .limit_forces
+            .iter()
+            .map(|f| {
+                model.coordinates[f.coordinate]
+                    .dof
+                    .is_some_and(|d| joint[d / 3])
             })
             .collect();
         let mut states = Vec::new();
@@ -77,13 +79,10 @@ pub(crate) fn independent_parts(model: &Model, fiber_state: &[Option<usize>]) ->
         };
         Part {
             muscle: (0..nm).map(|m| muscles.contains(&m)).collect(),
-            limit_force: (0..model.limit_forces.len())
-                .map(|f| limit_forces.contains(&f))
-                .collect(),
+            limit_force,
             joint,
             joints,
             muscles,
-            limit_forces,
             states,
             weight,
         }
@@ -161,7 +160,8 @@ mod tests {
                 .muscles
                 .iter()
                 .all(|&m| model.muscles[m].name.starts_with(side)));
-            assert_eq!(part.limit_forces.len(), model.limit_forces.len() / 2);
+            let tissue = part.limit_force.iter().filter(|&&f| f).count();
+            assert_eq!(tissue, model.limit_forces.len() / 2);
             assert_eq!(part.states.len(), 12);
         }
         let mut all: Vec<usize> = p[1..].iter().flat_map(|x| x.states.clone()).collect();

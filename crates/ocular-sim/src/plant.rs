@@ -1066,29 +1066,25 @@ fn step_fixed(model: &Model, data: &mut Data, dt: f64, start: &[f64]) -> Result<
         WHOLE..WHOLE + 1
     };
     let mut joint_pass = None;
-    if singles.len() > 1 && singles.len() <= 64 {
+    if singles.len() > 1 {
         let s0 = first(data, singles.start, fewest);
         if s0.is_some() && singles.clone().all(|p| first(data, p, fewest) == s0) {
             joint_pass = s0;
         }
     }
-    // Parts still to step (a bit each).
-    let mut todo = u64::MAX;
     if let Some(steps) = joint_pass {
         fixed_interval(model, data, dt, steps, WHOLE);
-        for p in singles.clone() {
-            if part_ok(data, p, dt / steps as f64, turn(steps)) {
-                todo &= !(1u64 << (p - singles.start));
-            } else {
-                restore(data, p, start);
-            }
-        }
     }
-    for p in singles.clone() {
-        if todo >> ((p - singles.start) % 64) & 1 == 0 {
-            continue;
+    for p in singles {
+        let mut from = fewest;
+        if let Some(steps) = joint_pass {
+            // A later part's pass leaves this part's entries as they are.
+            if part_ok(data, p, dt / steps as f64, turn(steps)) {
+                continue;
+            }
+            restore(data, p, start);
+            from = steps + 1;
         }
-        let mut from = joint_pass.map_or(fewest, |s| s + 1);
         loop {
             let Some(steps) = first(data, p, from) else {
                 // Fixed steps cannot follow q̇ ~ 1/cos q₂ near the Euler-angle
