@@ -150,10 +150,13 @@ pub(crate) struct JointTable {
     /// Per slot: the length at the grid's centre node, m; the table stores
     /// lengths relative to it so that f32 keeps ~1e-9 m.
     pub length_ref: Vec<f64>,
-    /// Node-major values on the extended grid, f32: half the memory traffic
-    /// and twice the SIMD width of f64, at ~1e-7 relative rounding, far below
-    /// the interpolation error.
-    values: Vec<f32>,
+    /// Node-major values on the extended grid in units of `scale`: a
+    /// quarter of f64's memory traffic (an evaluation's two stencils then
+    /// stay in the L1 cache), at a rounding below a tenth of the
+    /// interpolation tolerances.
+    values: Vec<i16>,
+    /// Per value of a node (`stride` long): how it is stored.
+    scale: Vec<Unit>,
     /// Per cell, bit s: slot s is interpolated there (its stencil is one
     /// smooth branch, or two in `branched`, and passed the build's checks).
     smooth: Vec<u64>,
@@ -171,12 +174,14 @@ pub(crate) struct JointTable {
     /// Records of `BRANCH_VALUES` values: the continued wrapped path's length
     /// (relative to `length_ref`), speed gradient (3) and force per tension
     /// (3), then the continued wrap's signed arc, m.
-    wrapped_branch: Vec<f32>,
+    wrapped_branch: Vec<i16>,
     /// The same for the straight path (the same arc last): an evaluation
     /// reads the branch its cell's first node is on and, only where the arc
     /// says otherwise, the other one. Half the bytes of a record of both
     /// keep an evaluation's working set nearer the L1 cache.
-    straight_branch: Vec<f32>,
+    straight_branch: Vec<i16>,
+    /// Per slot: how each value of both branches' records is stored.
+    branch_scale: Vec<[Unit; BRANCH_VALUES]>,
 }
 
 /// The current cell of a [`JointTable`]: its slot masks, and its stencil
@@ -220,63 +225,103 @@ struct SlotLayout {
 /// SIMD width of the interpolation kernel, f32 lanes.
 pub(crate) const LANES: usize = 16;
 
+/// `a + w·x`, fused where the CPU has FMA (one rounding; an FMA machine's
+/// bits then differ from an older one's, as its libm's do).
+#[inline(always)]
+fn madd<const FMA: bool>(a: f32, w: f32, x: f32) -> f32 {
+    if FMA {
+        w.mul_add(x, a)
+    } else {
+        a + w * x
+    }
+}
+
 /// Weighted sum of the 64 stencil nodes' values: `rows` are the offsets of
-/// the 16 runs of 4 consecutive nodes. Plain multiply-then-add in a fixed
-/// order, so every target gives the same bits.
-#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2", "x86_64+avx"))]
+/// the 16 runs of 4 consecutive nodes. A fixed order (even runs, odd runs,
+/// then their sum) on every target.
+#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2+fma", "x86_64+avx"))]
 fn contract(
-    values: &[f32],
+    values: &[i16],
+    scale: &[Unit],
     rows: &[usize; 16],
     w: &[f32; 64],
-    stride: usize,
     pitch: usize,
     out: &mut [f32],
 ) {
-    // Two LANES-wide chunks at a time: their accumulators are independent
-    // add chains, so one chunk's latency hides behind the other's (one chunk
-    // at a time was latency-bound). A fixed-size accumulator stays in
+    if multiversion::target::target_cfg_f!(target_feature = "fma") {
+        contract_with::<true>(values, scale, rows, w, pitch, out);
+    } else {
+        contract_with::<false>(values, scale, rows, w, pitch, out);
+    }
+}
+
+#[inline(always)]
+fn contract_with<const FMA: bool>(
+    values: &[i16],
+    scale: &[Unit],
+    rows: &[usize; 16],
+    w: &[f32; 64],
+    pitch: usize,
+    out: &mut [f32],
+) {
+    let stride = scale.len();
+    // Two LANES-wide chunks at a time, each summed in two halves: four
+    // independent add chains per lane hide the adds' latency (one chain
+    // per lane was latency-bound). A fixed-size accumulator stays in
     // registers where a wider or runtime-sized one gets split into odd pieces.
     let mut c = 0;
     while c + 2 * LANES <= stride {
-        let acc = weighted_sum::<{ 2 * LANES }>(values, rows, w, pitch, c);
-        out[c..c + 2 * LANES].copy_from_slice(&acc);
+        let acc = weighted_sum::<{ 2 * LANES }, FMA>(values, rows, w, pitch, c);
+        for ((o, a), s) in out[c..c + 2 * LANES].iter_mut().zip(acc).zip(&scale[c..]) {
+            *o = madd::<FMA>(s.mid, a, s.unit);
+        }
         c += 2 * LANES;
     }
     if c < stride {
-        let acc = weighted_sum::<LANES>(values, rows, w, pitch, c);
-        out[c..c + LANES].copy_from_slice(&acc);
+        let acc = weighted_sum::<LANES, FMA>(values, rows, w, pitch, c);
+        for ((o, a), s) in out[c..c + LANES].iter_mut().zip(acc).zip(&scale[c..]) {
+            *o = madd::<FMA>(s.mid, a, s.unit);
+        }
     }
 }
 
 /// [`contract`]'s sum for the `W` values from offset `c` of each node.
 #[inline(always)]
-fn weighted_sum<const W: usize>(
-    values: &[f32],
+fn weighted_sum<const W: usize, const FMA: bool>(
+    values: &[i16],
     rows: &[usize; 16],
     w: &[f32; 64],
     stride: usize,
     c: usize,
 ) -> [f32; W] {
-    let mut acc = [0f32; W];
-    for (r, &row) in rows.iter().enumerate() {
-        let block = &values[row + c..row + c + 3 * stride + W];
+    let mut even = [0f32; W];
+    let mut odd = [0f32; W];
+    for pair in 0..8 {
+        let (r0, r1) = (2 * pair, 2 * pair + 1);
+        let b0 = &values[rows[r0] + c..rows[r0] + c + 3 * stride + W];
+        let b1 = &values[rows[r1] + c..rows[r1] + c + 3 * stride + W];
         for k in 0..4 {
-            let wk = w[4 * r + k];
-            let v = &block[k * stride..k * stride + W];
-            for (a, x) in acc.iter_mut().zip(v) {
-                *a += wk * x;
+            let (w0, w1) = (w[4 * r0 + k], w[4 * r1 + k]);
+            let v0 = &b0[k * stride..k * stride + W];
+            let v1 = &b1[k * stride..k * stride + W];
+            for l in 0..W {
+                even[l] = madd::<FMA>(even[l], w0, f32::from(v0[l]));
+                odd[l] = madd::<FMA>(odd[l], w1, f32::from(v1[l]));
             }
         }
     }
-    acc
+    for (e, o) in even.iter_mut().zip(odd) {
+        *e += o;
+    }
+    even
 }
 
 /// Weighted sum over the 64 stencil nodes of slot `s`'s branch records
 /// (`index` per node and slot, `slots` per node; the four nodes of a run
 /// have consecutive records), in the same fixed order as [`contract`].
-#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2", "x86_64+avx"))]
+#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2+fma", "x86_64+avx"))]
 fn contract_branch(
-    records: &[f32],
+    records: &[i16],
     index: &[u32],
     nodes: &[u32; 16],
     w: &[f32; 64],
@@ -284,19 +329,101 @@ fn contract_branch(
     s: usize,
     out: &mut [f32; BRANCH_VALUES],
 ) {
-    let mut acc = [0f32; BRANCH_VALUES];
-    for (r, &first) in nodes.iter().enumerate() {
-        let rec = index[first as usize * slots + s] as usize * BRANCH_VALUES;
-        let block = &records[rec..rec + 4 * BRANCH_VALUES];
+    if multiversion::target::target_cfg_f!(target_feature = "fma") {
+        contract_branch_with::<true>(records, index, nodes, w, slots, s, out);
+    } else {
+        contract_branch_with::<false>(records, index, nodes, w, slots, s, out);
+    }
+}
+
+#[inline(always)]
+fn contract_branch_with<const FMA: bool>(
+    records: &[i16],
+    index: &[u32],
+    nodes: &[u32; 16],
+    w: &[f32; 64],
+    slots: usize,
+    s: usize,
+    out: &mut [f32; BRANCH_VALUES],
+) {
+    let mut even = [0f32; BRANCH_VALUES];
+    let mut odd = [0f32; BRANCH_VALUES];
+    let block = |r: usize| {
+        let rec = index[nodes[r] as usize * slots + s] as usize * BRANCH_VALUES;
+        &records[rec..rec + 4 * BRANCH_VALUES]
+    };
+    for pair in 0..8 {
+        let (r0, r1) = (2 * pair, 2 * pair + 1);
+        let (b0, b1) = (block(r0), block(r1));
         for k in 0..4 {
-            let wk = w[4 * r + k];
-            let v = &block[k * BRANCH_VALUES..(k + 1) * BRANCH_VALUES];
-            for (a, x) in acc.iter_mut().zip(v) {
-                *a += wk * x;
+            let (w0, w1) = (w[4 * r0 + k], w[4 * r1 + k]);
+            let v0 = &b0[k * BRANCH_VALUES..(k + 1) * BRANCH_VALUES];
+            let v1 = &b1[k * BRANCH_VALUES..(k + 1) * BRANCH_VALUES];
+            for l in 0..BRANCH_VALUES {
+                even[l] = madd::<FMA>(even[l], w0, f32::from(v0[l]));
+                odd[l] = madd::<FMA>(odd[l], w1, f32::from(v1[l]));
             }
         }
     }
-    *out = acc;
+    for (e, o) in even.iter_mut().zip(odd) {
+        *e += o;
+    }
+    *out = even;
+}
+
+/// How a value is stored in an `i16`: `mid + q·unit`, from the range it
+/// takes over the table.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Unit {
+    mid: f32,
+    unit: f32,
+}
+
+impl Unit {
+    const NONE: Unit = Unit {
+        mid: 0.0,
+        unit: 1.0,
+    };
+
+    /// The unit spanning `values`.
+    fn spanning(values: impl Iterator<Item = f64>) -> Unit {
+        let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+        if hi <= lo {
+            return Unit {
+                mid: if lo.is_finite() { lo as f32 } else { 0.0 },
+                unit: 1.0,
+            };
+        }
+        let mid = (0.5 * (lo + hi)) as f32;
+        let half = (hi - f64::from(mid)).max(f64::from(mid) - lo);
+        Unit {
+            mid,
+            unit: (half / f64::from(i16::MAX)) as f32,
+        }
+    }
+
+    fn quantize(self, v: f64) -> i16 {
+        let x = ((v - f64::from(self.mid)) / f64::from(self.unit)).round();
+        x.clamp(-f64::from(i16::MAX), f64::from(i16::MAX)) as i16
+    }
+}
+
+/// `values` (`pitch` per node) quantized per value (units `stride` long,
+/// the padding's `Unit::NONE`), padded for the contraction's last node.
+fn quantize(values: &[f64], pitch: usize, stride: usize) -> (Vec<i16>, Vec<Unit>) {
+    let mut units = vec![Unit::NONE; stride];
+    for (c, u) in units.iter_mut().enumerate().take(pitch) {
+        *u = Unit::spanning(values.iter().skip(c).step_by(pitch).copied());
+    }
+    let mut q: Vec<i16> = values
+        .iter()
+        .enumerate()
+        .map(|(i, &v)| units[i % pitch].quantize(v))
+        .collect();
+    q.resize(values.len() + stride - pitch, 0);
+    (q, units)
 }
 
 /// Grid nodes per axis a table accepts: at least a cubic stencil.
@@ -621,11 +748,8 @@ impl PathTable {
         self.joints
             .iter()
             .map(|j| {
-                (j.values.len()
-                    + j.wrapped_branch.len()
-                    + j.straight_branch.len()
-                    + j.branch_index.len())
-                    * 4
+                (j.values.len() + j.wrapped_branch.len() + j.straight_branch.len()) * 2
+                    + j.branch_index.len() * 4
                     + (j.smooth.len() + j.wrapped.len() + j.branched.len()) * 8
             })
             .sum()
@@ -756,15 +880,13 @@ impl JointTable {
             layout.push(SlotLayout { offset, force });
         }
         let stride = width.div_ceil(LANES) * LANES;
-        let pack = |src: &[f64], dst: &mut [f32]| {
+        let pack = |src: &[f64], dst: &mut [f64]| {
             for (s, l) in layout.iter().enumerate() {
                 let v = &src[s * PER_MUSCLE..(s + 1) * PER_MUSCLE];
-                for c in 0..4 {
-                    dst[l.offset + c] = v[c] as f32;
-                }
+                dst[l.offset..l.offset + 4].copy_from_slice(&v[..4]);
                 for a in 0..3 {
                     if let Some(i) = l.force[a] {
-                        dst[l.offset + i] = v[4 + a] as f32;
+                        dst[l.offset + i] = v[4 + a];
                     }
                 }
             }
@@ -790,7 +912,7 @@ impl JointTable {
             }
         };
         let pitch = width;
-        let mut values = vec![0f32; m[0] * m[1] * m[2] * pitch + stride - pitch];
+        let mut real_values = vec![0.0; m[0] * m[1] * m[2] * pitch];
         let mut acc = vec![0.0f64; used];
         for gi in 0..m[0] {
             for gj in 0..m[1] {
@@ -808,10 +930,11 @@ impl JointTable {
                         }
                     }
                     let dst = ((gi * m[1] + gj) * m[2] + gk) * pitch;
-                    pack(&acc, &mut values[dst..dst + pitch]);
+                    pack(&acc, &mut real_values[dst..dst + pitch]);
                 }
             }
         }
+        let (values, scale) = quantize(&real_values, pitch, stride);
         let cells = [n[0] - 1, n[1] - 1, n[2] - 1];
         let n_cells = cells[0] * cells[1] * cells[2];
         let mut smooth = vec![0u64; n_cells];
@@ -892,8 +1015,10 @@ impl JointTable {
         // when the branch it sits on is the path it has (the wrap chosen
         // there is this continuation, on the side the arc's sign says).
         let mut branch_index = vec![0u32; m[0] * m[1] * m[2] * ns];
-        let mut wrapped_branch = vec![0f32; BRANCH_VALUES];
-        let mut straight_branch = vec![0f32; BRANCH_VALUES];
+        let mut wrapped_real = vec![0.0; BRANCH_VALUES];
+        let mut straight_real = vec![0.0; BRANCH_VALUES];
+        // The slot of each record (the first, of zeros, serves none).
+        let mut record_slot = vec![usize::MAX];
         let mut usable = vec![false; total * ns];
         let mut wv = [0.0; PER_MUSCLE];
         let mut sv = [0.0; PER_MUSCLE];
@@ -936,22 +1061,49 @@ impl JointTable {
                         }
                         usable[node * ns + s] = true;
                         let ext = (((i + 1) * m[1] + j + 1) * m[2] + k + 1) * ns + s;
-                        branch_index[ext] = (wrapped_branch.len() / BRANCH_VALUES) as u32;
-                        let mut w_record = [0f32; BRANCH_VALUES];
-                        let mut s_record = [0f32; BRANCH_VALUES];
+                        branch_index[ext] = record_slot.len() as u32;
+                        record_slot.push(s);
                         for c in 0..PER_MUSCLE {
                             let rel = if c == 0 { length_ref[s] } else { 0.0 };
-                            w_record[c] = (wv[c] - rel) as f32;
-                            s_record[c] = (sv[c] - rel) as f32;
+                            wrapped_real.push(wv[c] - rel);
+                            straight_real.push(sv[c] - rel);
                         }
-                        w_record[PER_MUSCLE] = arc as f32;
-                        s_record[PER_MUSCLE] = arc as f32;
-                        wrapped_branch.extend_from_slice(&w_record);
-                        straight_branch.extend_from_slice(&s_record);
+                        wrapped_real.push(arc);
+                        straight_real.push(arc);
                     }
                 }
             }
         }
+        // One unit per slot and value, for both branches.
+        let branch_scale: Vec<[Unit; BRANCH_VALUES]> = (0..ns)
+            .map(|s| {
+                std::array::from_fn(|c| {
+                    Unit::spanning(
+                        record_slot
+                            .iter()
+                            .enumerate()
+                            .filter(|&(_, &rs)| rs == s)
+                            .flat_map(|(r, _)| {
+                                let i = r * BRANCH_VALUES + c;
+                                [wrapped_real[i], straight_real[i]]
+                            }),
+                    )
+                })
+            })
+            .collect();
+        let quantize_records = |real: &[f64]| -> Vec<i16> {
+            real.iter()
+                .enumerate()
+                .map(|(i, &v)| {
+                    let s = record_slot[i / BRANCH_VALUES];
+                    branch_scale
+                        .get(s)
+                        .map_or(0, |u| u[i % BRANCH_VALUES].quantize(v))
+                })
+                .collect()
+        };
+        let wrapped_branch = quantize_records(&wrapped_real);
+        let straight_branch = quantize_records(&straight_real);
         let mut branched = vec![0u64; n_cells];
         for &(cell, s, [ci, cj, ck]) in &candidates {
             // Every node usable, each run's records consecutive (as
@@ -982,6 +1134,7 @@ impl JointTable {
             layout,
             length_ref,
             values,
+            scale,
             smooth,
             wrapped,
             slots: ns,
@@ -989,6 +1142,7 @@ impl JointTable {
             branch_index,
             wrapped_branch,
             straight_branch,
+            branch_scale,
         };
         // Check each cell at its centre, where the interpolation error of a
         // smooth function peaks; where it exceeds the tolerance (large
@@ -1060,7 +1214,7 @@ impl JointTable {
     /// whether that is the wrapped one.
     #[inline]
     pub(crate) fn branch_values(&self, s: usize, stencil: &Stencil) -> ([f64; PER_MUSCLE], bool) {
-        let sum = |records: &[f32]| {
+        let sum = |records: &[i16]| {
             let mut acc = [0f32; BRANCH_VALUES];
             contract_branch(
                 records,
@@ -1073,13 +1227,17 @@ impl JointTable {
             );
             acc
         };
+        let unit = &self.branch_scale[s];
+        let value = |acc: &[f32; BRANCH_VALUES], c: usize| {
+            f64::from(unit[c].mid) + f64::from(acc[c]) * f64::from(unit[c].unit)
+        };
         let first_wrapped = stencil.wrapped >> s & 1 == 1;
         let guess = sum(if first_wrapped {
             &self.wrapped_branch
         } else {
             &self.straight_branch
         });
-        let wrapped = guess[PER_MUSCLE] > 0.0;
+        let wrapped = value(&guess, PER_MUSCLE) > 0.0;
         let acc = if wrapped == first_wrapped {
             guess
         } else if wrapped {
@@ -1087,7 +1245,7 @@ impl JointTable {
         } else {
             sum(&self.straight_branch)
         };
-        let mut out: [f64; PER_MUSCLE] = std::array::from_fn(|c| f64::from(acc[c]));
+        let mut out: [f64; PER_MUSCLE] = std::array::from_fn(|c| value(&acc, c));
         out[0] += self.length_ref[s];
         (out, wrapped)
     }
@@ -1148,9 +1306,9 @@ impl JointTable {
         }
         contract(
             &self.values,
+            &self.scale,
             &rows,
             &stencil.w,
-            stride,
             self.pitch,
             &mut out[..stride],
         );
@@ -1251,6 +1409,20 @@ mod tests {
         (worst, exact_share as f64 / total as f64, branched)
     }
 
+    /// Whether the contractions' dispatch picks a fused multiply-add clone.
+    fn fused() -> bool {
+        #[cfg(target_arch = "x86_64")]
+        {
+            std::arch::is_x86_feature_detected!("avx512f")
+                || (std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma"))
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            false
+        }
+    }
+
     #[test]
     fn the_contraction_sums_in_the_same_order_at_every_stride() {
         // This model's tables have a stride of 32 (one two-chunk pass) at a
@@ -1263,24 +1435,78 @@ mod tests {
             (x >> 40) as f32 / (1u64 << 24) as f32 - 0.5
         };
         for (stride, pitch) in [(16, 16), (16, 9), (32, 32), (32, 29), (48, 41), (64, 64)] {
-            let values: Vec<f32> = (0..70 * stride).map(|_| next()).collect();
+            let values: Vec<i16> = (0..70 * stride)
+                .map(|_| (next() * 60000.0) as i16)
+                .collect();
+            let scale: Vec<Unit> = (0..stride)
+                .map(|_| Unit {
+                    mid: next(),
+                    unit: next() + 1.0,
+                })
+                .collect();
             let rows: [usize; 16] = std::array::from_fn(|r| (r * 4 + r % 3) * pitch);
             let w: [f32; 64] = std::array::from_fn(|_| next());
             let mut out = vec![0f32; stride];
-            contract(&values, &rows, &w, stride, pitch, &mut out);
+            contract(&values, &scale, &rows, &w, pitch, &mut out);
+            let fma = fused();
             for (l, &got) in out.iter().enumerate() {
-                let mut want = 0f32;
+                let mut half = [0f32; 2];
                 for (r, &row) in rows.iter().enumerate() {
                     for k in 0..4 {
-                        want += w[4 * r + k] * values[row + k * pitch + l];
+                        let (wk, x) = (w[4 * r + k], f32::from(values[row + k * pitch + l]));
+                        let a = &mut half[r % 2];
+                        *a = if fma { wk.mul_add(x, *a) } else { *a + wk * x };
                     }
                 }
+                let sum = half[0] + half[1];
+                let Unit { mid, unit } = scale[l];
+                let want = if fma {
+                    sum.mul_add(unit, mid)
+                } else {
+                    mid + sum * unit
+                };
                 assert_eq!(
                     got.to_bits(),
                     want.to_bits(),
                     "stride {stride} pitch {pitch} lane {l}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn the_branch_contraction_sums_in_the_same_order() {
+        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x >> 40
+        };
+        let (slots, s) = (3, 1);
+        let nodes: [u32; 16] = std::array::from_fn(|r| 5 * r as u32 + 2);
+        let index: Vec<u32> = (0..100 * slots).map(|_| (next() % 50) as u32).collect();
+        let records: Vec<i16> = (0..60 * BRANCH_VALUES)
+            .map(|_| (next() as i64 - (1 << 23)) as i16)
+            .collect();
+        let w: [f32; 64] = std::array::from_fn(|_| next() as f32 / (1u64 << 24) as f32);
+        let mut out = [0f32; BRANCH_VALUES];
+        contract_branch(&records, &index, &nodes, &w, slots, s, &mut out);
+        let fma = fused();
+        for (l, &got) in out.iter().enumerate() {
+            let mut half = [0f32; 2];
+            for (r, &first) in nodes.iter().enumerate() {
+                let rec = index[first as usize * slots + s] as usize * BRANCH_VALUES;
+                for k in 0..4 {
+                    let (wk, v) = (
+                        w[4 * r + k],
+                        f32::from(records[rec + k * BRANCH_VALUES + l]),
+                    );
+                    let a = &mut half[r % 2];
+                    *a = if fma { wk.mul_add(v, *a) } else { *a + wk * v };
+                }
+            }
+            assert_eq!(got.to_bits(), (half[0] + half[1]).to_bits(), "lane {l}");
         }
     }
 
