@@ -148,7 +148,7 @@ pub(crate) struct JointTable {
     /// Where each slot's values sit in a node (see [`SlotLayout`]).
     layout: Vec<SlotLayout>,
     /// Per slot: the length at the grid's centre node, m; the table stores
-    /// lengths relative to it so that f32 keeps ~1e-9 m.
+    /// lengths relative to it so that the f32 interpolant keeps ~1e-9 m.
     pub length_ref: Vec<f64>,
     /// Node-major values on the extended grid in units of `scale`: a
     /// quarter of f64's memory traffic (an evaluation's two stencils then
@@ -1276,8 +1276,8 @@ impl JointTable {
     pub(crate) fn interpolate(&self, q: [f64; 3], out: &mut [f32], stencil: &mut Stencil) -> bool {
         let n = self.n;
         let mut base = [0usize; 3];
-        // f32 like the values they weigh: their rounding (~1e-7 relative) is
-        // the values' own, and the 64 products vectorise.
+        // f32: their rounding (~1e-7 relative) is far below the values'
+        // 16-bit steps, and the 64 products vectorise.
         let mut w = [[0f32; 4]; 3];
         for a in 0..3 {
             let x = (q[a] - self.lo[a]) * self.inv_h[a];
