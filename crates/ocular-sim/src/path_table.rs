@@ -150,13 +150,14 @@ pub(crate) struct JointTable {
     /// Per slot: the length at the grid's centre node, m; the table stores
     /// lengths relative to it so that the f32 interpolant keeps ~1e-9 m.
     pub length_ref: Vec<f64>,
-    /// Node-major values on the extended grid in units of `scale`: a
-    /// quarter of f64's memory traffic (an evaluation's two stencils then
-    /// stay in the L1 cache), at a rounding below a tenth of the
-    /// interpolation tolerances.
+    /// Node-major values on the extended grid, each in its `units`: half
+    /// of f32's memory traffic (a stencil spans 3.7 KB instead of 7.4 KB;
+    /// L1 misses per bench step −35 %), at a rounding of half a unit (for
+    /// the paper's model ≤ 0.23 µm of length, under a quarter of
+    /// `LENGTH_TOLERANCE`), which the build's cell checks include.
     values: Vec<i16>,
     /// Per value of a node (`stride` long): how it is stored.
-    scale: Vec<Unit>,
+    units: Vec<Unit>,
     /// Per cell, bit s: slot s is interpolated there (its stencil is one
     /// smooth branch, or two in `branched`, and passed the build's checks).
     smooth: Vec<u64>,
@@ -181,7 +182,7 @@ pub(crate) struct JointTable {
     /// keep an evaluation's working set nearer the L1 cache.
     straight_branch: Vec<i16>,
     /// Per slot: how each value of both branches' records is stored.
-    branch_scale: Vec<[Unit; BRANCH_VALUES]>,
+    branch_units: Vec<[Unit; BRANCH_VALUES]>,
 }
 
 /// The current cell of a [`JointTable`]: its slot masks, and its stencil
@@ -242,29 +243,29 @@ fn madd<const FMA: bool>(a: f32, w: f32, x: f32) -> f32 {
 #[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2+fma", "x86_64+avx"))]
 fn contract(
     values: &[i16],
-    scale: &[Unit],
+    units: &[Unit],
     rows: &[usize; 16],
     w: &[f32; 64],
     pitch: usize,
     out: &mut [f32],
 ) {
     if multiversion::target::target_cfg_f!(target_feature = "fma") {
-        contract_with::<true>(values, scale, rows, w, pitch, out);
+        contract_with::<true>(values, units, rows, w, pitch, out);
     } else {
-        contract_with::<false>(values, scale, rows, w, pitch, out);
+        contract_with::<false>(values, units, rows, w, pitch, out);
     }
 }
 
 #[inline(always)]
 fn contract_with<const FMA: bool>(
     values: &[i16],
-    scale: &[Unit],
+    units: &[Unit],
     rows: &[usize; 16],
     w: &[f32; 64],
     pitch: usize,
     out: &mut [f32],
 ) {
-    let stride = scale.len();
+    let stride = units.len();
     // Two LANES-wide chunks at a time, each summed in two halves: four
     // independent add chains per lane hide the adds' latency (one chain
     // per lane was latency-bound). A fixed-size accumulator stays in
@@ -272,14 +273,14 @@ fn contract_with<const FMA: bool>(
     let mut c = 0;
     while c + 2 * LANES <= stride {
         let acc = weighted_sum::<{ 2 * LANES }, FMA>(values, rows, w, pitch, c);
-        for ((o, a), s) in out[c..c + 2 * LANES].iter_mut().zip(acc).zip(&scale[c..]) {
+        for ((o, a), s) in out[c..c + 2 * LANES].iter_mut().zip(acc).zip(&units[c..]) {
             *o = madd::<FMA>(s.mid, a, s.unit);
         }
         c += 2 * LANES;
     }
     if c < stride {
         let acc = weighted_sum::<LANES, FMA>(values, rows, w, pitch, c);
-        for ((o, a), s) in out[c..c + LANES].iter_mut().zip(acc).zip(&scale[c..]) {
+        for ((o, a), s) in out[c..c + LANES].iter_mut().zip(acc).zip(&units[c..]) {
             *o = madd::<FMA>(s.mid, a, s.unit);
         }
     }
@@ -934,7 +935,7 @@ impl JointTable {
                 }
             }
         }
-        let (values, scale) = quantize(&real_values, pitch, stride);
+        let (values, units) = quantize(&real_values, pitch, stride);
         let cells = [n[0] - 1, n[1] - 1, n[2] - 1];
         let n_cells = cells[0] * cells[1] * cells[2];
         let mut smooth = vec![0u64; n_cells];
@@ -1075,7 +1076,7 @@ impl JointTable {
             }
         }
         // One unit per slot and value, for both branches.
-        let branch_scale: Vec<[Unit; BRANCH_VALUES]> = (0..ns)
+        let branch_units: Vec<[Unit; BRANCH_VALUES]> = (0..ns)
             .map(|s| {
                 std::array::from_fn(|c| {
                     Unit::spanning(
@@ -1096,7 +1097,7 @@ impl JointTable {
                 .enumerate()
                 .map(|(i, &v)| {
                     let s = record_slot[i / BRANCH_VALUES];
-                    branch_scale
+                    branch_units
                         .get(s)
                         .map_or(0, |u| u[i % BRANCH_VALUES].quantize(v))
                 })
@@ -1134,7 +1135,7 @@ impl JointTable {
             layout,
             length_ref,
             values,
-            scale,
+            units,
             smooth,
             wrapped,
             slots: ns,
@@ -1142,7 +1143,7 @@ impl JointTable {
             branch_index,
             wrapped_branch,
             straight_branch,
-            branch_scale,
+            branch_units,
         };
         // Check each cell at its centre, where the interpolation error of a
         // smooth function peaks; where it exceeds the tolerance (large
@@ -1227,7 +1228,7 @@ impl JointTable {
             );
             acc
         };
-        let unit = &self.branch_scale[s];
+        let unit = &self.branch_units[s];
         let value = |acc: &[f32; BRANCH_VALUES], c: usize| {
             f64::from(unit[c].mid) + f64::from(acc[c]) * f64::from(unit[c].unit)
         };
@@ -1306,7 +1307,7 @@ impl JointTable {
         }
         contract(
             &self.values,
-            &self.scale,
+            &self.units,
             &rows,
             &stencil.w,
             self.pitch,
@@ -1438,7 +1439,7 @@ mod tests {
             let values: Vec<i16> = (0..70 * stride)
                 .map(|_| (next() * 60000.0) as i16)
                 .collect();
-            let scale: Vec<Unit> = (0..stride)
+            let units: Vec<Unit> = (0..stride)
                 .map(|_| Unit {
                     mid: next(),
                     unit: next() + 1.0,
@@ -1447,7 +1448,7 @@ mod tests {
             let rows: [usize; 16] = std::array::from_fn(|r| (r * 4 + r % 3) * pitch);
             let w: [f32; 64] = std::array::from_fn(|_| next());
             let mut out = vec![0f32; stride];
-            contract(&values, &scale, &rows, &w, pitch, &mut out);
+            contract(&values, &units, &rows, &w, pitch, &mut out);
             let fma = fused();
             for (l, &got) in out.iter().enumerate() {
                 let mut half = [0f32; 2];
@@ -1459,7 +1460,7 @@ mod tests {
                     }
                 }
                 let sum = half[0] + half[1];
-                let Unit { mid, unit } = scale[l];
+                let Unit { mid, unit } = units[l];
                 let want = if fma {
                     sum.mul_add(unit, mid)
                 } else {
