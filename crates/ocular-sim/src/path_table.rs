@@ -295,16 +295,27 @@ fn weighted_sum<const W: usize, const FMA: bool>(
     stride: usize,
     c: usize,
 ) -> [f32; W] {
+    let run = |r: usize| &values[rows[r] + c..rows[r] + c + 3 * stride + W];
+    stencil_sum::<W, FMA>(run, stride, w)
+}
+
+/// The sum over the 16 runs of 4 nodes (`run(r)`: run r's values, a node's
+/// `W` every `spacing`) weighted by `w`: even runs, odd runs, then the two.
+#[inline(always)]
+fn stencil_sum<'a, const W: usize, const FMA: bool>(
+    run: impl Fn(usize) -> &'a [i16],
+    spacing: usize,
+    w: &[f32; 64],
+) -> [f32; W] {
     let mut even = [0f32; W];
     let mut odd = [0f32; W];
     for pair in 0..8 {
         let (r0, r1) = (2 * pair, 2 * pair + 1);
-        let b0 = &values[rows[r0] + c..rows[r0] + c + 3 * stride + W];
-        let b1 = &values[rows[r1] + c..rows[r1] + c + 3 * stride + W];
+        let (b0, b1) = (run(r0), run(r1));
         for k in 0..4 {
             let (w0, w1) = (w[4 * r0 + k], w[4 * r1 + k]);
-            let v0 = &b0[k * stride..k * stride + W];
-            let v1 = &b1[k * stride..k * stride + W];
+            let v0 = &b0[k * spacing..k * spacing + W];
+            let v1 = &b1[k * spacing..k * spacing + W];
             for l in 0..W {
                 even[l] = madd::<FMA>(even[l], w0, f32::from(v0[l]));
                 odd[l] = madd::<FMA>(odd[l], w1, f32::from(v1[l]));
@@ -347,29 +358,11 @@ fn contract_branch_with<const FMA: bool>(
     s: usize,
     out: &mut [f32; BRANCH_VALUES],
 ) {
-    let mut even = [0f32; BRANCH_VALUES];
-    let mut odd = [0f32; BRANCH_VALUES];
-    let block = |r: usize| {
+    let run = |r: usize| {
         let rec = index[nodes[r] as usize * slots + s] as usize * BRANCH_VALUES;
         &records[rec..rec + 4 * BRANCH_VALUES]
     };
-    for pair in 0..8 {
-        let (r0, r1) = (2 * pair, 2 * pair + 1);
-        let (b0, b1) = (block(r0), block(r1));
-        for k in 0..4 {
-            let (w0, w1) = (w[4 * r0 + k], w[4 * r1 + k]);
-            let v0 = &b0[k * BRANCH_VALUES..(k + 1) * BRANCH_VALUES];
-            let v1 = &b1[k * BRANCH_VALUES..(k + 1) * BRANCH_VALUES];
-            for l in 0..BRANCH_VALUES {
-                even[l] = madd::<FMA>(even[l], w0, f32::from(v0[l]));
-                odd[l] = madd::<FMA>(odd[l], w1, f32::from(v1[l]));
-            }
-        }
-    }
-    for (e, o) in even.iter_mut().zip(odd) {
-        *e += o;
-    }
-    *out = even;
+    *out = stencil_sum::<BRANCH_VALUES, FMA>(run, BRANCH_VALUES, w);
 }
 
 /// How a value is stored in an `i16`: `mid + q·unit`, from the range it
