@@ -1050,7 +1050,9 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
 /// turn rate allows at both ends, or error control where none does. Parts
 /// that start out alike run as one plant, which gives each part the same
 /// bits as running it alone (they share no force), at the cost of one
-/// evaluation instead of several.
+/// evaluation instead of several. Alone, each part would read half the data
+/// per evaluation (simulated L1 misses −38 %), but that ran ×0.972 under
+/// `rk4:2-3` (README, Speed, session 16).
 fn step_fixed(model: &Model, data: &mut Data, dt: f64, start: &[f64]) -> Result<(), SimError> {
     let (fewest, most, top_turn) = data.integrator.substeps();
     let turn = |steps: u32| if steps < most { MAX_TURN } else { top_turn };
