@@ -1052,7 +1052,7 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
 /// bits as running it alone (they share no force), at the cost of one
 /// evaluation instead of several. Alone, each part would read half the data
 /// per evaluation (simulated L1 misses −38 %), but that ran ×0.972 under
-/// `rk4:2-3` (README, Speed, session 16).
+/// `rk4:2-3` (docs/speed-history.md, session 16).
 fn step_fixed(model: &Model, data: &mut Data, dt: f64, start: &[f64]) -> Result<(), SimError> {
     let (fewest, most, top_turn) = data.integrator.substeps();
     let turn = |steps: u32| if steps < most { MAX_TURN } else { top_turn };
