@@ -196,8 +196,6 @@ def suite():
     base = 0.05
     seqs = {}
     for i, m in enumerate(MUSCLES):
-        if m.startswith("l"):
-            continue  # left-eye singles are covered by mirror tests and the mixed sets
         rows = []
         for k in range(40):
             r = [base] * 12

@@ -53,7 +53,7 @@ fn golden_dir() -> PathBuf {
 /// Every rigid-model sequence under `setup` within the limits.
 fn assert_suite_within_limits(model: &ocular_model::Model, setup: &PlantSetup) {
     let pairs = golden_pairs(&golden_dir()).unwrap();
-    assert!(pairs.len() >= 15, "golden files missing: {}", pairs.len());
+    assert!(pairs.len() >= 22, "golden files missing: {}", pairs.len());
     for (exc, reference) in &pairs {
         let g = compare(model, setup, exc, reference).unwrap();
         assert_within_limits(&g, &format!("{} ({})", g.name, setup.describe()));
