@@ -152,8 +152,15 @@ fn elastic_tendon_variants_match_opensim_within_the_required_accuracy() {
         assert!(model.muscles.iter().all(|m| !m.ignore_tendon_compliance));
         let pairs = golden_pairs(&dir).unwrap();
         assert_eq!(pairs.len(), 3, "{kind}: golden files missing");
+        // Fixed steps hand an elastic tendon's stiff fibre ODE to error
+        // control: on their own substeps they missed OpenSim by 10° here.
+        let fixed = [
+            PlantSetup::exact(Integrator::Rk4Paced { fewest: 2, most: 3 }),
+            PlantSetup::exact(Integrator::Rk4 { substeps: 4 }),
+        ];
         for (setup, (exc, reference)) in setups()
             .iter()
+            .chain(&fixed)
             .flat_map(|s| pairs.iter().map(move |p| (s, p)))
         {
             let g = compare(&model, setup, exc, reference).unwrap();

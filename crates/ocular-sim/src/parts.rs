@@ -24,6 +24,9 @@ pub(crate) struct Part {
     /// muscles, or of the joints in a model without muscles), for cost
     /// accounting.
     pub weight: f64,
+    /// Whether one of its muscles has an elastic tendon (a fibre-length
+    /// state), which fixed steps cannot follow.
+    pub elastic: bool,
 }
 
 /// The whole plant first, then its independent parts when there are more
@@ -78,6 +81,7 @@ pub(crate) fn independent_parts(model: &Model, fiber_state: &[Option<usize>]) ->
             joints.len() as f64 / nj.max(1) as f64
         };
         Part {
+            elastic: muscles.iter().any(|&m| fiber_state[m].is_some()),
             muscle: (0..nm).map(|m| muscles.contains(&m)).collect(),
             limit_force,
             joint,

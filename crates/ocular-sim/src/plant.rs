@@ -102,8 +102,9 @@ pub const DEFAULT_TOLERANCE: f64 = 1e-3;
 /// turning more than 0.1 rad per substep; they take activations from their
 /// closed-form solution ([`crate::activation_path`]), not from their
 /// stages. The adaptive ones control their local error. Fixed steps are for
-/// rigid-tendon models: the fibre-length ODE of an elastic tendon is stiff,
-/// and `rk4:4` misses OpenSim by degrees on the elastic golden variants.
+/// rigid-tendon models: the fibre-length ODE of an elastic tendon is stiff
+/// (`rk4:4` missed OpenSim by degrees on the elastic golden variants), so
+/// a globe with an elastic-tendon muscle always runs with error control.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Integrator {
     /// Classic 4th-order Runge–Kutta (4 evaluations per substep).
@@ -1058,9 +1059,13 @@ fn step_fixed(model: &Model, data: &mut Data, dt: f64, start: &[f64]) -> Result<
     let turn = |steps: u32| if steps < most { MAX_TURN } else { top_turn };
     let nd = data.n_dof;
     // The first substep count from `from` that part `p` admits at the start.
+    // A stiff fibre ODE is error-controlled throughout: fixed substeps missed
+    // OpenSim by degrees on the elastic golden variants.
     let first = |data: &Data, p: usize, from: u32| {
-        (from..=most)
-            .find(|&s| !near_singular(start, nd, &data.parts[p].joints, dt / s as f64, turn(s)))
+        let part = &data.parts[p];
+        (from..=most).find(|&s| {
+            !part.elastic && !near_singular(start, nd, &part.joints, dt / s as f64, turn(s))
+        })
     };
     let singles = if data.parts.len() > 1 {
         1..data.parts.len()
