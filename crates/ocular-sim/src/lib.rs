@@ -28,6 +28,8 @@ pub use muscle::{activation_at, activation_path, MuscleState};
 pub use path::PathState;
 pub use path_table::{PathTable, Paths, SharedPathTable};
 pub use plant::{step, step_for};
-pub use plant::{Data, DataState, Integrator, SimError, CONTROL_STEP, DEFAULT_TOLERANCE};
+pub use plant::{
+    Data, DataState, Integrator, SimError, CONTROL_STEP, DEFAULT_TOLERANCE, MAX_SUBSTEPS,
+};
 
 pub use ocular_model::Model;

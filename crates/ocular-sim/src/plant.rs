@@ -203,13 +203,19 @@ impl std::fmt::Display for Integrator {
     }
 }
 
+/// Most substeps per control step an integrator spec may ask for: 10 µs
+/// substeps, far finer than this plant needs (`rk4:6` is within 0.02° of
+/// OpenSim); `rk4:1000000` would take about 9 s per control step (at the
+/// README's 2.2 µs per exact evaluation).
+pub const MAX_SUBSTEPS: u32 = 1000;
+
 impl std::str::FromStr for Integrator {
     type Err = SimError;
 
     /// `default` (`tsit5:1e-3`), `tsit5:TOL`, `dp5:TOL` (absolute
-    /// tolerance in (0, 1); 1e-6 without one), `rk4:N`, `rk3:N` (N ≥ 1
-    /// substeps per control step; 4 without one) or `rk4:M-N`
-    /// ([`Integrator::Rk4Paced`], 1 ≤ M ≤ N).
+    /// tolerance in (0, 1); 1e-6 without one), `rk4:N`, `rk3:N` (1 ≤ N ≤
+    /// [`MAX_SUBSTEPS`] substeps per control step; 4 without one) or
+    /// `rk4:M-N` ([`Integrator::Rk4Paced`], 1 ≤ M ≤ N ≤ [`MAX_SUBSTEPS`]).
     fn from_str(s: &str) -> Result<Self, SimError> {
         let bad = |why: &str| SimError::InvalidIntegrator(format!("'{s}': {why}"));
         if s == "default" {
@@ -218,8 +224,10 @@ impl std::str::FromStr for Integrator {
         let (name, arg) = s.split_once(':').unwrap_or((s, ""));
         let count = |v: &str| -> Result<u32, SimError> {
             match v.parse::<u32>() {
-                Ok(n) if n >= 1 => Ok(n),
-                _ => Err(bad("substeps must be a whole number of at least 1")),
+                Ok(n) if (1..=MAX_SUBSTEPS).contains(&n) => Ok(n),
+                _ => Err(bad(&format!(
+                    "substeps must be a whole number from 1 to {MAX_SUBSTEPS}"
+                ))),
             }
         };
         match name {

@@ -809,6 +809,7 @@ fn integrator_specs_parse_print_back_and_bad_ones_are_typed_errors() {
     assert_eq!(ok("tsit5:1e-4"), Integrator::Tsit5 { tolerance: 1e-4 });
     assert_eq!(ok("dp5:0.001"), Integrator::Dp5 { tolerance: 1e-3 });
     assert_eq!(ok("default"), Integrator::default());
+    assert_eq!(ok("rk4:1000"), Integrator::Rk4 { substeps: 1000 });
     for i in [
         Integrator::Rk4 { substeps: 3 },
         Integrator::Rk4Paced { fewest: 2, most: 3 },
@@ -819,8 +820,19 @@ fn integrator_specs_parse_print_back_and_bad_ones_are_typed_errors() {
         assert_eq!(ok(&i.to_string()), i, "{i}");
     }
     for bad in [
-        "rk4:3-2", "rk4:0-2", "rk4:a-3", "rk4:2-", "rk4:-3", "rk4:0", "rk5:3", "dp5:2", "tsit5:x",
+        "rk4:3-2",
+        "rk4:0-2",
+        "rk4:a-3",
+        "rk4:2-",
+        "rk4:-3",
+        "rk4:0",
+        "rk5:3",
+        "dp5:2",
+        "tsit5:x",
         "",
+        "rk4:1001",
+        "rk3:1000000",
+        "rk4:2-1001",
     ] {
         assert!(
             matches!(
