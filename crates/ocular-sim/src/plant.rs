@@ -1071,9 +1071,10 @@ fn step_fixed(model: &Model, data: &mut Data, dt: f64, start: &[f64]) -> Result<
     // OpenSim by degrees on the elastic golden variants.
     let first = |data: &Data, p: usize, from: u32| {
         let part = &data.parts[p];
-        (from..=most).find(|&s| {
-            !part.elastic && !near_singular(start, nd, &part.joints, dt / s as f64, turn(s))
-        })
+        if part.elastic {
+            return None;
+        }
+        (from..=most).find(|&s| !near_singular(start, nd, &part.joints, dt / s as f64, turn(s)))
     };
     let singles = if data.parts.len() > 1 {
         1..data.parts.len()
