@@ -251,6 +251,160 @@ def suite():
     return seqs
 
 
+# The generated family: (name, seed) pairs. Each name's prefix picks the
+# generator; the seed alone decides the sequence, so anyone can regenerate it.
+FAMILY_KINDS = ("ou", "burst", "rail", "sweep", "cocontract", "mix")
+FAMILY_SEEDS = 8  # sequences per kind
+
+
+def family_names():
+    return [f"{kind}_{s:02d}" for kind in FAMILY_KINDS for s in range(FAMILY_SEEDS)]
+
+
+def _clip(v, lo=0.0, hi=1.0):
+    return min(hi, max(lo, v))
+
+
+def _ou(rng, n, tau, mean, sd):
+    """Ornstein-Uhlenbeck noise per muscle sampled every 10 ms, exact discretisation."""
+    phi = math.exp(-DT / tau)
+    x = [mean + sd * rng.gauss(0, 1) for _ in range(12)]
+    rows = []
+    for _ in range(n):
+        x = [mean + phi * (v - mean) + sd * math.sqrt(1 - phi * phi) * rng.gauss(0, 1) for v in x]
+        rows.append([_clip(v) for v in x])
+    return rows
+
+
+def _bursts(rng, n, base):
+    """Pulse-step bursts on random muscle subsets at random times."""
+    rows = []
+    level = [base] * 12
+    k = 0
+    while k < n:
+        hold = rng.randint(5, 30)
+        subset = rng.sample(range(12), rng.randint(1, 6))
+        pulse = rng.randint(1, 8)
+        high = rng.uniform(0.6, 1.0)
+        step = [_clip(base + rng.uniform(0.0, 0.5)) for _ in subset]
+        for j in range(min(pulse, n - k)):
+            r = list(level)
+            for i in subset:
+                r[i] = high
+            rows.append(r)
+        k += pulse
+        level = [base] * 12
+        for i, v in zip(subset, step):
+            level[i] = v
+        for j in range(min(hold, n - k)):
+            rows.append(list(level))
+        k += hold
+    return rows[:n]
+
+
+def _rails(rng, n):
+    """Each muscle on (1) or off (0) independently, held 1-8 steps at a time."""
+    cols = []
+    for _ in range(12):
+        col, on = [], rng.random() < 0.5
+        while len(col) < n:
+            col += [1.0 if on else 0.0] * rng.randint(1, 8)
+            on = not on
+        cols.append(col[:n])
+    return [[cols[i][k] for i in range(12)] for k in range(n)]
+
+
+def _sweeps(rng, n):
+    """Slow sinusoidal sweeps of antagonist pairs (LR/MR, SR/IR, SO/IO), both eyes."""
+    pairs = [(0, 1), (2, 3), (4, 5)]
+    rows = []
+    params = []
+    for eye in (0, 6):
+        for a, b in pairs:
+            params.append((eye + a, eye + b, rng.uniform(0.4, 3.0), rng.uniform(0, 2 * math.pi),
+                           rng.uniform(0.05, 0.3), rng.uniform(0.1, 0.45)))
+    for k in range(n):
+        r = [0.0] * 12
+        t = k * DT
+        for a, b, period, phase, lo, amp in params:
+            s = math.sin(2 * math.pi * t / period + phase)
+            r[a] = _clip(lo + amp * (1 + s))
+            r[b] = _clip(lo + amp * (1 - s))
+        rows.append(r)
+    return rows
+
+
+def _cocontract(rng, n):
+    """A high co-contraction level on every muscle with OU noise on top."""
+    level = rng.uniform(0.3, 0.8)
+    return _ou(rng, n, rng.choice([0.02, 0.05, 0.1]), level, rng.uniform(0.05, 0.2))
+
+
+def _mix(rng, n):
+    """Segments of the other kinds, one after another."""
+    rows = []
+    while len(rows) < n:
+        m = rng.randint(20, 60)
+        kind = rng.choice(["ou", "burst", "rail", "sweep", "co"])
+        if kind == "ou":
+            rows += _ou(rng, m, rng.choice([0.02, 0.05, 0.1, 0.2]), rng.uniform(0.1, 0.4), rng.uniform(0.1, 0.3))
+        elif kind == "burst":
+            rows += _bursts(rng, m, rng.uniform(0.0, 0.2))
+        elif kind == "rail":
+            rows += _rails(rng, m)
+        elif kind == "sweep":
+            rows += _sweeps(rng, m)
+        else:
+            rows += _cocontract(rng, m)
+    return rows[:n]
+
+
+def family_sequence(name):
+    """Excitation rows of a family member, drawn from its name (kind_seed)."""
+    kind, seed = name.rsplit("_", 1)
+    rng = random.Random(f"ocular-family-{kind}-{int(seed)}")
+    n = rng.randint(100, 300)
+    return [[round(v, 4) for v in r] for r in _family_rows(kind, rng, n)]
+
+
+def _family_rows(kind, rng, n):
+    if kind == "ou":
+        return _ou(rng, n, rng.choice([0.02, 0.05, 0.1, 0.2]), rng.choice([0.1, 0.2, 0.35]),
+                   rng.choice([0.1, 0.2, 0.3]))
+    if kind == "burst":
+        return _bursts(rng, n, rng.uniform(0.0, 0.15))
+    if kind == "rail":
+        return _rails(rng, n)
+    if kind == "sweep":
+        return _sweeps(rng, n)
+    if kind == "cocontract":
+        return _cocontract(rng, n)
+    if kind == "mix":
+        return _mix(rng, n)
+    sys.exit(f"unknown family kind {kind}")
+
+
+# What the comparison reads (ocular validate): coordinates, tendon forces and
+# the eye-centre and PoG markers. The family stores only these, gzipped.
+def compared_columns(header):
+    keep = []
+    for i, h in enumerate(header):
+        if h == "time" or h.endswith(".tendon_force") or h.endswith("Eye.x") or h.endswith("Eye.y") \
+                or h.endswith("Eye.z") or "POG." in h or ("." not in h):
+            keep.append(i)
+    return keep
+
+
+def write_gz_csv(path, header, rows, digits=10):
+    import gzip
+
+    with gzip.open(path, "wt", newline="", compresslevel=9) as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        for r in rows:
+            w.writerow([f"{v:.{digits}g}" for v in r])
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", default=DEFAULT_MODEL)
@@ -258,7 +412,10 @@ def main():
     ap.add_argument("--out")
     ap.add_argument("--accuracy", type=float, default=1e-8)
     ap.add_argument("--suite", metavar="DIR", help="write the excitation suite and its OpenSim outputs to DIR")
-    ap.add_argument("--only", help="comma-separated suite entries to run")
+    ap.add_argument("--only", help="comma-separated suite or family entries to run")
+    ap.add_argument("--family", metavar="DIR",
+                    help="write the generated family (excitations and gzipped OpenSim outputs) to DIR")
+    ap.add_argument("--shard", default="0/1", help="K/N: run every N-th family member from the K-th")
     ap.add_argument("--write-v4", action="store_true", help="write models/EyeSkullModel_1_v4.osim")
     ap.add_argument("--compliant-suite", metavar="DIR",
                     help="write the elastic-tendon variants, their suite and OpenSim outputs to DIR")
@@ -281,6 +438,20 @@ def main():
             write_csv(exc, MUSCLES, rows)
             header, out = simulate(a.model, rows, MUSCLES, a.accuracy)
             write_csv(os.path.join(a.suite, f"{name}.opensim.csv"), header, out)
+            print(name, len(rows), "steps", flush=True)
+    if a.family:
+        os.makedirs(a.family, exist_ok=True)
+        only = set(a.only.split(",")) if a.only else None
+        k, n = (int(v) for v in a.shard.split("/"))
+        for j, name in enumerate(family_names()):
+            if (only and name not in only) or j % n != k:
+                continue
+            rows = family_sequence(name)
+            write_csv(os.path.join(a.family, f"{name}.excitations.csv"), MUSCLES, rows)
+            header, out = simulate(a.model, rows, MUSCLES, a.accuracy)
+            keep = compared_columns(header)
+            write_gz_csv(os.path.join(a.family, f"{name}.opensim.csv.gz"), [header[i] for i in keep],
+                         [[r[i] for i in keep] for r in out])
             print(name, len(rows), "steps", flush=True)
     if a.compliant_suite:
         only = set(a.only.split(",")) if a.only else None

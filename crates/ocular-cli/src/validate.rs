@@ -1,8 +1,11 @@
 //! `ocular validate`: ocular against OpenSim 4.6 reference trajectories.
 //!
-//! For every `NAME.excitations.csv` beside a `NAME.opensim.csv` (written by
-//! `tools/opensim_golden.py`), runs the excitations from the default state and
-//! compares gaze direction (PoG marker − eye-centre marker) and tendon forces.
+//! For every `NAME.excitations.csv` beside a `NAME.opensim.csv` or
+//! `NAME.opensim.csv.gz` (written by `tools/opensim_golden.py`), runs the
+//! excitations from the default state and compares gaze direction (PoG
+//! marker − eye-centre marker), tendon forces and globe orientations. A
+//! reference may hold only the columns compared (the generated family does);
+//! each must be one of `ocular simulate`'s.
 //! The model is the directory's `model.osim` when it has one (the
 //! elastic-tendon variants), else the embedded default model.
 
@@ -62,8 +65,13 @@ pub struct Agreement {
 }
 
 fn read_table(path: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>)> {
-    let mut rd =
-        csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
+    let file = std::fs::File::open(path).with_context(|| format!("reading {}", path.display()))?;
+    let input: Box<dyn std::io::Read> = if path.extension().is_some_and(|e| e == "gz") {
+        Box::new(flate2::read::GzDecoder::new(file))
+    } else {
+        Box::new(file)
+    };
+    let mut rd = csv::Reader::from_reader(input);
     let h: Vec<String> = rd.headers()?.iter().map(str::to_owned).collect();
     let mut rows = Vec::new();
     for r in rd.records() {
@@ -107,14 +115,24 @@ pub fn compare(
     let rows = read_excitations(model, exc)?;
     let (rh, rr) = read_table(reference)?;
     let h = header(model);
-    if rh != h {
-        bail!("{}: columns differ from ocular's", reference.display());
-    }
+    // The reference's columns, picked out of ocular's rows.
+    let pick = rh
+        .iter()
+        .map(|c| {
+            h.iter().position(|x| x == c).with_context(|| {
+                format!("{}: column {c} is not one of ocular's", reference.display())
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
     let mut d = Data::new(model);
     setup.apply(model, &mut d)?;
     let t0 = Instant::now();
-    let ours = simulate(model, &mut d, &rows)?;
+    let ours: Vec<Vec<f64>> = simulate(model, &mut d, &rows)?
+        .into_iter()
+        .map(|r| pick.iter().map(|&i| r[i]).collect())
+        .collect();
     let seconds = t0.elapsed().as_secs_f64();
+    let h = rh;
     if ours.len() != rr.len() {
         bail!(
             "{}: {} rows, ocular gave {}",
@@ -197,8 +215,9 @@ pub fn golden_pairs(dir: &Path) -> Result<Vec<(PathBuf, PathBuf)>> {
             continue;
         };
         if let Some(stem) = name.strip_suffix(".excitations.csv") {
-            let r = dir.join(format!("{stem}.opensim.csv"));
-            if r.exists() {
+            let plain = dir.join(format!("{stem}.opensim.csv"));
+            let gz = dir.join(format!("{stem}.opensim.csv.gz"));
+            if let Some(r) = [plain, gz].into_iter().find(|r| r.exists()) {
                 out.push((p.clone(), r));
             }
         }
