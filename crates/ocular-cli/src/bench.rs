@@ -17,11 +17,14 @@ pub struct Args {
     /// Control steps to time (per measurement; the vector env runs this many per env).
     #[arg(long, default_value_t = 4000)]
     steps: usize,
-    /// Integrator spec (tsit5:TOL, dp5:TOL, rk4:N, rk4:M-N, rk3:N) or "default".
-    #[arg(long, default_value = "default")]
+    /// Integrator spec (tsit5:TOL, dp5:TOL, rk4:N, rk4:M-N, rk3:N),
+    /// "default" (the simulator's, tsit5:1e-4) or "env" (the environment's,
+    /// rk4:4: the fastest within the OpenSim limits with tabulated paths).
+    #[arg(long, default_value = "env")]
     integrator: String,
-    /// Muscle paths: exact, table or table:N (see `simulate --help`).
-    #[arg(long, default_value = "exact")]
+    /// Muscle paths: exact, table or table:N (see `simulate --help`), or
+    /// "env" (the environment's: table).
+    #[arg(long, default_value = "env")]
     paths: String,
     /// Threads for the vector env (0: all cores).
     #[arg(long, default_value_t = 0)]
@@ -128,7 +131,19 @@ impl Actions {
 /// Runs the subcommand.
 pub fn run(a: &Args) -> Result<()> {
     let model = Arc::new(crate::load_model(None)?);
-    let setup = crate::PlantSetup::parse(&a.integrator, &a.paths)?;
+    let env = ocular_env::FixationConfig::default();
+    let setup = crate::PlantSetup {
+        integrator: if a.integrator == "env" {
+            env.integrator
+        } else {
+            crate::parse_integrator(&a.integrator)?
+        },
+        paths: if a.paths == "env" {
+            env.paths
+        } else {
+            a.paths.parse()?
+        },
+    };
     let integrator = setup.integrator;
     let n = model.muscles.len();
     let mut tabulated = 0u64;
@@ -240,15 +255,15 @@ pub fn run(a: &Args) -> Result<()> {
         });
         println!(
             "{{\"plant_steps_per_s\": {plant:.1}, \"env_steps_per_s\": {env_rate:.1}, \"vec_env_steps_per_s\": {vec_rate:.1}, \"threads\": {threads}, \"vec_envs\": {envs}, \"vec_env_scaling\": {scaling:.3}, \"evaluations_per_step\": {per_step:.2}, \"integrator\": \"{}\", \"paths\": \"{}\", \"tabulated_share\": {tabulated_share:.4}, \"stolen_share\": {}{agent_json}}}",
-            a.integrator,
-            a.paths,
+            setup.integrator,
+            setup.paths,
             stolen.map_or("null".to_string(), |v| format!("{v:.4}"))
         );
     } else {
         println!(
             "integrator {} ({per_step:.1} plant evaluations per 10 ms step), paths {} ({:.1} % of path evaluations from the table)",
-            a.integrator,
-            a.paths,
+            setup.integrator,
+            setup.paths,
             100.0 * tabulated_share
         );
         if let Some(v) = stolen {

@@ -23,7 +23,12 @@ use crate::simulate::{header, read_excitations, simulate};
 /// Arguments of `ocular validate`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Directory of golden pairs.
+    /// Directory of golden pairs (NAME.excitations.csv beside
+    /// NAME.opensim.csv or NAME.opensim.csv.gz); its subdirectories, the
+    /// generated family and the elastic-tendon variants, are validated too.
+    /// A directory of more than 25 pairs prints its 10 worst rows; every
+    /// directory ends with its worst figures over whole sequences and before
+    /// a pass within 10° of the Euler pole ("pole": that row).
     #[arg(long, default_value = "crates/ocular-sim/tests/golden")]
     golden: PathBuf,
     /// Integrator spec (see `simulate --help`).
@@ -62,6 +67,30 @@ pub struct Agreement {
     pub orientation_max_deg: f64,
     /// Wall time of ocular's run, s.
     pub seconds: f64,
+    /// The first row at which the reference brings a globe within
+    /// [`POLE_DEG`] of its Euler pole, if any.
+    pub pole_row: Option<usize>,
+    /// The same measures over the rows before `pole_row` (all rows if none).
+    pub before_pole: Measures,
+}
+
+/// Within this many degrees of the Euler pole (second angle ±90°) the
+/// pulleys follow angles that are undefined at the pole, and a passage
+/// amplifies small differences: OpenSim at accuracy 1e-8 and 1e-10 part by
+/// up to 0.025° after one, and ocular's tight integrators by up to 0.065°.
+pub const POLE_DEG: f64 = 10.0;
+
+/// Agreement measures over a range of rows.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Measures {
+    /// RMS gaze-direction error, degrees.
+    pub gaze_rms_deg: f64,
+    /// Largest gaze-direction error, degrees.
+    pub gaze_max_deg: f64,
+    /// Largest tendon-force error as a fraction of F_max.
+    pub tendon_max_frac: f64,
+    /// Largest orientation error, degrees.
+    pub orientation_max_deg: f64,
 }
 
 fn read_table(path: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>)> {
@@ -170,9 +199,22 @@ pub fn compare(
     let orientation = |row: &[f64], cols: &[usize; 3]| {
         rotation_xyz_body_fixed(glam::DVec3::from_array(cols.map(|i| row[i])))
     };
+    let pole_cos = POLE_DEG.to_radians().sin();
+    let pole_row = rr
+        .iter()
+        .position(|b| angle_cols.iter().any(|c| b[c[1]].cos().abs() < pole_cos));
     let (mut sq, mut n, mut max) = (0.0, 0usize, 0.0f64);
     let (mut tmax, mut cmax) = (0.0f64, 0.0f64);
-    for (a, b) in ours.iter().zip(&rr) {
+    let mut before_pole = Measures::default();
+    for (row, (a, b)) in ours.iter().zip(&rr).enumerate() {
+        if Some(row) == pole_row {
+            before_pole = Measures {
+                gaze_rms_deg: (sq / n.max(1) as f64).sqrt(),
+                gaze_max_deg: max,
+                tendon_max_frac: tmax,
+                orientation_max_deg: cmax,
+            };
+        }
         for eye in ["R", "L"] {
             let ga = gaze(&h, a, eye)?;
             let gb = gaze(&h, b, eye)?;
@@ -190,7 +232,18 @@ pub fn compare(
             cmax = cmax.max(cos.acos().to_degrees());
         }
     }
+    let whole = Measures {
+        gaze_rms_deg: (sq / n as f64).sqrt(),
+        gaze_max_deg: max,
+        tendon_max_frac: tmax,
+        orientation_max_deg: cmax,
+    };
+    if pole_row.is_none() {
+        before_pole = whole;
+    }
     Ok(Agreement {
+        pole_row,
+        before_pole,
         name: exc
             .file_name()
             .and_then(|f| f.to_str())
@@ -263,36 +316,75 @@ pub fn run(a: &Args) -> Result<()> {
     Ok(())
 }
 
+/// Directories with more pairs than this print only their worst rows.
+const ALL_ROWS: usize = 25;
+/// Rows printed for a larger directory.
+const WORST_ROWS: usize = 10;
+
 fn report(model: &Model, setup: &PlantSetup, pairs: &[(PathBuf, PathBuf)]) -> Result<()> {
+    let mut rows = pairs
+        .iter()
+        .map(|(e, r)| compare(model, setup, e, r))
+        .collect::<Result<Vec<_>>>()?;
     println!(
-        "{:<28} {:>5} {:>10} {:>10} {:>12} {:>11}",
-        "sequence", "steps", "gaze RMS°", "gaze max°", "F_T max %Fmax", "orient max°"
+        "{:<28} {:>5} {:>10} {:>10} {:>12} {:>11} {:>5} {:>13}",
+        "sequence",
+        "steps",
+        "gaze RMS°",
+        "gaze max°",
+        "F_T max %Fmax",
+        "orient max°",
+        "pole",
+        "max° to pole"
     );
-    let (mut worst_rms, mut worst_max, mut worst_t, mut worst_c, mut secs, mut steps) =
-        (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0, 0);
-    for (e, r) in pairs {
-        let g = compare(model, setup, e, r)?;
+    let mut shown: Vec<&Agreement> = rows.iter().collect();
+    if rows.len() > ALL_ROWS {
+        shown.sort_by(|a, b| b.gaze_max_deg.total_cmp(&a.gaze_max_deg));
+        shown.truncate(WORST_ROWS);
+    }
+    for g in &shown {
         println!(
-            "{:<28} {:>5} {:>10.5} {:>10.5} {:>12.4} {:>11.5}",
+            "{:<28} {:>5} {:>10.5} {:>10.5} {:>12.4} {:>11.5} {:>5} {:>13.5}",
             g.name,
             g.steps,
             g.gaze_rms_deg,
             g.gaze_max_deg,
             100.0 * g.tendon_max_frac,
-            g.orientation_max_deg
+            g.orientation_max_deg,
+            g.pole_row.map_or("-".to_owned(), |r| r.to_string()),
+            g.before_pole
+                .gaze_max_deg
+                .max(g.before_pole.orientation_max_deg),
         );
-        worst_rms = worst_rms.max(g.gaze_rms_deg);
-        worst_max = worst_max.max(g.gaze_max_deg);
-        worst_t = worst_t.max(g.tendon_max_frac);
-        worst_c = worst_c.max(g.orientation_max_deg);
-        secs += g.seconds;
-        steps += g.steps;
     }
+    if shown.len() < rows.len() {
+        println!(
+            "({} of {} sequences shown: the worst by gaze max)",
+            shown.len(),
+            rows.len()
+        );
+    }
+    let worst = |f: &dyn Fn(&Agreement) -> f64| rows.iter().map(f).fold(0.0f64, f64::max);
+    let secs: f64 = rows.iter().map(|g| g.seconds).sum();
+    let steps: usize = rows.iter().map(|g| g.steps).sum();
     println!(
-        "worst: gaze RMS {worst_rms:.5}°, gaze max {worst_max:.5}°, tendon {:.4} % Fmax, orientation max {worst_c:.5}°; {:.0} steps/s incl. outputs ({})",
-        100.0 * worst_t,
+        "worst: gaze RMS {:.5}°, gaze max {:.5}°, tendon {:.4} % Fmax, orientation max {:.5}°; {:.0} steps/s incl. outputs ({})",
+        worst(&|g| g.gaze_rms_deg),
+        worst(&|g| g.gaze_max_deg),
+        100.0 * worst(&|g| g.tendon_max_frac),
+        worst(&|g| g.orientation_max_deg),
         steps as f64 / secs,
         setup.describe()
     );
+    println!(
+        "worst before a pole passage (within {POLE_DEG}° of ±90°, {} of {} sequences): gaze RMS {:.5}°, gaze max {:.5}°, tendon {:.4} % Fmax, orientation max {:.5}°",
+        rows.iter().filter(|g| g.pole_row.is_some()).count(),
+        rows.len(),
+        worst(&|g| g.before_pole.gaze_rms_deg),
+        worst(&|g| g.before_pole.gaze_max_deg),
+        100.0 * worst(&|g| g.before_pole.tendon_max_frac),
+        worst(&|g| g.before_pole.orientation_max_deg),
+    );
+    rows.clear();
     Ok(())
 }

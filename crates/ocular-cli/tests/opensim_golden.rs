@@ -5,7 +5,7 @@
 
 use std::path::PathBuf;
 
-use ocular_cli::validate::{compare, golden_model_path, golden_pairs, Agreement};
+use ocular_cli::validate::{compare, golden_model_path, golden_pairs, Agreement, Measures};
 use ocular_cli::PlantSetup;
 use ocular_model::{default_model, load_osim};
 use ocular_sim::{Integrator, Paths};
@@ -21,28 +21,54 @@ fn setups() -> [PlantSetup; 2] {
     ]
 }
 
-/// The limits: gaze 0.05° RMS and 0.2° max, tendon force 1 % F_max,
-/// and the gaze limit for the whole orientation (gaze does not see torsion).
+/// The limits on whole sequences: gaze 0.05° RMS and 0.2° max, tendon force
+/// 1 % F_max, and the gaze limit for the whole orientation (gaze does not
+/// see torsion).
 fn assert_within_limits(g: &Agreement, what: &str) {
+    assert_measures(&whole(g), [0.05, 0.2, 0.01], what);
+}
+
+/// Half the limits (the margin that keeps unseen sequences inside them),
+/// held up to a sequence's first pole passage: beyond it the reference
+/// itself is uncertain by a good part of the margin
+/// (`ocular_cli::validate::POLE_DEG`).
+fn assert_within_margins(g: &Agreement, what: &str) {
+    assert_measures(
+        &g.before_pole,
+        [0.025, 0.1, 0.005],
+        &format!("{what} before the pole"),
+    );
+}
+
+fn whole(g: &Agreement) -> Measures {
+    Measures {
+        gaze_rms_deg: g.gaze_rms_deg,
+        gaze_max_deg: g.gaze_max_deg,
+        tendon_max_frac: g.tendon_max_frac,
+        orientation_max_deg: g.orientation_max_deg,
+    }
+}
+
+fn assert_measures(m: &Measures, [rms, max, tendon]: [f64; 3], what: &str) {
     assert!(
-        g.gaze_rms_deg <= 0.05,
+        m.gaze_rms_deg <= rms,
         "{what}: gaze RMS {:.4}°",
-        g.gaze_rms_deg
+        m.gaze_rms_deg
     );
     assert!(
-        g.gaze_max_deg <= 0.2,
+        m.gaze_max_deg <= max,
         "{what}: gaze max {:.4}°",
-        g.gaze_max_deg
+        m.gaze_max_deg
     );
     assert!(
-        g.tendon_max_frac <= 0.01,
+        m.tendon_max_frac <= tendon,
         "{what}: tendon force error {:.3} % Fmax",
-        100.0 * g.tendon_max_frac
+        100.0 * m.tendon_max_frac
     );
     assert!(
-        g.orientation_max_deg <= 0.2,
+        m.orientation_max_deg <= max,
         "{what}: orientation error {:.4}°",
-        g.orientation_max_deg
+        m.orientation_max_deg
     );
 }
 
@@ -50,11 +76,31 @@ fn golden_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../ocular-sim/tests/golden")
 }
 
-/// Every rigid-model sequence under `setup` within the limits.
+/// The committed suite and the generated family
+/// (`tools/opensim_golden.py --family`).
+fn reference_pairs() -> Vec<(PathBuf, PathBuf)> {
+    let suite = golden_pairs(&golden_dir()).unwrap();
+    assert!(suite.len() >= 22, "golden files missing: {}", suite.len());
+    let family = golden_pairs(&golden_dir().join("family")).unwrap();
+    assert!(family.len() >= 48, "family files missing: {}", family.len());
+    suite.into_iter().chain(family).collect()
+}
+
+/// Every rigid-model sequence under `setup` within the limits, and within
+/// the margins before any pole passage.
 fn assert_suite_within_limits(model: &ocular_model::Model, setup: &PlantSetup) {
-    let pairs = golden_pairs(&golden_dir()).unwrap();
-    assert!(pairs.len() >= 22, "golden files missing: {}", pairs.len());
-    for (exc, reference) in &pairs {
+    for (exc, reference) in &reference_pairs() {
+        let g = compare(model, setup, exc, reference).unwrap();
+        let what = format!("{} ({})", g.name, setup.describe());
+        assert_within_limits(&g, &what);
+        assert_within_margins(&g, &what);
+    }
+}
+
+/// The committed suite alone within the limits (settings that are not
+/// offered as within them on the family).
+fn assert_committed_suite_within_limits(model: &ocular_model::Model, setup: &PlantSetup) {
+    for (exc, reference) in &golden_pairs(&golden_dir()).unwrap() {
         let g = compare(model, setup, exc, reference).unwrap();
         assert_within_limits(&g, &format!("{} ({})", g.name, setup.describe()));
     }
@@ -70,10 +116,9 @@ fn every_sequence_matches_opensim_within_the_required_accuracy() {
 
 #[test]
 fn the_default_meets_the_limits_at_neighbouring_tolerances_too() {
-    // Errors on the tumbling sequence are an erratic function of the
-    // tolerance (each one changes the step sequence through the Euler
-    // singularity): DP5 met the limits at 1e-3 but not at 1.1e-3 or 1.2e-3
-    // (orientation 0.22°, 0.23°). A default must not sit in such a pocket.
+    // Errors after a pole passage are an erratic function of the tolerance
+    // (each one changes the step sequence that decides the passage): a
+    // default must not sit in a pocket where the family happens to pass.
     let model = default_model().unwrap();
     let Integrator::Tsit5 { tolerance } = Integrator::default() else {
         panic!("the default is Tsit5");
@@ -91,21 +136,31 @@ fn the_default_meets_the_limits_at_neighbouring_tolerances_too() {
 
 #[test]
 fn fixed_rk4_with_four_substeps_matches_opensim_too() {
-    // Fixed steps with the hand-over to the default integrator near the singularity and for a
-    // tumbling eye: the fast option of the README's trade-off table.
+    // Fixed steps with the hand-over to the default integrator near the
+    // singularity and for a tumbling eye: the fastest setting that holds the
+    // limits and margins on the family, exact and tabulated.
     let model = default_model().unwrap();
-    assert_suite_within_limits(&model, &PlantSetup::exact(Integrator::Rk4 { substeps: 4 }));
+    let integrator = Integrator::Rk4 { substeps: 4 };
+    assert_suite_within_limits(&model, &PlantSetup::exact(integrator));
+    assert_suite_within_limits(
+        &model,
+        &PlantSetup {
+            integrator,
+            paths: Paths::TABLE,
+        },
+    );
 }
 
 #[test]
-fn speed_paced_rk4_matches_opensim_too() {
+fn speed_paced_rk4_matches_the_committed_suite() {
     // Two substeps while the eyes are slow, three while faster, the default
-    // integrator beyond: the fastest setting of the README's table, with
-    // tabulated paths as it is benchmarked and with the exact geometry.
+    // integrator beyond. It holds the limits on the committed suite but not
+    // on the family (0.45° gaze max after pole passages, 0.15° before), so
+    // it is not offered as within them; this keeps it from getting worse.
     let model = default_model().unwrap();
     let integrator = Integrator::Rk4Paced { fewest: 2, most: 3 };
-    assert_suite_within_limits(&model, &PlantSetup::exact(integrator));
-    assert_suite_within_limits(
+    assert_committed_suite_within_limits(&model, &PlantSetup::exact(integrator));
+    assert_committed_suite_within_limits(
         &model,
         &PlantSetup {
             integrator,

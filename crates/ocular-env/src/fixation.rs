@@ -85,10 +85,13 @@ pub struct FixationConfig {
     pub weights: RewardWeights,
     /// Actions in [−1, 1] mapped to excitations (a + 1)/2 when true. Default false.
     pub normalized_actions: bool,
-    /// Plant integrator.
+    /// Plant integrator. Default `rk4:4`: with tabulated paths, the fastest
+    /// setting that holds the limits against OpenSim on the committed suite
+    /// and the generated family (README, Accuracy / speed trade-off).
     pub integrator: Integrator,
     /// How the plant computes muscle paths: exact geometry, or a shared
-    /// [`ocular_sim::PathTable`] (faster). Default exact.
+    /// [`ocular_sim::PathTable`], built once per process and model (about
+    /// 1 s). Default the table ([`Paths::TABLE`]).
     pub paths: Paths,
     /// What a step does when the plant fails (the integrator gives up: the
     /// model's own dynamics can run away in a tumbling globe). Default
@@ -108,6 +111,9 @@ pub enum PlantFailure {
     Error,
 }
 
+/// The environment's default integrator (see [`FixationConfig::integrator`]).
+pub const ENV_INTEGRATOR: Integrator = Integrator::Rk4 { substeps: 4 };
+
 impl Default for FixationConfig {
     fn default() -> Self {
         Self {
@@ -120,8 +126,8 @@ impl Default for FixationConfig {
             reward: RewardKind::Paper,
             weights: RewardWeights::default(),
             normalized_actions: false,
-            integrator: Integrator::default(),
-            paths: Paths::Exact,
+            integrator: ENV_INTEGRATOR,
+            paths: Paths::TABLE,
             plant_failure: PlantFailure::default(),
         }
     }

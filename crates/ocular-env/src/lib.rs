@@ -18,7 +18,7 @@ mod vec_env;
 
 pub use fixation::{
     EnvSnapshot, EnvState, EyeEnv, Fixation, FixationConfig, Info, ObsLayout, PlantFailure,
-    ResetOptions, RewardKind, RewardTerms, RewardWeights, Step,
+    ResetOptions, RewardKind, RewardTerms, RewardWeights, Step, ENV_INTEGRATOR,
 };
 pub use ocular_sim::{Integrator, Paths};
 pub use spaces::BoxSpace;

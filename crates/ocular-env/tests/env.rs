@@ -442,7 +442,13 @@ fn reset_equilibrates_elastic_tendons_as_osim_rl_does() {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../ocular-sim/tests/golden/compliant/undamped/model.osim");
     let model = Arc::new(ocular_model::load_osim(&path).unwrap());
-    let mut e = EyeEnv::new(model.clone(), FixationConfig::default()).unwrap();
+    // OpenSim's equilibrium is on the exact geometry (the table's lengths
+    // move it by 2e-8 m).
+    let cfg = FixationConfig {
+        paths: ocular_env::Paths::Exact,
+        ..FixationConfig::default()
+    };
+    let mut e = EyeEnv::new(model.clone(), cfg).unwrap();
     e.reset(Some(3), None).unwrap();
     // OpenSim's equilibrateMuscles at the default state (equilibrium.csv).
     let lf = e.data().fiber_length_state(0).unwrap();

@@ -94,6 +94,24 @@ fn choose<T>(what: &str, value: &str, options: [(&str, T); 2]) -> PyResult<T> {
 }
 
 /// The default integrator at `tolerance`, or the one `spec` names
+/// (`"rk4:2-3"`, `"tsit5:1e-4"`, … as `ocular simulate --integrator`), or,
+/// given neither, `otherwise`.
+fn choose_env_integrator(
+    tolerance: Option<f64>,
+    spec: Option<&str>,
+    otherwise: Integrator,
+) -> PyResult<Integrator> {
+    match (tolerance, spec) {
+        (Some(_), Some(_)) => Err(ConfigError::new_err(
+            "give tolerance (the default integrator's) or integrator, not both",
+        )),
+        (Some(t), None) => choose_integrator(t, None),
+        (None, Some(s)) => choose_integrator(ocular_sim::DEFAULT_TOLERANCE, Some(s)),
+        (None, None) => Ok(otherwise),
+    }
+}
+
+/// The default integrator at `tolerance`, or the one `spec` names
 /// (`"rk4:2-3"`, `"tsit5:1e-4"`, … as `ocular simulate --integrator`).
 fn choose_integrator(tolerance: f64, spec: Option<&str>) -> PyResult<Integrator> {
     if !(tolerance > 0.0 && tolerance < 1.0) {
@@ -121,7 +139,7 @@ fn make_spec(
     nominal_target: (f64, f64, f64),
     weights: Option<&Bound<'_, PyDict>>,
     normalized_actions: bool,
-    tolerance: f64,
+    tolerance: Option<f64>,
     paths: &str,
     plant_failure: &str,
     integrator: Option<&str>,
@@ -166,7 +184,8 @@ fn make_spec(
             }
         }
     }
-    let integrator = choose_integrator(tolerance, integrator)?;
+    let integrator =
+        choose_env_integrator(tolerance, integrator, FixationConfig::default().integrator)?;
     Ok(Spec {
         model,
         config: FixationConfig {
@@ -365,7 +384,7 @@ struct FixationEnv {
 #[pymethods]
 impl FixationEnv {
     #[new]
-    #[pyo3(signature = (model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=ocular_sim::DEFAULT_TOLERANCE, paths="exact", plant_failure="truncate", integrator=None))]
+    #[pyo3(signature = (model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=None, paths="table", plant_failure="truncate", integrator=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         model: Option<String>,
@@ -377,7 +396,7 @@ impl FixationEnv {
         nominal_target: (f64, f64, f64),
         weights: Option<&Bound<'_, PyDict>>,
         normalized_actions: bool,
-        tolerance: f64,
+        tolerance: Option<f64>,
         paths: &str,
         plant_failure: &str,
         integrator: Option<&str>,
@@ -542,7 +561,7 @@ struct FixationVecEnv {
 #[pymethods]
 impl FixationVecEnv {
     #[new]
-    #[pyo3(signature = (num_envs, threads=0, model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=ocular_sim::DEFAULT_TOLERANCE, paths="exact", plant_failure="truncate", integrator=None))]
+    #[pyo3(signature = (num_envs, threads=0, model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=None, paths="table", plant_failure="truncate", integrator=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         num_envs: usize,
@@ -556,7 +575,7 @@ impl FixationVecEnv {
         nominal_target: (f64, f64, f64),
         weights: Option<&Bound<'_, PyDict>>,
         normalized_actions: bool,
-        tolerance: f64,
+        tolerance: Option<f64>,
         paths: &str,
         plant_failure: &str,
         integrator: Option<&str>,

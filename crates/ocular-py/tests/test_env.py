@@ -95,7 +95,10 @@ def test_trajectory_equals_the_rust_cli_for_the_same_actions() -> None:
             w.writerow(env._env.action_names and [n.removesuffix(".excitation") for n in env._env.action_names])
             for a in acts:
                 w.writerow([repr(float(v)) for v in a])
-        subprocess.run([str(ocular_bin()), "simulate", "--excitations", str(inp), "--out", str(out)], check=True, capture_output=True)
+        spec = env._env.spec()  # the environment's plant setting, given to the CLI
+        cmd = [str(ocular_bin()), "simulate", "--excitations", str(inp), "--out", str(out)]
+        cmd += ["--integrator", spec["integrator"], "--paths", spec["paths"]]
+        subprocess.run(cmd, check=True, capture_output=True)
         with open(out) as f:
             table = list(csv.DictReader(f))
     assert len(table) == len(rows)
@@ -269,7 +272,8 @@ def test_the_integrator_can_be_chosen_and_is_kept_in_the_spec() -> None:
     assert env.unwrapped._env.spec()["integrator"] == "rk4:2-3"
     again = pickle.loads(pickle.dumps(env.unwrapped))
     assert again._env.spec()["integrator"] == "rk4:2-3"
-    assert ocular._native.FixationEnv().spec()["integrator"] == "tsit5:1e-3"
+    assert ocular._native.FixationEnv().spec()["integrator"] == "rk4:4"
+    assert ocular._native.FixationEnv().spec()["paths"] == "table:25"
     exc = np.loadtxt(GOLDEN / "pulse_step.excitations.csv", delimiter=",", skiprows=1)
     plant = ocular.Plant()
     reference = plant.simulate(exc, tolerance=1e-8)

@@ -85,7 +85,7 @@ pub struct TaskConfig {
     /// Muscle paths of the plant: "exact", or "table" / "table:N" (faster,
     /// interpolated from the exact geometry; see `ocular simulate --help`).
     pub paths: String,
-    /// Plant integrator: "tsit5:1e-3" (the default), or any spec of
+    /// Plant integrator: "tsit5:1e-4" (the default), or any spec of
     /// `ocular simulate --help`, e.g. "rk4:2-3" (the fastest within the
     /// accuracy limits, rigid tendons only).
     pub integrator: String,

@@ -259,9 +259,14 @@ fn plant_failure_setting_reaches_the_environment() {
 #[test]
 fn integrator_setting_reaches_the_environment() {
     let default = TrainConfig::from_toml("").unwrap();
+    // The environment's default: the fastest setting within the OpenSim limits.
     assert_eq!(
         default.task.fixation().unwrap().integrator,
-        ocular_env::Integrator::default()
+        ocular_env::ENV_INTEGRATOR
+    );
+    assert_eq!(
+        default.task.fixation().unwrap().paths,
+        ocular_env::Paths::TABLE
     );
     let fast = TrainConfig::from_toml("[task]\nintegrator = \"rk4:2-3\"\n").unwrap();
     assert_eq!(

@@ -5,8 +5,8 @@ use ocular_model::{Model, MotionType, Transform};
 use thiserror::Error;
 
 use crate::muscle::{
-    activation_derivative, activation_path, effective_activation, elastic_tendon, rigid_tendon,
-    static_equilibrium, MuscleState,
+    activation_at, activation_derivative, activation_path, effective_activation, elastic_tendon,
+    rigid_tendon, static_equilibrium, MuscleState,
 };
 use crate::parts::{independent_parts, Part};
 use crate::path::{
@@ -94,14 +94,17 @@ pub enum SimError {
 }
 
 /// Tolerance of the default integrator ([`Integrator::Tsit5`]).
-pub const DEFAULT_TOLERANCE: f64 = 1e-3;
+pub const DEFAULT_TOLERANCE: f64 = 1e-4;
 
 /// Explicit integrators. Fixed-step ones split each control interval into
 /// `substeps` equal steps, and hand an interval to the default integrator
 /// when an eye starts or ends it within 20° of the Euler singularity or
 /// turning more than 0.1 rad per substep; they take activations from their
 /// closed-form solution ([`crate::activation_path`]), not from their
-/// stages. The adaptive ones control their local error. Fixed steps are for
+/// stages. The adaptive ones control the local error of the mechanical state
+/// (activations come from the same closed form at every stage), 100× tighter
+/// within 20° of the Euler pole, and reject a step whose stage samples a
+/// tissue ramp that the step crosses in a fraction of its length. Fixed steps are for
 /// rigid-tendon models: the fibre-length ODE of an elastic tendon is stiff
 /// (`rk4:4` missed OpenSim by degrees on the elastic golden variants), so
 /// a globe with an elastic-tendon muscle always runs with error control.
@@ -131,11 +134,11 @@ pub enum Integrator {
         /// Substeps per control interval.
         substeps: u32,
     },
-    /// Dormand–Prince 5(4) with error control: the RMS over the state of
-    /// each component's local error per step, divided by its scale, is kept
-    /// below `tolerance`. The scales are absolute: 1 rad for angles, 1 rad/s
-    /// for speeds, 1 for activations, and a tenth of the tendon's toe stretch
-    /// (m) for fibre lengths.
+    /// Dormand–Prince 5(4) with error control: the RMS over the mechanical
+    /// state of each component's local error per step, divided by its scale,
+    /// is kept below `tolerance`. The scales are absolute: 1 rad for angles,
+    /// 1 rad/s for speeds, and a tenth of the tendon's toe stretch (m) for
+    /// fibre lengths; activations are exact.
     Dp5 {
         /// Absolute local error tolerance, in units of each component's scale.
         tolerance: f64,
@@ -150,11 +153,12 @@ pub enum Integrator {
 }
 
 impl Default for Integrator {
-    /// Tsitouras 5(4) at tolerance 1e-3. Every golden sequence stays within
-    /// 0.05° RMS / 0.2° max of OpenSim at this tolerance and at every one
-    /// tried from 0.6 to 1.25 times it (test
-    /// `the_default_meets_the_limits_at_neighbouring_tolerances_too`); DP5
-    /// met them at 1e-3 but not at 1.1e-3 or 1.2e-3.
+    /// Tsitouras 5(4) at tolerance 1e-4. On the committed suite and the 48
+    /// generated sequences (`tools/opensim_golden.py --family`) it stays
+    /// within 0.05° RMS / 0.2° max / 1 % F_max of OpenSim, and within half
+    /// that before any pass near the Euler pole, at this tolerance and at
+    /// 0.6–1.25 times it, exact or tabulated (test
+    /// `the_default_meets_the_limits_at_neighbouring_tolerances_too`).
     fn default() -> Self {
         Integrator::adaptive(DEFAULT_TOLERANCE)
     }
@@ -212,7 +216,7 @@ pub const MAX_SUBSTEPS: u32 = 1000;
 impl std::str::FromStr for Integrator {
     type Err = SimError;
 
-    /// `default` (`tsit5:1e-3`), `tsit5:TOL`, `dp5:TOL` (absolute
+    /// `default` (`tsit5:1e-4`), `tsit5:TOL`, `dp5:TOL` (absolute
     /// tolerance in (0, 1); 1e-6 without one), `rk4:N`, `rk3:N` (1 ≤ N ≤
     /// [`MAX_SUBSTEPS`] substeps per control step; 4 without one) or
     /// `rk4:M-N` ([`Integrator::Rk4Paced`], 1 ≤ M ≤ N ≤ [`MAX_SUBSTEPS`]).
@@ -312,10 +316,14 @@ pub struct Data {
     n_dof: usize,
     /// State index of each muscle's fibre length (elastic tendons only).
     fiber_state: Vec<Option<usize>>,
-    /// Per state: the adaptive integrator's absolute error scale, 1 for
-    /// angles, speeds and activations; a tenth of the tendon's toe stretch for
-    /// fibre lengths, whose errors matter on the tendon's scale, not the fibre's.
-    error_scale: Vec<f64>,
+    /// Per state: the adaptive integrator's weight of its error, the inverse
+    /// of an absolute scale: 1 rad for angles, 1 rad/s for speeds, a tenth of
+    /// the tendon's toe stretch for fibre lengths (whose errors matter on the
+    /// tendon's scale, not the fibre's); 0 for activations, which the
+    /// integrators take from their closed form.
+    error_weight: Vec<f64>,
+    /// State entries with a non-zero error weight.
+    controlled: usize,
     // Per-evaluation caches (preallocated; the step allocates nothing).
     bodies: Vec<BodyKin>,
     spheres: Vec<SphereKin>,
@@ -336,6 +344,11 @@ pub struct Data {
     activation_path: Vec<f64>,
     /// The fixed substep being taken, s (0 otherwise).
     fixed_substep: f64,
+    /// The adaptive step being tried, s (0 otherwise).
+    adaptive_step: f64,
+    /// Whether a stage of the adaptive step being tried sampled a tissue
+    /// ramp that the step crosses in a fraction of its length.
+    ramp_sampled: bool,
     outputs_valid: bool,
     /// Per joint: the joint frame M in the body frame (`body_to_m` inverted once).
     m_to_body: Vec<Transform>,
@@ -382,7 +395,8 @@ impl Data {
         let mut state = vec![0.0; next];
         // Absolute scales: a relative part would loosen control exactly where
         // an eye spins fast near the Euler singularity and needs it most.
-        let mut error_scale = vec![1.0; next];
+        let mut error_weight = vec![1.0; next];
+        error_weight[2 * n_dof..2 * n_dof + nm].fill(0.0);
         for c in &model.coordinates {
             if let Some(d) = c.dof {
                 state[d] = c.default_value;
@@ -395,7 +409,7 @@ impl Data {
                 // OpenSim's setFiberLength clamps to the minimum.
                 state[k] = m.default_fiber_length.max(m.minimum_fiber_length);
                 let toe = m.tendon_force_length.domain().1 - 1.0;
-                error_scale[k] = (FIBRE_SCALE * toe * m.tendon_slack_length).max(1e-12);
+                error_weight[k] = 1.0 / (FIBRE_SCALE * toe * m.tendon_slack_length).max(1e-12);
             }
         }
         let n = state.len();
@@ -417,7 +431,8 @@ impl Data {
             state,
             n_dof,
             fiber_state,
-            error_scale,
+            controlled: error_weight.iter().filter(|&&w| w != 0.0).count(),
+            error_weight,
             bodies: BodyKin::initial(model),
             spheres: Vec::with_capacity(model.wrap_spheres.len()),
             paths: vec![PathState::default(); nm],
@@ -431,6 +446,8 @@ impl Data {
             start: vec![0.0; n],
             activation_path: Vec::new(),
             fixed_substep: 0.0,
+            adaptive_step: 0.0,
+            ramp_sampled: false,
             outputs_valid: false,
             m_to_body: model.joints.iter().map(|j| j.body_to_m.inverse()).collect(),
             isotropic_inertia: model
@@ -972,6 +989,15 @@ fn evaluate_masked<const WHOLE: bool>(
         // damping missing over one ramp width (a globe speed change of
         // d·transition/I, 1.4°/s here), which beyond three ramp widths per
         // substep is smaller than a mid stage's sampling error.
+        // An adaptive step rejects such a sample instead: its error
+        // estimate weighs a stage up to 61 times less than its solution does
+        // (Tsit5's third stage), so it did not see one (0.09° in one
+        // control step at a torsion crossing).
+        let inside = (k_up > 0.0 && k_up < lf.upper_stiffness)
+            || (k_low > 0.0 && k_low < lf.lower_stiffness);
+        if inside && qd.abs() * d.adaptive_step > RAMP_WIDTHS * lf.transition {
+            d.ramp_sampled = true;
+        }
         if qd.abs() * d.fixed_substep > RAMP_WIDTHS * lf.transition {
             if k_up > 0.0 && k_up < lf.upper_stiffness {
                 k_up = lf.upper_stiffness;
@@ -1237,15 +1263,15 @@ const SINGULAR_COS: f64 = 0.342;
 /// steps there feed energy into it until it runs away.
 const MAX_TURN: f64 = 0.1;
 
+/// Ramp widths per fixed substep above which a tissue ramp is stepped over
+/// (see the passive tissue in `evaluate`).
+const RAMP_WIDTHS: f64 = 3.0;
+
 /// The same for the most substeps of [`Integrator::Rk4Paced`], rad: with
 /// exact activations (before the tissue-ramp stepping) `rk4:3` met the limits
 /// up to 0.3 rad on the golden suite; fewer substeps did not beyond 0.1 rad
 /// (`rk4:2` reached 0.28° at 0.15).
 const PACED_MAX_TURN: f64 = 0.2;
-
-/// Ramp widths per fixed substep above which a tissue ramp is stepped over
-/// (see the passive tissue in `evaluate`).
-const RAMP_WIDTHS: f64 = 3.0;
 
 /// Whether in state `x` one of `joints` is within 20° of the singularity or
 /// turns faster than `turn` rad per step of `h` s.
@@ -1359,10 +1385,11 @@ const TSIT5: Tableau = Tableau {
 
 const MAX_ADAPTIVE_STEPS: usize = 100_000;
 
-/// An interval that fixed steps hand over runs under the default integrator,
-/// which meets the accuracy limits on its own (DP5 at 1e-4, the hand-over of
-/// session 8, cost 45 evaluations per hand-over on the bench load against 31
-/// for DP5 at 1e-3, for no gain that the golden suite shows).
+/// The adaptive tolerance's factor while a globe is within 20° of the Euler
+/// pole (|cos q₂| < [`SINGULAR_COS`]).
+const POLE_TOLERANCE_FACTOR: f64 = 0.01;
+
+/// An interval that fixed steps hand over runs under the default integrator.
 fn hand_over(model: &Model, data: &mut Data, dt: f64, part: usize) -> Result<(), SimError> {
     let (tableau, tolerance) = Integrator::default()
         .pair()
@@ -1378,7 +1405,7 @@ fn step_adaptive(
     data: &mut Data,
     dt: f64,
     tableau: &Tableau,
-    tol: f64,
+    tol0: f64,
     part: usize,
 ) -> Result<(), SimError> {
     let parts = std::mem::take(&mut data.parts);
@@ -1397,6 +1424,7 @@ fn step_adaptive(
         dt / 4.0
     };
     let h_min = dt * 1e-9;
+    let nd = data.n_dof;
     // k[0] holds f(x) at the current point (first-same-as-last afterwards).
     // A new control step changes only the excitations, which only the
     // activation derivatives read — unless a muscle's force takes them directly.
@@ -1427,6 +1455,16 @@ fn step_adaptive(
         }
         // Stage by stage over whole vectors (the compiler vectorises these;
         // the sums keep the order of the scalar Σ_j a_j k_j, same bits).
+        // Near the Euler pole the pulleys follow angles that are undefined at
+        // it, and a passage amplifies every error made before and during it:
+        // a globe there is held to a tighter tolerance.
+        let tol = if near_singular(&x, nd, &p.joints, h, f64::INFINITY) {
+            tol0 * POLE_TOLERANCE_FACTOR
+        } else {
+            tol0
+        };
+        data.adaptive_step = h;
+        data.ramp_sampled = false;
         for (s, a) in tableau.a.iter().enumerate() {
             y.iter_mut().for_each(|v| *v = 0.0);
             for (aj, kj) in a.iter().zip(k.iter()).take(s + 1) {
@@ -1437,8 +1475,17 @@ fn step_adaptive(
             for (v, xv) in y.iter_mut().zip(&x) {
                 *v = xv + h * *v;
             }
+            // Activations from their closed form at the stage's time (the
+            // last row's weights sum to one: the step's end).
+            let c: f64 = a.iter().sum();
+            for &i in &p.muscles {
+                let m = &model.muscles[i];
+                y[2 * nd + i] = activation_at(m, start[2 * nd + i], data.excitation[i], t + c * h);
+            }
             evaluate_part(model, data, &y, &mut k[s + 1], p, whole);
         }
+        data.adaptive_step = 0.0;
+        let ramp_sampled = std::mem::take(&mut data.ramp_sampled);
         // y is now the 5th-order solution; estimate the error.
         let est = &mut data.err;
         est.iter_mut().for_each(|v| *v = 0.0);
@@ -1447,11 +1494,13 @@ fn step_adaptive(
                 *v += ej * kv;
             }
         }
+        // Activations are exact: the error is that of the mechanical
+        // state (and fibre lengths), entries whose scale is not zero.
         let mut err = 0.0;
         let mut finite = true;
         if whole {
-            for ((e, sc), yv) in est.iter().zip(&data.error_scale).zip(&y) {
-                let r = h * e / (tol * sc);
+            for ((e, sc), yv) in est.iter().zip(&data.error_weight).zip(&y) {
+                let r = h * e * sc / tol;
                 if !r.is_finite() || !yv.is_finite() {
                     finite = false;
                 }
@@ -1459,21 +1508,15 @@ fn step_adaptive(
             }
         } else {
             for &i in &p.states {
-                let r = h * est[i] / (tol * data.error_scale[i]);
+                let r = h * est[i] * data.error_weight[i] / tol;
                 if !r.is_finite() || !y[i].is_finite() {
                     finite = false;
                 }
                 err += r * r;
             }
         }
-        // A part's error is measured as the whole plant's would be with the
-        // other parts exact: the RMS over every state entry, which the
-        // default tolerance was chosen and validated for. (Over the part's
-        // own entries, √2 tighter for a globe, random_walk's tumbling eye
-        // took another step sequence and ended 0.13° off under `rk4:3`,
-        // against 0.035°: its error is an erratic function of the steps.)
-        let err = (err / x.len() as f64).sqrt();
-        if finite && err <= 1.0 {
+        let err = (err / data.controlled as f64).sqrt();
+        if finite && err <= 1.0 && !ramp_sampled {
             data.steps_accepted += 1;
             t = if last { dt } else { t + h };
             x.copy_from_slice(&y);
@@ -1489,10 +1532,14 @@ fn step_adaptive(
             data.h_last = if last { (h * grow).min(dt) } else { h };
         } else {
             data.steps_rejected += 1;
-            let shrink = if finite {
-                (0.9 * err.powf(-0.2)).clamp(0.1, 0.9)
-            } else {
+            let shrink = if !finite {
                 0.25
+            } else if ramp_sampled && err <= 1.0 {
+                // Moves the stages off the ramp, or shrinks the step until
+                // it resolves the ramp.
+                0.5
+            } else {
+                (0.9 * err.powf(-0.2)).clamp(0.1, 0.9)
             };
             h *= shrink;
         }

@@ -24,8 +24,8 @@ class FixationEnv:
         nominal_target: tuple[float, float, float] = (1.0, 0.0, 0.0),
         weights: dict[str, float] | None = None,
         normalized_actions: bool = False,
-        tolerance: float = 1e-3,
-        paths: str = "exact",
+        tolerance: float | None = None,
+        paths: str = "table",
         plant_failure: str = "truncate",
         integrator: str | None = None,
     ) -> None: ...
@@ -83,7 +83,7 @@ class Plant:
     def simulate(
         self,
         excitations: npt.ArrayLike,
-        tolerance: float = 1e-3,
+        tolerance: float = 1e-4,
         equilibrate: bool = False,
         paths: str = "exact",
         integrator: str | None = None,
