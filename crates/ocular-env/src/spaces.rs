@@ -1,6 +1,6 @@
 //! Observation and action spaces: f32 boxes with finite bounds and names.
 
-/// A box space: each element i lies in [low[i], high[i]].
+/// A box space: each element i lies in \[low\[i\], high\[i\]\].
 #[derive(Debug, Clone, PartialEq)]
 pub struct BoxSpace {
     /// Lower bounds.

@@ -85,9 +85,9 @@ pub struct TaskConfig {
     /// Muscle paths of the plant: "exact", or "table" / "table:N" (faster,
     /// interpolated from the exact geometry; see `ocular simulate --help`).
     pub paths: String,
-    /// Plant integrator: "tsit5:1e-4" (the default), or any spec of
-    /// `ocular simulate --help`, e.g. "rk4:2-3" (the fastest within the
-    /// accuracy limits, rigid tendons only).
+    /// Plant integrator: "rk4:4" (the environment's default: with tabulated
+    /// paths the fastest within the accuracy limits), or any spec of
+    /// `ocular simulate --help`, e.g. "tsit5:1e-4" (the simulator's default).
     pub integrator: String,
     /// When the plant fails (the model's dynamics can run away in a
     /// tumbling globe): "truncate" the episode (default) or stop with an "error".

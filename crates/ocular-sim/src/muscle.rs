@@ -69,7 +69,7 @@ pub fn activation_derivative(m: &Muscle, a: f64, u: f64) -> f64 {
 
 /// The activation state (raw, unclamped) after `t` seconds at constant
 /// excitation `u` from state `a0`: the exact solution of
-/// ȧ = [`activation_derivative`]. Fixed-step integrators take activations
+/// ȧ = `activation_derivative`. Fixed-step integrators take activations
 /// from here instead of from their stages, since ȧ depends on nothing else:
 /// activation was the largest part of their error (RK4 with 3 substeps,
 /// single_rIR: 0.153° with staged activations, 0.032° exact).

@@ -120,9 +120,10 @@ pub enum Integrator {
     /// interval, more up to `most`, which is kept while the turn is at most
     /// 0.2 rad per substep; faster intervals go to the default integrator.
     /// Like every fixed-step method it paces each globe (each independent
-    /// part of the plant) on its own. `rk4:2-3` meets the accuracy limits at
-    /// 10.3 evaluations per bench-load step, against 13.8 for `rk4:3`
-    /// (README, Accuracy / speed trade-off).
+    /// part of the plant) on its own. `rk4:2-3` takes 11.2 evaluations per
+    /// bench-load step, against 16.1 for `rk4:3` and 18.1 for `rk4:4`, but
+    /// misses the accuracy limits after a pass near the Euler pole (README,
+    /// Accuracy / speed trade-off).
     Rk4Paced {
         /// Fewest substeps per control interval.
         fewest: u32,
