@@ -90,8 +90,8 @@ pub struct FixationConfig {
     /// and the generated family (README, Accuracy / speed trade-off).
     pub integrator: Integrator,
     /// How the plant computes muscle paths: exact geometry, or a shared
-    /// [`ocular_sim::PathTable`], built once per process and model (about
-    /// 1 s). Default the table ([`Paths::TABLE`]).
+    /// [`ocular_sim::PathTable`], built once per process and model (0.8–3 s
+    /// on a 2-vCPU VM). Default the table ([`Paths::TABLE`]).
     pub paths: Paths,
     /// What a step does when the plant fails (the integrator gives up: the
     /// model's own dynamics can run away in a tumbling globe). Default
