@@ -77,7 +77,7 @@ pub struct Agreement {
 /// Within this many degrees of the Euler pole (second angle ±90°) the
 /// pulleys follow angles that are undefined at the pole, and a passage
 /// amplifies small differences: OpenSim at accuracy 1e-8 and 1e-10 part by
-/// up to 0.025° after one, and ocular's tight integrators by up to 0.065°.
+/// up to 0.058° after one (0.006–0.010° without), and ocular's tight integrators by up to 0.065°.
 pub const POLE_DEG: f64 = 10.0;
 
 /// Agreement measures over a range of rows.
