@@ -13,6 +13,14 @@ set with setY, and each PoG marker is checked against the coordinates.
     python3 tools/opensim_golden.py --excitations IN.csv --out OUT.csv
     python3 tools/opensim_golden.py --write-v4   # models/EyeSkullModel_1_v4.osim
     python3 tools/opensim_golden.py --compliant-suite crates/ocular-sim/tests/golden/compliant
+    python3 tools/opensim_golden.py --family crates/ocular-sim/tests/golden/family --accuracy 1e-10 [--shard K/N]
+
+The family is 48 sequences of 100-300 steps drawn from their names
+(FAMILY_KINDS x FAMILY_SEEDS: ou_00 ... mix_07; the name seeds the generator):
+Ornstein-Uhlenbeck noise, pulse-step bursts on random muscle subsets, on/off
+rails, slow antagonist sweeps, co-contraction with noise, and mixes. Its
+references hold only the compared columns, gzipped; --shard K/N runs every
+N-th member from the K-th, so N processes can share the work.
 
 The compliant suite runs variants of the paper's model with elastic tendons
 (the paper's model has rigid ones): every muscle gets
