@@ -74,6 +74,18 @@ pub struct Agreement {
     pub before_pole: Measures,
 }
 
+impl Agreement {
+    /// The measures over the whole sequence.
+    pub fn whole(&self) -> Measures {
+        Measures {
+            gaze_rms_deg: self.gaze_rms_deg,
+            gaze_max_deg: self.gaze_max_deg,
+            tendon_max_frac: self.tendon_max_frac,
+            orientation_max_deg: self.orientation_max_deg,
+        }
+    }
+}
+
 /// Within this many degrees of the Euler pole (second angle ±90°) the
 /// pulleys follow angles that are undefined at the pole, and a passage
 /// amplifies small differences: OpenSim at accuracy 1e-8 and 1e-10 part by
@@ -322,7 +334,7 @@ const ALL_ROWS: usize = 25;
 const WORST_ROWS: usize = 10;
 
 fn report(model: &Model, setup: &PlantSetup, pairs: &[(PathBuf, PathBuf)]) -> Result<()> {
-    let mut rows = pairs
+    let rows = pairs
         .iter()
         .map(|(e, r)| compare(model, setup, e, r))
         .collect::<Result<Vec<_>>>()?;
@@ -385,6 +397,5 @@ fn report(model: &Model, setup: &PlantSetup, pairs: &[(PathBuf, PathBuf)]) -> Re
         100.0 * worst(&|g| g.before_pole.tendon_max_frac),
         worst(&|g| g.before_pole.orientation_max_deg),
     );
-    rows.clear();
     Ok(())
 }

@@ -25,7 +25,7 @@ fn setups() -> [PlantSetup; 2] {
 /// 1 % F_max, and the gaze limit for the whole orientation (gaze does not
 /// see torsion).
 fn assert_within_limits(g: &Agreement, what: &str) {
-    assert_measures(&whole(g), [0.05, 0.2, 0.01], what);
+    assert_measures(&g.whole(), [0.05, 0.2, 0.01], what);
 }
 
 /// Half the limits (the margin that keeps unseen sequences inside them),
@@ -38,15 +38,6 @@ fn assert_within_margins(g: &Agreement, what: &str) {
         [0.025, 0.1, 0.005],
         &format!("{what} before the pole"),
     );
-}
-
-fn whole(g: &Agreement) -> Measures {
-    Measures {
-        gaze_rms_deg: g.gaze_rms_deg,
-        gaze_max_deg: g.gaze_max_deg,
-        tendon_max_frac: g.tendon_max_frac,
-        orientation_max_deg: g.orientation_max_deg,
-    }
 }
 
 fn assert_measures(m: &Measures, [rms, max, tendon]: [f64; 3], what: &str) {

@@ -1264,15 +1264,15 @@ const SINGULAR_COS: f64 = 0.342;
 /// steps there feed energy into it until it runs away.
 const MAX_TURN: f64 = 0.1;
 
-/// Ramp widths per fixed substep above which a tissue ramp is stepped over
-/// (see the passive tissue in `evaluate`).
-const RAMP_WIDTHS: f64 = 3.0;
-
 /// The same for the most substeps of [`Integrator::Rk4Paced`], rad: with
 /// exact activations (before the tissue-ramp stepping) `rk4:3` met the limits
 /// up to 0.3 rad on the golden suite; fewer substeps did not beyond 0.1 rad
 /// (`rk4:2` reached 0.28° at 0.15).
 const PACED_MAX_TURN: f64 = 0.2;
+
+/// Ramp widths per fixed substep above which a tissue ramp is stepped over
+/// (see the passive tissue in `evaluate`).
+const RAMP_WIDTHS: f64 = 3.0;
 
 /// Whether in state `x` one of `joints` is within 20° of the singularity or
 /// turns faster than `turn` rad per step of `h` s.
@@ -1454,8 +1454,6 @@ fn step_adaptive(
         if last {
             h = rest;
         }
-        // Stage by stage over whole vectors (the compiler vectorises these;
-        // the sums keep the order of the scalar Σ_j a_j k_j, same bits).
         // Near the Euler pole the pulleys follow angles that are undefined at
         // it, and a passage amplifies every error made before and during it:
         // a globe there is held to a tighter tolerance.
@@ -1464,6 +1462,8 @@ fn step_adaptive(
         } else {
             tol0
         };
+        // Stage by stage over whole vectors (the compiler vectorises these;
+        // the sums keep the order of the scalar Σ_j a_j k_j, same bits).
         data.adaptive_step = h;
         data.ramp_sampled = false;
         for (s, a) in tableau.a.iter().enumerate() {
@@ -1500,8 +1500,8 @@ fn step_adaptive(
         let mut err = 0.0;
         let mut finite = true;
         if whole {
-            for ((e, sc), yv) in est.iter().zip(&data.error_weight).zip(&y) {
-                let r = h * e * sc / tol;
+            for ((e, w), yv) in est.iter().zip(&data.error_weight).zip(&y) {
+                let r = h * e * w / tol;
                 if !r.is_finite() || !yv.is_finite() {
                     finite = false;
                 }
@@ -1516,6 +1516,10 @@ fn step_adaptive(
                 err += r * r;
             }
         }
+        // A part's error is measured as the whole plant's would be with the
+        // other parts exact: the RMS over every controlled entry of the plant
+        // (over the part's own, random_walk's tumbling eye took another step
+        // sequence and ended 0.13° off under `rk4:3`, against 0.035°).
         let err = (err / data.controlled as f64).sqrt();
         if finite && err <= 1.0 && !ramp_sampled {
             data.steps_accepted += 1;
