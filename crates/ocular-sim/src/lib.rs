@@ -16,20 +16,26 @@
 //! force on the coordinate that drives each moving path point.
 
 pub mod actions;
+mod adaptive;
+mod data;
+mod error;
+mod fixed;
+mod forward;
+mod integrator;
 mod muscle;
 pub mod output;
 mod parts;
 mod path;
 mod path_table;
-mod plant;
+mod step;
 pub mod wrap;
 
+pub use data::{Data, DataState};
+pub use error::SimError;
+pub use integrator::{Integrator, DEFAULT_TOLERANCE, MAX_SUBSTEPS};
 pub use muscle::{activation_at, activation_path, MuscleState};
 pub use path::PathState;
 pub use path_table::{PathTable, Paths, SharedPathTable};
-pub use plant::{step, step_for};
-pub use plant::{
-    Data, DataState, Integrator, SimError, CONTROL_STEP, DEFAULT_TOLERANCE, MAX_SUBSTEPS,
-};
+pub use step::{step, step_for, CONTROL_STEP};
 
 pub use ocular_model::Model;

@@ -25,11 +25,11 @@ use std::sync::{Arc, Mutex};
 use glam::DVec3;
 use ocular_model::{BodyMotion, Model, PointLocation};
 
+use crate::error::SimError;
 use crate::path::{
     accumulate_tension, compute_branch, compute_path, BodyKin, Branch, CoordValue, Node, PathState,
     SphereKin,
 };
-use crate::plant::SimError;
 
 /// Values per muscle and grid node: length (m), speed per unit angular
 /// velocity (3, m/rad), generalised force per unit tension (3, m).
