@@ -3,25 +3,30 @@
 //! * [`Env`] — `reset(seed, options) → (obs, info)` and
 //!   `step(action) → (obs, reward, terminated, truncated, info)`; the time
 //!   limit gives `truncated`, never `terminated`.
-//! * [`EyeEnv`] with the paper's task [`Fixation`]: fixate a target 1 m ahead,
-//!   moved at reset; 27 observations, 12 excitations, 10 ms steps, 100 steps.
+//! * [`EyeEnv`] runs a [`Task`]; by default the paper's task [`Fixation`]:
+//!   fixate a target 1 m ahead, moved at reset; 27 observations, 12
+//!   excitations, 10 ms steps, 100 steps.
 //! * [`VecEnv`] — N environments over one shared `Model`, stepped in parallel
 //!   with same-step autoreset.
 //!
 //! Layers: simulator (`ocular-sim`) → environment ([`EyeEnv`]: spaces,
-//! actions, episode bookkeeping) → task ([`Fixation`]: target sampling,
-//! observation layout, reward terms).
+//! actions, episode bookkeeping, plant failures; [`EnvConfig`]) → task
+//! ([`Task`], implemented by [`Fixation`]: target sampling, observation
+//! layout, reward terms).
 
+mod config;
+mod env;
 mod fixation;
 mod spaces;
+mod task;
 mod vec_env;
 
-pub use fixation::{
-    EnvSnapshot, EnvState, EyeEnv, Fixation, FixationConfig, Info, ObsLayout, PlantFailure,
-    ResetOptions, RewardKind, RewardTerms, RewardWeights, Step, ENV_INTEGRATOR,
-};
+pub use config::{EnvConfig, PlantFailure, ENV_INTEGRATOR};
+pub use env::{EnvSnapshot, EnvState, EyeEnv};
+pub use fixation::{Fixation, FixationConfig, ObsLayout, RewardKind, RewardWeights};
 pub use ocular_sim::{Integrator, Paths};
 pub use spaces::BoxSpace;
+pub use task::{Info, ResetOptions, RewardTerms, Step, Task};
 pub use vec_env::{VecEnv, VecStep};
 
 use thiserror::Error;

@@ -511,7 +511,7 @@ impl FixationEnv {
         d.set_item("h_last", s.data.h_last)?;
         d.set_item("steps", s.steps)?;
         d.set_item("running", s.running)?;
-        d.set_item("target", s.target.to_vec())?;
+        d.set_item("target", s.task)?;
         d.set_item("clipped_total", s.clipped_total)?;
         d.set_item("rng_seed", s.rng_seed.to_vec())?;
         d.set_item("rng_stream", s.rng_stream)?;
@@ -526,6 +526,9 @@ impl FixationEnv {
                 .ok_or_else(|| ConfigError::new_err(format!("state lacks '{k}'")))
         };
         let target: Vec<f64> = get("target")?.extract()?;
+        if target.len() != 3 {
+            return Err(ConfigError::new_err("target needs 3 values"));
+        }
         let seed: Vec<u8> = get("rng_seed")?.extract()?;
         let state = EnvState {
             data: DataState {
@@ -536,9 +539,7 @@ impl FixationEnv {
             },
             steps: get("steps")?.extract()?,
             running: get("running")?.extract()?,
-            target: target
-                .try_into()
-                .map_err(|_| ConfigError::new_err("target needs 3 values"))?,
+            task: target,
             clipped_total: get("clipped_total")?.extract()?,
             rng_seed: seed
                 .try_into()

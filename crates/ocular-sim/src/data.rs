@@ -232,6 +232,14 @@ impl Data {
         }
     }
 
+    /// [`Data::save`] into `out`, reusing its buffers.
+    pub fn save_into(&self, out: &mut DataState) {
+        out.time = self.time;
+        out.state.clone_from(&self.state);
+        out.excitation.clone_from(&self.excitation);
+        out.h_last = self.h_last;
+    }
+
     /// Restores a [`DataState`] saved from a `Data` of the same model.
     pub fn load(&mut self, model: &Model, s: &DataState) -> Result<(), SimError> {
         if !(s.time.is_finite() && s.h_last.is_finite() && s.h_last >= 0.0) {

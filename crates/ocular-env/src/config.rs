@@ -1,0 +1,54 @@
+//! The environment's settings that every task shares.
+
+use ocular_sim::{Integrator, Paths};
+
+/// What [`crate::EyeEnv`]'s step does when the plant fails.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum PlantFailure {
+    /// End the episode: `truncated`, the observation and reward of the
+    /// unchanged state, the error in [`crate::Info::plant_error`]. A training run
+    /// goes on with the next episode.
+    #[default]
+    Truncate,
+    /// Return [`crate::EnvError::Sim`] (the state unchanged).
+    Error,
+}
+
+/// The environment's default integrator (see [`EnvConfig::integrator`]).
+pub const ENV_INTEGRATOR: Integrator = Integrator::Rk4 { substeps: 4 };
+
+/// The settings of [`crate::EyeEnv`] itself, whatever its task.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvConfig {
+    /// Control step, s. Default 0.01.
+    pub control_step: f64,
+    /// Steps per episode (then `truncated`). Default 100.
+    pub max_steps: usize,
+    /// Actions in [−1, 1] mapped to excitations (a + 1)/2 when true. Default false.
+    pub normalized_actions: bool,
+    /// Plant integrator. Default `rk4:4`: with tabulated paths, the fastest
+    /// setting that holds the limits against OpenSim on the committed suite
+    /// and the generated family (docs/validation.md).
+    pub integrator: Integrator,
+    /// How the plant computes muscle paths: exact geometry, or a shared
+    /// [`ocular_sim::PathTable`], built once per process and model (0.8–3 s
+    /// on a 2-vCPU VM). Default the table ([`Paths::TABLE`]).
+    pub paths: Paths,
+    /// What a step does when the plant fails (the integrator gives up: the
+    /// model's own dynamics can run away in a tumbling globe). Default
+    /// [`PlantFailure::Truncate`].
+    pub plant_failure: PlantFailure,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        Self {
+            control_step: 0.01,
+            max_steps: 100,
+            normalized_actions: false,
+            integrator: ENV_INTEGRATOR,
+            paths: Paths::TABLE,
+            plant_failure: PlantFailure::default(),
+        }
+    }
+}
