@@ -20,7 +20,7 @@ pub struct Args {
     /// Output CSV (written only if the whole run succeeds).
     #[arg(long)]
     out: PathBuf,
-    /// Integrator: "default" (tsit5:1e-4), tsit5:TOL, dp5:TOL, rk4:N or rk3:N (N substeps per 10 ms, at most 1000), rk4:M-N (M to N by the eyes' speed); fixed steps hand an eye with elastic tendons to error control. Within the accuracy limits against OpenSim on the committed suite and the generated family (README, Accuracy): the default, exact or tabulated, and rk4:4 to rk4:6; rk4:3, rk4:2-3 and looser tolerances are faster but miss the limits after a pass near the Euler pole.
+    /// Integrator: "default" (tsit5:1e-4), tsit5:TOL, dp5:TOL, rk4:N or rk3:N (N substeps per 10 ms, at most 1000), rk4:M-N (M to N by the eyes' speed); fixed steps hand an eye with elastic tendons to error control. Within the accuracy limits against OpenSim on the committed suite and the generated family (README, Which settings to choose; docs/validation.md): the default, exact or tabulated, and rk4:4 to rk4:6; rk4:3, rk4:2-3 and looser tolerances are faster but miss the limits after a pass near the Euler pole.
     #[arg(long, default_value = "default")]
     integrator: String,
     /// Muscle paths: "exact" (the geometry every evaluation, as OpenSim), or

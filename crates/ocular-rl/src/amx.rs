@@ -3,8 +3,8 @@
 //!
 //! Why by hand: no crate on crates.io drives AMX from stable Rust (its
 //! intrinsics are unstable), and at the critic's shapes one AMX tile product
-//! does the work of 256 AVX-512 FMAs — 512 × 1024 × 64 took 143 µs here
-//! against 430–700 µs for f32 gemm on the development VM. The kernel is a few
+//! does the work of 256 AVX-512 FMAs (3–5× f32 gemm: docs/decisions.md,
+//! Learner). The kernel is a few
 //! tile instructions in `asm!`; everything around it (packing, edges,
 //! threads) is plain Rust.
 //!

@@ -5,7 +5,7 @@
 //! Why by hand and not as burn modules: at the paper's sizes (batch 64,
 //! 39 → 1024 → 512 → 300 → 1) burn-flex spent about 60 % of a DDPG update
 //! outside its matrix products — elementwise passes, allocation, the
-//! autodiff graph (profile in the README) — and the critic carries 98 % of the
+//! autodiff graph (docs/decisions.md) — and the critic carries 98 % of the
 //! update's arithmetic. The matrix products here are the same `gemm` kernels
 //! burn calls; what is written by hand is only the glue around them.
 //!
@@ -192,7 +192,7 @@ pub(crate) fn matmul_strided(
 /// Zeroes the gradient `d` where the ReLU output `x` is 0 (x > 0 exactly
 /// where the pre-activation was positive). A select, not a branch: half the
 /// units are off at random, and the mispredicted branch made this pass cost
-/// a quarter of a critic backward pass (0.28 ms) on the development VM.
+/// a quarter of a critic backward pass.
 pub(crate) fn relu_mask(d: &mut [f32], x: &[f32]) {
     for (g, &x) in d.iter_mut().zip(x) {
         *g = if x > 0.0 { *g } else { 0.0 };
@@ -227,8 +227,8 @@ pub fn chain(sizes: &[usize]) -> Vec<LayerSpec> {
 /// `dst = a·b` (rows `dst_rs` apart) with the rows of `dst` split evenly
 /// over `threads` threads of the current rayon pool, each running
 /// single-threaded gemm. For the weight gradients (inner dimension = the
-/// batch) this beats gemm's own split: 447 against 570 µs for
-/// 512 × 1024 × 64 on the development VM. Each element is still one
+/// batch) this beats gemm's own split (a fifth less time at the critic's
+/// shapes). Each element is still one
 /// single-threaded sum over the batch, so the bits do not change.
 fn matmul_split_rows(dst: &mut [f32], dst_rs: usize, a: View<'_>, b: View<'_>, threads: usize) {
     let (m, n) = (a.rows, b.cols);
@@ -254,8 +254,7 @@ fn matmul_split_rows(dst: &mut [f32], dst_rs: usize, a: View<'_>, b: View<'_>, t
 /// Row stride of a weight with `inputs` columns. Rows whose length is a
 /// multiple of 2 KiB alias in the L1 cache when gemm walks down a column of
 /// the weight (the input-gradient product Wᵀ·δ): one cache line of padding
-/// took that product at 512 × 1024 × 64 from 370–480 to 225–290 µs on two
-/// threads of the development VM.
+/// cuts that product's time by about 40 % at the critic's shapes.
 pub(crate) fn row_stride(inputs: usize) -> usize {
     if inputs > 0 && inputs.is_multiple_of(512) {
         inputs + 16

@@ -1,4 +1,4 @@
-//! Prints the README's table of muscle actions: each muscle excited alone
+//! Prints the table of muscle actions in docs/validation.md: each muscle excited alone
 //! (excitation 1, others at their default activation) for 0.3 s from rest,
 //! measured against the paper's Table 1.
 //!

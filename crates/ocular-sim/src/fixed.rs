@@ -16,9 +16,8 @@ use crate::muscle::activation_path;
 /// turn rate allows at both ends, or error control where none does. Parts
 /// that start out alike run as one plant, which gives each part the same
 /// bits as running it alone (they share no force), at the cost of one
-/// evaluation instead of several. Alone, each part would read half the data
-/// per evaluation (simulated L1 misses −38 %), but that ran ×0.972 under
-/// `rk4:2-3` (docs/speed-history.md, session 16).
+/// evaluation instead of several (faster than each part alone: see
+/// docs/decisions.md).
 pub(crate) fn step_fixed(
     model: &Model,
     data: &mut Data,

@@ -32,8 +32,7 @@ pub enum Integrator {
     /// Like every fixed-step method it paces each globe (each independent
     /// part of the plant) on its own. `rk4:2-3` takes 11.2 evaluations per
     /// bench-load step, against 16.1 for `rk4:3` and 18.1 for `rk4:4`, but
-    /// misses the accuracy limits after a pass near the Euler pole (README,
-    /// Accuracy / speed trade-off).
+    /// misses the accuracy limits after a pass near the Euler pole (docs/validation.md).
     Rk4Paced {
         /// Fewest substeps per control interval.
         fewest: u32,
@@ -119,9 +118,8 @@ impl std::fmt::Display for Integrator {
 }
 
 /// Most substeps per control step an integrator spec may ask for: 10 µs
-/// substeps, far finer than this plant needs (`rk4:6` is within 0.02° of
-/// OpenSim); `rk4:1000000` would take about 9 s per control step (at the
-/// README's 2.2 µs per exact evaluation).
+/// substeps, far finer than this plant needs; a million would take seconds
+/// per control step.
 pub const MAX_SUBSTEPS: u32 = 1000;
 
 impl std::str::FromStr for Integrator {

@@ -311,9 +311,8 @@ fn pennation(m: &Muscle, lf: f64) -> (f64, f64) {
 /// inverse force–velocity curve `fv_inv`. The returned `fiber_velocity` is the
 /// state's derivative; it is NaN when the damped model's velocity solve does
 /// not converge (OpenSim stops there), which makes the step fail cleanly.
-// Inlined although rigid tendons never take it: called out of line, it cost
-// the rigid-tendon evaluation 4.6 % of its speed (scripts/plant-ab, the
-// default integrator) at the same instruction count.
+// Inlined although rigid tendons never take it: called out of line, it
+// slowed the rigid-tendon evaluation at the same instruction count.
 #[inline(always)]
 pub fn elastic_tendon(
     m: &Muscle,

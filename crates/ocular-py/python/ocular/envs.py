@@ -35,11 +35,12 @@ class FixationEnv(Env):
     ``reward`` (``"paper"`` or ``"jeyerl"``), ``max_steps``, ``dy_range``, ``dz_range``,
     ``nominal_target``, ``weights``, ``normalized_actions``, ``tolerance`` (of the
     default integrator), ``paths`` (``"exact"``, or ``"table"`` / ``"table:N"`` for
-    tabulated muscle paths: faster, see the README), ``plant_failure``
+    tabulated muscle paths: faster, see docs/validation.md), ``plant_failure``
     (``"truncate"``: a step where the plant fails ends the episode as truncated, the
     reason in ``info["plant_error"]``; ``"error"``: it raises ``SimulationError``),
-    ``integrator`` (a spec of ``ocular simulate --integrator``, e.g. ``"rk4:2-3"``,
-    the fastest within the OpenSim accuracy limits; instead of ``tolerance``).
+    ``integrator`` (a spec of ``ocular simulate --integrator``, e.g. ``"rk4:4"``,
+    the default: the fastest within the OpenSim accuracy limits with tabulated
+    paths; instead of ``tolerance``).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
