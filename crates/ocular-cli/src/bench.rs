@@ -9,6 +9,7 @@ use std::time::Instant;
 use anyhow::Result;
 use ocular_env::{Env, EyeEnv, FixationConfig, VecEnv};
 use ocular_rl::ddpg::{Ddpg, DdpgConfig, UpdateProfile};
+use ocular_sim::load::{BenchLoad, XorShift64};
 use ocular_sim::{step, Data};
 
 /// Arguments of `ocular bench`.
@@ -98,32 +99,24 @@ fn agent_bench(
     Ok((updates, steps, profile))
 }
 
-/// The benchmark's action stream.
+/// The benchmark's action stream: the bench load ([`BenchLoad`]) as actions.
 struct Actions {
-    x: u64,
+    load: BenchLoad,
     current: Vec<f32>,
-    k: usize,
 }
 
 impl Actions {
     fn new(seed: u64, n: usize) -> Self {
         Self {
-            x: 0x9E37_79B9_7F4A_7C15 ^ seed.wrapping_mul(0x2545_F491_4F6C_DD1D),
+            load: BenchLoad::new(XorShift64::episode(seed), n, 0.05),
             current: vec![0.05; n],
-            k: 0,
         }
     }
 
     fn next(&mut self) -> &[f32] {
-        if self.k.is_multiple_of(5) {
-            for v in self.current.iter_mut() {
-                self.x ^= self.x << 13;
-                self.x ^= self.x >> 7;
-                self.x ^= self.x << 17;
-                *v = ((self.x >> 11) as f64 / (1u64 << 53) as f64) as f32;
-            }
+        for (a, &e) in self.current.iter_mut().zip(self.load.next_step()) {
+            *a = e as f32;
         }
-        self.k += 1;
         &self.current
     }
 }

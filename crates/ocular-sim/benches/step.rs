@@ -8,6 +8,7 @@
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use glam::DVec3;
 use ocular_model::default_model;
+use ocular_sim::load::{BenchLoad, XorShift64};
 use ocular_sim::wrap::wrap_sphere;
 use ocular_sim::{step, Data, Integrator, Paths};
 
@@ -41,27 +42,17 @@ fn bench_step(c: &mut Criterion) {
         d.integrator = integ;
         d.set_paths(&model, paths).expect("table");
         let mut k = 0u64;
-        let mut x: u64 = 0;
-        let mut u = vec![0.05; 12];
+        let mut load = BenchLoad::new(XorShift64::episode(1), 12, 0.05);
         c.bench_function(name, |b| {
             b.iter(|| {
                 if k.is_multiple_of(100) {
                     d = Data::new(&model);
                     d.integrator = integ;
                     d.set_paths(&model, paths).expect("table");
-                    x = 0x9E37_79B9_7F4A_7C15
-                        ^ (k / 100 % 80 + 1).wrapping_mul(0x2545_F491_4F6C_DD1D);
-                }
-                if k.is_multiple_of(5) {
-                    for v in u.iter_mut() {
-                        x ^= x << 13;
-                        x ^= x >> 7;
-                        x ^= x << 17;
-                        *v = (x >> 11) as f64 / (1u64 << 53) as f64;
-                    }
+                    load = BenchLoad::new(XorShift64::episode(k / 100 % 80 + 1), 12, 0.05);
                 }
                 k += 1;
-                d.set_excitations(&model, &u).expect("valid");
+                d.set_excitations(&model, load.next_step()).expect("valid");
                 step(&model, black_box(&mut d)).expect("no episode of the load runs away");
             })
         });

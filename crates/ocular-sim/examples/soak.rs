@@ -31,14 +31,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         d
     };
     let mut d = fresh();
-    // A small deterministic generator (xorshift) keeps the example dependency-free.
-    let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
-    let mut next = || {
-        x ^= x << 13;
-        x ^= x >> 7;
-        x ^= x << 17;
-        (x >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut rng = ocular_sim::load::XorShift64::new(0x9E37_79B9_7F4A_7C15);
+    let mut next = || rng.unit();
     let mut u = vec![0.0; model.muscles.len()];
     let t0 = std::time::Instant::now();
     let mut worst_angle: f64 = 0.0;

@@ -12,7 +12,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .transpose()?
         .unwrap_or(ocular_sim::DEFAULT_TOLERANCE);
     let model = default_model()?;
-    let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+    let mut rng = ocular_sim::load::XorShift64::new(0x9E37_79B9_7F4A_7C15);
     let mut u = vec![0.05; 12];
     let (mut acc, mut rej, mut ev, mut n) = (0, 0, 0.0, 0);
     for ep in 0..20 {
@@ -21,10 +21,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         for k in 0..100 {
             if k % 5 == 0 {
                 for v in u.iter_mut() {
-                    x ^= x << 13;
-                    x ^= x >> 7;
-                    x ^= x << 17;
-                    *v = (x >> 11) as f64 / (1u64 << 53) as f64;
+                    *v = rng.unit();
                 }
             }
             d.set_excitations(&model, &u)?;

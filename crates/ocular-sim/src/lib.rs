@@ -22,6 +22,7 @@ mod error;
 mod fixed;
 mod forward;
 mod integrator;
+pub mod load;
 mod muscle;
 pub mod output;
 mod parts;

@@ -1344,13 +1344,8 @@ mod tests {
         let mut worst = [0.0f64; 3];
         let mut exact_share = 0usize;
         let mut total = 0usize;
-        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
-        let mut rnd = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = crate::load::XorShift64::new(0x9e37_79b9_7f4a_7c15);
+        let mut rnd = || rng.unit();
         for (ti, jt) in table.joints.iter().enumerate() {
             let joint = (0..model.joints.len())
                 .find(|&j| model.joints[j].first_dof == jt.first_dof)
@@ -1421,13 +1416,8 @@ mod tests {
     fn the_contraction_sums_in_the_same_order_at_every_stride() {
         // This model's tables have a stride of 32 (one two-chunk pass) at a
         // pitch of 29; other models reach the one-chunk remainder too.
-        let mut x = 0x2545_F491_4F6C_DD1Du64;
-        let mut next = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            (x >> 40) as f32 / (1u64 << 24) as f32 - 0.5
-        };
+        let mut rng = crate::load::XorShift64::new(0x2545_F491_4F6C_DD1D);
+        let mut next = || (rng.next_u64() >> 40) as f32 / (1u64 << 24) as f32 - 0.5;
         for (stride, pitch) in [(16, 16), (16, 9), (32, 32), (32, 29), (48, 41), (64, 64)] {
             let values: Vec<i16> = (0..70 * stride)
                 .map(|_| (next() * 60000.0) as i16)
@@ -1470,13 +1460,8 @@ mod tests {
 
     #[test]
     fn the_branch_contraction_sums_in_the_same_order() {
-        let mut x = 0x9E37_79B9_7F4A_7C15u64;
-        let mut next = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            x >> 40
-        };
+        let mut rng = crate::load::XorShift64::new(0x9E37_79B9_7F4A_7C15);
+        let mut next = || rng.next_u64() >> 40;
         let (slots, s) = (3, 1);
         let nodes: [u32; 16] = std::array::from_fn(|r| 5 * r as u32 + 2);
         let index: Vec<u32> = (0..100 * slots).map(|_| (next() % 50) as u32).collect();

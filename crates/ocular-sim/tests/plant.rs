@@ -524,16 +524,13 @@ fn tabulated_paths_follow_the_exact_plant() {
     for d in [&mut exact, &mut table] {
         d.integrator = ocular_sim::Integrator::Dp5 { tolerance: 1e-8 };
     }
-    let mut x = 0x2545_f491_4f6c_dd1du64;
+    let mut rng = ocular_sim::load::XorShift64::new(0x2545_f491_4f6c_dd1d);
     let mut u = vec![0.0; 12];
     let (mut worst_gaze, mut worst_force) = (0.0f64, 0.0f64);
     for k in 0..100 {
         if k % 5 == 0 {
             for v in u.iter_mut() {
-                x ^= x << 13;
-                x ^= x >> 7;
-                x ^= x << 17;
-                *v = (x >> 11) as f64 / (1u64 << 53) as f64;
+                *v = rng.unit();
             }
         }
         for d in [&mut exact, &mut table] {
@@ -617,7 +614,7 @@ fn fixed_steps_hand_a_tumbling_eye_over_instead_of_spinning_it_up() {
         Integrator::Rk4 { substeps: 4 },
         Integrator::Rk4Paced { fewest: 2, most: 3 },
     ] {
-        let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+        let mut rng = ocular_sim::load::XorShift64::new(0x9E37_79B9_7F4A_7C15);
         let mut u = vec![0.05; 12];
         let mut d = Data::new(&model);
         let mut fastest: f64 = 0.0;
@@ -628,10 +625,7 @@ fn fixed_steps_hand_a_tumbling_eye_over_instead_of_spinning_it_up() {
             }
             if k % 5 == 0 {
                 for v in u.iter_mut() {
-                    x ^= x << 13;
-                    x ^= x >> 7;
-                    x ^= x << 17;
-                    *v = f64::from(((x >> 11) as f64 / (1u64 << 53) as f64) as f32);
+                    *v = f64::from(rng.unit() as f32);
                 }
             }
             d.set_excitations(&model, &u).unwrap();
