@@ -1,9 +1,12 @@
 //! The environment's settings that every task shares.
 
 use ocular_sim::{Integrator, Paths};
+use serde::{Deserialize, Serialize};
 
-/// What [`crate::EyeEnv`]'s step does when the plant fails.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+/// What [`crate::EyeEnv`]'s step does when the plant fails (`"truncate"`,
+/// `"error"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum PlantFailure {
     /// End the episode: `truncated`, the observation and reward of the
     /// unchanged state, the error in [`crate::Info::plant_error`]. A training run
@@ -14,11 +17,14 @@ pub enum PlantFailure {
     Error,
 }
 
+setting_names!(PlantFailure, "plant_failure", PlantFailure::Truncate => "truncate", PlantFailure::Error => "error");
+
 /// The environment's default integrator (see [`EnvConfig::integrator`]).
 pub const ENV_INTEGRATOR: Integrator = Integrator::Rk4 { substeps: 4 };
 
 /// The settings of [`crate::EyeEnv`] itself, whatever its task.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct EnvConfig {
     /// Control step, s. Default 0.01.
     pub control_step: f64,

@@ -7,13 +7,15 @@ use ocular_sim::actions::eye_angles;
 use ocular_sim::{Data, Integrator, Paths};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
 
 use crate::config::{EnvConfig, PlantFailure, ENV_INTEGRATOR};
 use crate::task::{Info, ResetOptions, RewardTerms, Task};
 use crate::{BoxSpace, EnvError};
 
-/// Order of the 27 observation elements.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+/// Order of the 27 observation elements (`"paper"`, `"jeyerl"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum ObsLayout {
     /// The paper's order: target (3), right PoG (3), left PoG (3), right-eye
     /// coordinates (3), left-eye coordinates (3), right activations (6: LR MR
@@ -25,8 +27,9 @@ pub enum ObsLayout {
     JEyeRL,
 }
 
-/// Which reward formula.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+/// Which reward formula (`"paper"`, `"jeyerl"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum RewardKind {
     /// The paper's equation: −w₁‖d_RO‖² − w₂‖d_LO‖² − w₃‖d_LR‖ − w₄·lr_y² −
     /// w₅·crossed, crossed = 1 when the right PoG lies left of (z below) the left PoG.
@@ -38,8 +41,12 @@ pub enum RewardKind {
     JEyeRL,
 }
 
+setting_names!(ObsLayout, "layout", ObsLayout::Paper => "paper", ObsLayout::JEyeRL => "jeyerl");
+setting_names!(RewardKind, "reward", RewardKind::Paper => "paper", RewardKind::JEyeRL => "jeyerl");
+
 /// Reward weights (w₁ … w₅ of the paper: 16, 16, 32, 64, 64).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct RewardWeights {
     /// Right PoG to target, per m².
     pub right_target: f64,
@@ -66,7 +73,10 @@ impl Default for RewardWeights {
 }
 
 /// Every setting of the fixation task, with the paper's values as defaults.
-#[derive(Debug, Clone, PartialEq)]
+/// Its serde form (missing keys take the defaults, unknown ones are errors)
+/// is what Python's keyword arguments and `spec()` use.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct FixationConfig {
     /// Control step, s. Default 0.01.
     pub control_step: f64,

@@ -14,6 +14,38 @@
 //! ([`Task`], implemented by [`Fixation`]: target sampling, observation
 //! layout, reward terms).
 
+/// `Display` and `FromStr` of a setting's enum by the names its serde form
+/// uses (`#[serde(rename_all = "lowercase")]`): one spelling for the CLI,
+/// config files and Python.
+macro_rules! setting_names {
+    ($t:ty, $field:literal, $($v:path => $n:literal),+ $(,)?) => {
+        impl std::fmt::Display for $t {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str(match self {
+                    $($v => $n),+
+                })
+            }
+        }
+
+        impl std::str::FromStr for $t {
+            type Err = $crate::EnvError;
+
+            fn from_str(s: &str) -> Result<Self, $crate::EnvError> {
+                match s {
+                    $($n => Ok($v),)+
+                    other => Err($crate::EnvError::InvalidConfig {
+                        field: $field,
+                        why: format!(
+                            "must be {}, not '{other}'",
+                            [$(concat!("'", $n, "'")),+].join(" or ")
+                        ),
+                    }),
+                }
+            }
+        }
+    };
+}
+
 mod config;
 mod env;
 mod fixation;

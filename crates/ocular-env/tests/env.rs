@@ -501,3 +501,25 @@ fn a_plant_failure_truncates_the_episode_or_is_an_error_as_configured() {
         Err(EnvError::Sim(SimError::StepTooSmall { .. }))
     ));
 }
+
+#[test]
+fn setting_names_read_back_and_bad_ones_are_config_errors() {
+    for l in [ObsLayout::Paper, ObsLayout::JEyeRL] {
+        assert_eq!(l.to_string().parse::<ObsLayout>().unwrap(), l);
+    }
+    for r in [RewardKind::Paper, RewardKind::JEyeRL] {
+        assert_eq!(r.to_string().parse::<RewardKind>().unwrap(), r);
+    }
+    for p in [PlantFailure::Truncate, PlantFailure::Error] {
+        assert_eq!(p.to_string().parse::<PlantFailure>().unwrap(), p);
+    }
+    assert_eq!(ObsLayout::JEyeRL.to_string(), "jeyerl");
+    assert_eq!(PlantFailure::Truncate.to_string(), "truncate");
+    match "sideways".parse::<ObsLayout>() {
+        Err(EnvError::InvalidConfig { field, why }) => {
+            assert_eq!(field, "layout");
+            assert!(why.contains("'paper' or 'jeyerl'"), "{why}");
+        }
+        other => panic!("{other:?}"),
+    }
+}

@@ -4,12 +4,9 @@
 use std::sync::Arc;
 
 use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArrayLike1, PyArrayLike2, PyArrayMethods};
-use ocular_env::{
-    Env, EnvError, EnvState, EyeEnv, FixationConfig, Info, ObsLayout, PlantFailure, ResetOptions,
-    RewardKind, RewardWeights, VecEnv,
-};
+use ocular_env::{Env, EnvError, EnvState, EyeEnv, FixationConfig, Info, ResetOptions, VecEnv};
 use ocular_model::Model;
-use ocular_sim::{output, step, Data, DataState, Integrator, Paths};
+use ocular_sim::{output, step, Data, DataState, Integrator, Paths, SimError};
 use pyo3::create_exception;
 use pyo3::exceptions::PyException;
 use pyo3::prelude::*;
@@ -65,6 +62,22 @@ fn env_err(e: EnvError) -> PyErr {
     }
 }
 
+/// The Python exception of a plant error, its message after `context`.
+fn sim_err(e: &SimError, context: &str) -> PyErr {
+    let msg = format!("{context}{e}");
+    match e {
+        SimError::ExcitationCount { .. }
+        | SimError::NonFiniteExcitation { .. }
+        | SimError::ExcitationOutOfRange { .. } => InvalidActionError::new_err(msg),
+        SimError::InvalidPathTable(_) | SimError::InvalidIntegrator(_) => ConfigError::new_err(msg),
+        SimError::NonFiniteState { .. }
+        | SimError::StateLength { .. }
+        | SimError::InvalidStep(_)
+        | SimError::NoMuscleEquilibrium { .. }
+        | SimError::StepTooSmall { .. } => SimulationError::new_err(msg),
+    }
+}
+
 fn load_model(path: Option<&str>) -> PyResult<Arc<Model>> {
     let m = match path {
         Some(p) => ocular_model::load_osim(std::path::Path::new(p)),
@@ -79,36 +92,6 @@ fn load_model(path: Option<&str>) -> PyResult<Arc<Model>> {
 struct Spec {
     model: Option<String>,
     config: FixationConfig,
-}
-
-/// The option named `value` of setting `what`, or a ConfigError listing both.
-fn choose<T>(what: &str, value: &str, options: [(&str, T); 2]) -> PyResult<T> {
-    let [(a, x), (b, y)] = options;
-    match value {
-        v if v == a => Ok(x),
-        v if v == b => Ok(y),
-        other => Err(ConfigError::new_err(format!(
-            "{what} must be '{a}' or '{b}', not '{other}'"
-        ))),
-    }
-}
-
-/// The default integrator at `tolerance`, or the one `spec` names
-/// (`"rk4:2-3"`, `"tsit5:1e-4"`, … as `ocular simulate --integrator`), or,
-/// given neither, `otherwise`.
-fn choose_env_integrator(
-    tolerance: Option<f64>,
-    spec: Option<&str>,
-    otherwise: Integrator,
-) -> PyResult<Integrator> {
-    match (tolerance, spec) {
-        (Some(_), Some(_)) => Err(ConfigError::new_err(
-            "give tolerance (the default integrator's) or integrator, not both",
-        )),
-        (Some(t), None) => choose_integrator(t, None),
-        (None, Some(s)) => choose_integrator(ocular_sim::DEFAULT_TOLERANCE, Some(s)),
-        (None, None) => Ok(otherwise),
-    }
 }
 
 /// The default integrator at `tolerance`, or the one `spec` names
@@ -128,129 +111,49 @@ fn choose_integrator(tolerance: f64, spec: Option<&str>) -> PyResult<Integrator>
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn make_spec(
-    model: Option<String>,
-    layout: &str,
-    reward: &str,
-    max_steps: usize,
-    dy_range: f64,
-    dz_range: f64,
-    nominal_target: (f64, f64, f64),
-    weights: Option<&Bound<'_, PyDict>>,
-    normalized_actions: bool,
-    tolerance: Option<f64>,
-    paths: &str,
-    plant_failure: &str,
-    integrator: Option<&str>,
-) -> PyResult<Spec> {
-    let plant_failure = choose(
-        "plant_failure",
-        plant_failure,
-        [
-            ("truncate", PlantFailure::Truncate),
-            ("error", PlantFailure::Error),
-        ],
-    )?;
-    let paths: Paths = paths
-        .parse()
-        .map_err(|e: ocular_sim::SimError| ConfigError::new_err(e.to_string()))?;
-    let layout = choose(
-        "layout",
-        layout,
-        [("paper", ObsLayout::Paper), ("jeyerl", ObsLayout::JEyeRL)],
-    )?;
-    let reward = choose(
-        "reward",
-        reward,
-        [("paper", RewardKind::Paper), ("jeyerl", RewardKind::JEyeRL)],
-    )?;
-    let mut w = RewardWeights::default();
-    if let Some(d) = weights {
-        for (k, v) in d.iter() {
+/// The settings of Python keyword arguments: `model` (an .osim path) and
+/// `tolerance` (of the default integrator, instead of `integrator`) are the
+/// binding's own; every other key is a [`FixationConfig`] field in its serde
+/// form, missing ones taking Rust's defaults. `None` for `integrator` or
+/// `weights` means the default.
+fn spec_from_kwargs(py: Python<'_>, kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Spec> {
+    let mut model = None;
+    let mut tolerance = None;
+    let mut integrator_given = false;
+    let settings = PyDict::new(py);
+    if let Some(kw) = kwargs {
+        for (k, v) in kw.iter() {
             let key: String = k.extract()?;
-            let v: f64 = v.extract()?;
             match key.as_str() {
-                "right_target" => w.right_target = v,
-                "left_target" => w.left_target = v,
-                "pog_pog" => w.pog_pog = v,
-                "vertical" => w.vertical = v,
-                "crossed" => w.crossed = v,
-                other => {
-                    return Err(ConfigError::new_err(format!(
-                        "unknown reward weight '{other}'"
-                    )))
+                "model" => model = v.extract()?,
+                "tolerance" => tolerance = v.extract()?,
+                "integrator" | "weights" if v.is_none() => {}
+                _ => {
+                    integrator_given |= key == "integrator";
+                    settings.set_item(k, v)?;
                 }
             }
         }
     }
-    let integrator =
-        choose_env_integrator(tolerance, integrator, FixationConfig::default().integrator)?;
-    Ok(Spec {
-        model,
-        config: FixationConfig {
-            max_steps,
-            dy_range,
-            dz_range,
-            nominal_target: [nominal_target.0, nominal_target.1, nominal_target.2],
-            layout,
-            reward,
-            weights: w,
-            normalized_actions,
-            integrator,
-            paths,
-            plant_failure,
-            ..FixationConfig::default()
-        },
-    })
+    let mut config: FixationConfig = pythonize::depythonize(&settings)
+        .map_err(|e| ConfigError::new_err(format!("invalid settings: {e}")))?;
+    if let Some(t) = tolerance {
+        if integrator_given {
+            return Err(ConfigError::new_err(
+                "give tolerance (the default integrator's) or integrator, not both",
+            ));
+        }
+        config.integrator = choose_integrator(t, None)?;
+    }
+    Ok(Spec { model, config })
 }
 
+/// The keyword arguments that re-create the environment of `s`.
 fn spec_dict<'py>(py: Python<'py>, s: &Spec) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    let c = &s.config;
+    let d = pythonize::pythonize(py, &s.config)
+        .map_err(|e| ConfigError::new_err(e.to_string()))?
+        .downcast_into::<PyDict>()?;
     d.set_item("model", s.model.clone())?;
-    d.set_item(
-        "layout",
-        match c.layout {
-            ObsLayout::Paper => "paper",
-            ObsLayout::JEyeRL => "jeyerl",
-        },
-    )?;
-    d.set_item(
-        "reward",
-        match c.reward {
-            RewardKind::Paper => "paper",
-            RewardKind::JEyeRL => "jeyerl",
-        },
-    )?;
-    d.set_item("max_steps", c.max_steps)?;
-    d.set_item("dy_range", c.dy_range)?;
-    d.set_item("dz_range", c.dz_range)?;
-    d.set_item(
-        "nominal_target",
-        (
-            c.nominal_target[0],
-            c.nominal_target[1],
-            c.nominal_target[2],
-        ),
-    )?;
-    let w = PyDict::new(py);
-    w.set_item("right_target", c.weights.right_target)?;
-    w.set_item("left_target", c.weights.left_target)?;
-    w.set_item("pog_pog", c.weights.pog_pog)?;
-    w.set_item("vertical", c.weights.vertical)?;
-    w.set_item("crossed", c.weights.crossed)?;
-    d.set_item("weights", w)?;
-    d.set_item("normalized_actions", c.normalized_actions)?;
-    d.set_item("integrator", c.integrator.to_string())?;
-    d.set_item("paths", c.paths.to_string())?;
-    d.set_item(
-        "plant_failure",
-        match c.plant_failure {
-            PlantFailure::Truncate => "truncate",
-            PlantFailure::Error => "error",
-        },
-    )?;
     Ok(d)
 }
 
@@ -383,39 +286,12 @@ struct FixationEnv {
 
 #[pymethods]
 impl FixationEnv {
+    /// The fixation task; keyword arguments as `ocular._native.defaults()`
+    /// lists them (Rust's defaults), plus `model` and `tolerance`.
     #[new]
-    #[pyo3(signature = (model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=None, paths="table", plant_failure="truncate", integrator=None))]
-    #[allow(clippy::too_many_arguments)]
-    fn new(
-        model: Option<String>,
-        layout: &str,
-        reward: &str,
-        max_steps: usize,
-        dy_range: f64,
-        dz_range: f64,
-        nominal_target: (f64, f64, f64),
-        weights: Option<&Bound<'_, PyDict>>,
-        normalized_actions: bool,
-        tolerance: Option<f64>,
-        paths: &str,
-        plant_failure: &str,
-        integrator: Option<&str>,
-    ) -> PyResult<Self> {
-        let spec = make_spec(
-            model,
-            layout,
-            reward,
-            max_steps,
-            dy_range,
-            dz_range,
-            nominal_target,
-            weights,
-            normalized_actions,
-            tolerance,
-            paths,
-            plant_failure,
-            integrator,
-        )?;
+    #[pyo3(signature = (**kwargs))]
+    fn new(py: Python<'_>, kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        let spec = spec_from_kwargs(py, kwargs)?;
         let m = load_model(spec.model.as_deref())?;
         let inner = EyeEnv::new(m, spec.config.clone()).map_err(env_err)?;
         Ok(Self { inner, spec })
@@ -561,41 +437,17 @@ struct FixationVecEnv {
 
 #[pymethods]
 impl FixationVecEnv {
+    /// `num_envs` fixation environments on `threads` threads (0: all
+    /// cores); keyword arguments as [`FixationEnv`]'s.
     #[new]
-    #[pyo3(signature = (num_envs, threads=0, model=None, layout="paper", reward="paper", max_steps=100, dy_range=0.16, dz_range=0.32, nominal_target=(1.0, 0.0, 0.0), weights=None, normalized_actions=false, tolerance=None, paths="table", plant_failure="truncate", integrator=None))]
-    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (num_envs, threads=0, **kwargs))]
     fn new(
+        py: Python<'_>,
         num_envs: usize,
         threads: usize,
-        model: Option<String>,
-        layout: &str,
-        reward: &str,
-        max_steps: usize,
-        dy_range: f64,
-        dz_range: f64,
-        nominal_target: (f64, f64, f64),
-        weights: Option<&Bound<'_, PyDict>>,
-        normalized_actions: bool,
-        tolerance: Option<f64>,
-        paths: &str,
-        plant_failure: &str,
-        integrator: Option<&str>,
+        kwargs: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
-        let spec = make_spec(
-            model,
-            layout,
-            reward,
-            max_steps,
-            dy_range,
-            dz_range,
-            nominal_target,
-            weights,
-            normalized_actions,
-            tolerance,
-            paths,
-            plant_failure,
-            integrator,
-        )?;
+        let spec = spec_from_kwargs(py, kwargs)?;
         let m = load_model(spec.model.as_deref())?;
         let inner = VecEnv::new(m, spec.config.clone(), num_envs, threads).map_err(env_err)?;
         Ok(Self { inner, spec })
@@ -740,28 +592,21 @@ impl Plant {
         }
         let rows: Vec<Vec<f64>> = x.rows().into_iter().map(|r| r.to_vec()).collect();
         let model = self.model.clone();
-        let result = py.allow_threads(move || -> Result<(Vec<String>, Vec<Vec<f64>>), String> {
+        let (h, out) = py.allow_threads(move || -> PyResult<(Vec<String>, Vec<Vec<f64>>)> {
             let mut d = Data::new(&model);
             d.integrator = integrator;
-            d.set_paths(&model, paths).map_err(|e| e.to_string())?;
+            d.set_paths(&model, paths).map_err(|e| sim_err(&e, ""))?;
             if equilibrate {
-                d.equilibrate_muscles(&model).map_err(|e| e.to_string())?;
+                d.equilibrate_muscles(&model).map_err(|e| sim_err(&e, ""))?;
             }
             let mut out = vec![output::row(&model, &mut d)];
             for (k, r) in rows.iter().enumerate() {
                 d.set_excitations(&model, r)
-                    .map_err(|e| format!("row {k}: {e}"))?;
-                step(&model, &mut d).map_err(|e| format!("step {k}: {e}"))?;
+                    .map_err(|e| sim_err(&e, &format!("row {k}: ")))?;
+                step(&model, &mut d).map_err(|e| sim_err(&e, &format!("step {k}: ")))?;
                 out.push(output::row(&model, &mut d));
             }
             Ok((output::columns(&model), out))
-        });
-        let (h, out) = result.map_err(|e| {
-            if e.contains("excitation") {
-                InvalidActionError::new_err(e)
-            } else {
-                SimulationError::new_err(e)
-            }
         })?;
         let dict = PyDict::new(py);
         for (c, name) in h.iter().enumerate() {
@@ -772,8 +617,21 @@ impl Plant {
     }
 }
 
+/// The fixation task's settings and their defaults, as keyword arguments.
+#[pyfunction]
+fn defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    spec_dict(
+        py,
+        &Spec {
+            model: None,
+            config: FixationConfig::default(),
+        },
+    )
+}
+
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(defaults, m)?)?;
     m.add_class::<FixationEnv>()?;
     m.add_class::<FixationVecEnv>()?;
     m.add_class::<Plant>()?;

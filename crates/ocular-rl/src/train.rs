@@ -25,57 +25,14 @@ use serde::{Deserialize, Serialize};
 use crate::ddpg::{Ddpg, DdpgConfig};
 use crate::{store, PolicyError};
 
-/// Observation layout, as written in a config file.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum Layout {
-    /// The paper's order (right activations before left).
-    #[default]
-    Paper,
-    /// The order of the paper's code.
-    Jeyerl,
-}
-
-impl From<Layout> for ObsLayout {
-    fn from(l: Layout) -> Self {
-        match l {
-            Layout::Paper => ObsLayout::Paper,
-            Layout::Jeyerl => ObsLayout::JEyeRL,
-        }
-    }
-}
-
-/// What an environment step does when the plant fails, as written in a
-/// config file.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum OnPlantFailure {
-    /// End the episode (truncated) and go on with the next one.
-    #[default]
-    Truncate,
-    /// Stop the run with the error.
-    Error,
-}
-
-/// Reward formula, as written in a config file.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum Reward {
-    /// The paper's equation.
-    #[default]
-    Paper,
-    /// The paper's code.
-    Jeyerl,
-}
-
 /// The task settings a training run may change.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TaskConfig {
-    /// Observation layout.
-    pub layout: Layout,
-    /// Reward formula.
-    pub reward: Reward,
+    /// Observation layout: "paper" or "jeyerl".
+    pub layout: ObsLayout,
+    /// Reward formula: "paper" or "jeyerl".
+    pub reward: RewardKind,
     /// Steps per episode. Paper: 100.
     pub max_steps: usize,
     /// Half-range of the vertical target offset, m. Paper: 0.16.
@@ -91,21 +48,21 @@ pub struct TaskConfig {
     pub integrator: String,
     /// When the plant fails (the model's dynamics can run away in a
     /// tumbling globe): "truncate" the episode (default) or stop with an "error".
-    pub plant_failure: OnPlantFailure,
+    pub plant_failure: PlantFailure,
 }
 
 impl Default for TaskConfig {
     fn default() -> Self {
         let f = FixationConfig::default();
         Self {
-            layout: Layout::Paper,
-            reward: Reward::Paper,
+            layout: f.layout,
+            reward: f.reward,
             max_steps: f.max_steps,
             dy_range: f.dy_range,
             dz_range: f.dz_range,
             paths: f.paths.to_string(),
             integrator: f.integrator.to_string(),
-            plant_failure: OnPlantFailure::Truncate,
+            plant_failure: f.plant_failure,
         }
     }
 }
@@ -122,20 +79,14 @@ impl TaskConfig {
             .parse()
             .map_err(|e| PolicyError::Config(format!("task.integrator: {e}")))?;
         Ok(FixationConfig {
-            layout: self.layout.into(),
-            reward: match self.reward {
-                Reward::Paper => RewardKind::Paper,
-                Reward::Jeyerl => RewardKind::JEyeRL,
-            },
+            layout: self.layout,
+            reward: self.reward,
             max_steps: self.max_steps,
             dy_range: self.dy_range,
             dz_range: self.dz_range,
             paths,
             integrator,
-            plant_failure: match self.plant_failure {
-                OnPlantFailure::Truncate => PlantFailure::Truncate,
-                OnPlantFailure::Error => PlantFailure::Error,
-            },
+            plant_failure: self.plant_failure,
             ..FixationConfig::default()
         })
     }
@@ -303,16 +254,10 @@ pub fn episode_seed(seed: u64, k: usize) -> u64 {
 }
 
 /// Metadata written into an actor file.
-pub fn actor_metadata(layout: Layout, extra: &[(&str, String)]) -> HashMap<String, String> {
+pub fn actor_metadata(layout: ObsLayout, extra: &[(&str, String)]) -> HashMap<String, String> {
     let mut m = HashMap::new();
     m.insert("format".into(), "ocular-actor".into());
-    m.insert(
-        "layout".into(),
-        match layout {
-            Layout::Paper => "paper".into(),
-            Layout::Jeyerl => "jeyerl".into(),
-        },
-    );
+    m.insert("layout".into(), layout.to_string());
     for (k, v) in extra {
         m.insert((*k).into(), v.clone());
     }

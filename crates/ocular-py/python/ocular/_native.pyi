@@ -12,23 +12,14 @@ class InvalidActionError(OcularError): ...
 class ResetNeeded(OcularError): ...
 class SimulationError(OcularError): ...
 
+def defaults() -> dict[str, Any]:
+    """The fixation task's settings with Rust's defaults, as keyword arguments."""
+
 class FixationEnv:
-    def __init__(
-        self,
-        model: str | None = None,
-        layout: str = "paper",
-        reward: str = "paper",
-        max_steps: int = 100,
-        dy_range: float = 0.16,
-        dz_range: float = 0.32,
-        nominal_target: tuple[float, float, float] = (1.0, 0.0, 0.0),
-        weights: dict[str, float] | None = None,
-        normalized_actions: bool = False,
-        tolerance: float | None = None,
-        paths: str = "table",
-        plant_failure: str = "truncate",
-        integrator: str | None = None,
-    ) -> None: ...
+    def __init__(self, **kwargs: Any) -> None:
+        """Keyword arguments: those of ``defaults()``, plus ``model`` (an .osim
+        path) and ``tolerance`` (of the default integrator, instead of
+        ``integrator``)."""
     def spec(self) -> dict[str, Any]: ...
     @property
     def observation_low(self) -> npt.NDArray[np.float32]: ...

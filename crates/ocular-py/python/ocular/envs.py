@@ -30,11 +30,13 @@ def _options(options: dict[str, Any] | None) -> dict[str, Any]:
 class FixationEnv(Env):
     """The paper's fixation task: 27 observations, 12 excitations, 10 ms steps, 100 steps.
 
-    Keyword arguments (all optional) are those of ``ocular._native.FixationEnv``:
+    Keyword arguments (all optional) are those of ``ocular._native.FixationEnv``;
+    ``ocular._native.defaults()`` lists them with Rust's defaults:
     ``model`` (path to an .osim; default: the embedded paper model), ``layout`` and
-    ``reward`` (``"paper"`` or ``"jeyerl"``), ``max_steps``, ``dy_range``, ``dz_range``,
-    ``nominal_target``, ``weights``, ``normalized_actions``, ``tolerance`` (of the
-    default integrator), ``paths`` (``"exact"``, or ``"table"`` / ``"table:N"`` for
+    ``reward`` (``"paper"`` or ``"jeyerl"``), ``control_step``, ``max_steps``,
+    ``dy_range``, ``dz_range``, ``nominal_target``, ``weights`` (any of
+    ``right_target``, ``left_target``, ``pog_pog``, ``vertical``, ``crossed``),
+    ``normalized_actions``, ``tolerance`` (of the default integrator), ``paths`` (``"exact"``, or ``"table"`` / ``"table:N"`` for
     tabulated muscle paths: faster, see docs/validation.md), ``plant_failure``
     (``"truncate"``: a step where the plant fails ends the episode as truncated, the
     reason in ``info["plant_error"]``; ``"error"``: it raises ``SimulationError``),
