@@ -11,9 +11,11 @@
 //! Layers and names follow jEyeRL's `networks.Actor` state_dict (see
 //! [`crate::nets::Actor`] for the architecture).
 
-use crate::mlp::{matmul, matmul_strided, relu_mask, LayerSpec, Params, View};
+use crate::kernels::gemm::{matmul, matmul_strided, relu_mask};
+use crate::kernels::view::View;
+use crate::mlp::{LayerSpec, Params};
 use crate::nets::{NamedTensors, ACTOR_LINEARS, ACT_DIM, OBS_DIM};
-use crate::PolicyError;
+use crate::RlError;
 
 const OBS1: usize = 0;
 const OBS2: usize = 1;
@@ -200,7 +202,7 @@ fn dense_back(
 impl ActorNet {
     /// From jEyeRL-named tensors (the layout of [`ActorNet::export`] and of
     /// [`crate::nets::Actor::export`]).
-    pub fn import(t: &NamedTensors) -> Result<Self, PolicyError> {
+    pub fn import(t: &NamedTensors) -> Result<Self, RlError> {
         let layers = actor_layers();
         Ok(Self {
             params: Params::import(&layers, t, "")?,

@@ -13,11 +13,11 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::actor::{actor_layers, ActorNet, ActorTape};
-use crate::amx::PackedWeight;
+use crate::kernels::amx::PackedWeight;
 use crate::mlp::{grads_for, Adam, LayerSpec, Mlp, Params, Precision, Tape};
 use crate::nets::{Actor, Critic, Init, NamedTensors, ACT_DIM, CRITIC_HIDDEN, OBS_DIM};
 use crate::replay::{Batch, Replay};
-use crate::{store, PolicyError};
+use crate::{store, RlError};
 
 /// Exploration noise added to the actor's excitations while training
 /// (the result is clipped to [0, 1]).
@@ -124,8 +124,8 @@ impl Default for DdpgConfig {
 
 impl DdpgConfig {
     /// Checks ranges; the message names the field.
-    pub fn validate(&self) -> Result<(), PolicyError> {
-        let bad = |f: &str, why: &str| Err(PolicyError::Config(format!("ddpg.{f}: {why}")));
+    pub fn validate(&self) -> Result<(), RlError> {
+        let bad = |f: &str, why: &str| Err(RlError::Config(format!("ddpg.{f}: {why}")));
         if !(0.0..=1.0).contains(&self.gamma) {
             return bad("gamma", "must be in [0, 1]");
         }
@@ -137,7 +137,7 @@ impl DdpgConfig {
         }
         self.precision
             .check()
-            .map_err(|e| PolicyError::Config(format!("ddpg.precision: {e}")))?;
+            .map_err(|e| RlError::Config(format!("ddpg.precision: {e}")))?;
         if self.batch_size == 0 {
             return bad("batch_size", "must be positive");
         }
@@ -330,7 +330,7 @@ impl Scratch {
     }
 }
 
-fn pool(threads: usize) -> Result<Option<Arc<rayon::ThreadPool>>, PolicyError> {
+fn pool(threads: usize) -> Result<Option<Arc<rayon::ThreadPool>>, RlError> {
     if threads <= 1 {
         return Ok(None);
     }
@@ -340,7 +340,7 @@ fn pool(threads: usize) -> Result<Option<Arc<rayon::ThreadPool>>, PolicyError> {
         .start_handler(|_| crate::flush_denormals())
         .build()
         .map(|p| Some(Arc::new(p)))
-        .map_err(|e| PolicyError::Config(format!("ddpg.threads: {e}")))
+        .map_err(|e| RlError::Config(format!("ddpg.threads: {e}")))
 }
 
 fn tensor2(v: &[f32], rows: usize, cols: usize, device: &Device) -> Tensor<2> {
@@ -349,7 +349,7 @@ fn tensor2(v: &[f32], rows: usize, cols: usize, device: &Device) -> Tensor<2> {
 
 impl Ddpg {
     /// A new learner; networks initialised from `seed`.
-    pub fn new(config: DdpgConfig, seed: u64) -> Result<Self, PolicyError> {
+    pub fn new(config: DdpgConfig, seed: u64) -> Result<Self, RlError> {
         config.validate()?;
         let device = device().inner();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -405,7 +405,7 @@ impl Ddpg {
 
     /// Excitations for one observation; with `explore`, plus the configured
     /// noise, clipped to [0, 1].
-    pub fn act(&mut self, obs: &[f32], explore: bool) -> Result<[f32; ACT_DIM], PolicyError> {
+    pub fn act(&mut self, obs: &[f32], explore: bool) -> Result<[f32; ACT_DIM], RlError> {
         self.act_env(0, obs, explore)
     }
 
@@ -417,15 +417,15 @@ impl Ddpg {
         env: usize,
         obs: &[f32],
         explore: bool,
-    ) -> Result<[f32; ACT_DIM], PolicyError> {
+    ) -> Result<[f32; ACT_DIM], RlError> {
         if env >= self.ou.len() {
-            return Err(PolicyError::Config(format!(
+            return Err(RlError::Config(format!(
                 "environment {env} not started ({} running)",
                 self.ou.len()
             )));
         }
         if obs.len() != OBS_DIM || obs.iter().any(|v| !v.is_finite()) {
-            return Err(PolicyError::Observation);
+            return Err(RlError::Observation);
         }
         let tape = &mut self.scratch.act_tape;
         self.actor.forward(obs, tape);
@@ -649,8 +649,8 @@ impl Ddpg {
 
     /// Saves everything needed to continue exactly: the four networks,
     /// both optimisers' state, the replay buffer and the random stream.
-    pub fn save(&self, dir: &Path) -> Result<(), PolicyError> {
-        std::fs::create_dir_all(dir).map_err(|source| PolicyError::Io {
+    pub fn save(&self, dir: &Path) -> Result<(), RlError> {
+        std::fs::create_dir_all(dir).map_err(|source| RlError::Io {
             path: dir.display().to_string(),
             source,
         })?;
@@ -686,7 +686,7 @@ impl Ddpg {
     }
 
     /// Restores a learner saved by [`Ddpg::save`] with the same config.
-    pub fn load(config: DdpgConfig, dir: &Path) -> Result<Self, PolicyError> {
+    pub fn load(config: DdpgConfig, dir: &Path) -> Result<Self, RlError> {
         config.validate()?;
         let (nets, _) = store::read(&dir.join("networks.safetensors"))?;
         let part = |p: &str| -> NamedTensors {
@@ -699,32 +699,32 @@ impl Ddpg {
         let actor_target = ActorNet::import(&part("actor_target."))?;
         let critic_target = Mlp::import(&CRITIC_SIZES, &part("critic_target."))?;
         let (replay, meta) = store::read(&dir.join("replay.safetensors"))?;
-        let get = |k: &str| -> Result<&String, PolicyError> {
+        let get = |k: &str| -> Result<&String, RlError> {
             meta.get(k)
-                .ok_or_else(|| PolicyError::Format(format!("replay metadata lacks {k}")))
+                .ok_or_else(|| RlError::Format(format!("replay metadata lacks {k}")))
         };
-        let num = |k: &str| -> Result<u64, PolicyError> {
+        let num = |k: &str| -> Result<u64, RlError> {
             get(k)?
                 .parse()
-                .map_err(|_| PolicyError::Format(format!("replay metadata {k}")))
+                .map_err(|_| RlError::Format(format!("replay metadata {k}")))
         };
         let replay = Replay::import(&replay, num("pos")? as usize, config.replay_capacity)?;
         let rng = rng_from_state(get("seed_state")?)?;
         let ou_v: Vec<f32> = serde_json::from_str(get("ou")?)
-            .map_err(|_| PolicyError::Format("replay metadata ou".into()))?;
+            .map_err(|_| RlError::Format("replay metadata ou".into()))?;
         if ou_v.is_empty() || !ou_v.len().is_multiple_of(ACT_DIM) {
-            return Err(PolicyError::Format("replay metadata ou".into()));
+            return Err(RlError::Format("replay metadata ou".into()));
         }
         let ou: Vec<[f32; ACT_DIM]> = ou_v
             .chunks_exact(ACT_DIM)
             .map(|c| std::array::from_fn(|i| c[i]))
             .collect();
-        let adam = |name: &str, layers: &[LayerSpec]| -> Result<Adam, PolicyError> {
+        let adam = |name: &str, layers: &[LayerSpec]| -> Result<Adam, RlError> {
             let (moments, meta) = store::read(&dir.join(name))?;
             let step = meta
                 .get("step")
                 .and_then(|v| v.parse().ok())
-                .ok_or_else(|| PolicyError::Format(format!("{name} lacks its step")))?;
+                .ok_or_else(|| RlError::Format(format!("{name} lacks its step")))?;
             let mut a = Adam::import(layers, config.adam_betas, config.adam_eps, &moments, step)?;
             a.set_threads(config.threads);
             Ok(a)
@@ -750,23 +750,19 @@ impl Ddpg {
 }
 
 /// Excitations of an actor for one observation.
-pub fn act_with(
-    actor: &Actor,
-    obs: &[f32],
-    device: &Device,
-) -> Result<[f32; ACT_DIM], PolicyError> {
+pub fn act_with(actor: &Actor, obs: &[f32], device: &Device) -> Result<[f32; ACT_DIM], RlError> {
     if obs.len() != OBS_DIM || obs.iter().any(|v| !v.is_finite()) {
-        return Err(PolicyError::Observation);
+        return Err(RlError::Observation);
     }
     let out = actor
         .forward(tensor2(obs, 1, OBS_DIM, device))
         .inner()
         .into_data()
         .try_to_vec::<f32>()
-        .map_err(|e| PolicyError::Format(format!("{e:?}")))?;
+        .map_err(|e| RlError::Format(format!("{e:?}")))?;
     let mut a = [0.0; ACT_DIM];
     if out.len() != ACT_DIM {
-        return Err(PolicyError::Format("actor output".into()));
+        return Err(RlError::Format("actor output".into()));
     }
     a.copy_from_slice(&out);
     Ok(a)
@@ -782,8 +778,8 @@ fn rng_state(rng: &ChaCha8Rng) -> String {
     )
 }
 
-fn rng_from_state(s: &str) -> Result<ChaCha8Rng, PolicyError> {
-    let bad = || PolicyError::Format(format!("random-stream state {s:?}"));
+fn rng_from_state(s: &str) -> Result<ChaCha8Rng, RlError> {
+    let bad = || RlError::Format(format!("random-stream state {s:?}"));
     let mut it = s.split(':');
     let (seed, stream, pos) = (
         it.next().ok_or_else(bad)?,

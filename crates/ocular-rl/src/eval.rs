@@ -19,7 +19,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::train::episode_seed;
-use crate::{Policy, PolicyError};
+use crate::{Policy, RlError};
 
 /// One evaluated episode, step by step (after each step).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -43,8 +43,8 @@ impl Trace {
     }
 }
 
-fn env_err(e: ocular_env::EnvError) -> PolicyError {
-    PolicyError::Config(format!("environment: {e}"))
+fn env_err(e: ocular_env::EnvError) -> RlError {
+    RlError::Config(format!("environment: {e}"))
 }
 
 /// Runs one episode of `policy` from `reset`.
@@ -53,7 +53,7 @@ pub fn run_episode(
     policy: &Policy,
     seed: u64,
     reset: Option<&ResetOptions>,
-) -> Result<Trace, PolicyError> {
+) -> Result<Trace, RlError> {
     let (mut obs, info) = env.reset(Some(seed), reset).map_err(env_err)?;
     let mut t = Trace {
         target: info.target,
@@ -78,7 +78,7 @@ pub fn run_episode(
     }
 }
 
-fn env_for(model: &Arc<Model>, policy: &Policy, max_steps: usize) -> Result<EyeEnv, PolicyError> {
+fn env_for(model: &Arc<Model>, policy: &Policy, max_steps: usize) -> Result<EyeEnv, RlError> {
     EyeEnv::new(
         model.clone(),
         FixationConfig {
@@ -98,7 +98,7 @@ pub fn random_returns(
     episodes: usize,
     max_steps: usize,
     seed: u64,
-) -> Result<Vec<Trace>, PolicyError> {
+) -> Result<Vec<Trace>, RlError> {
     let env = env_for(model, policy, max_steps)?;
     (0..episodes)
         .into_par_iter()
@@ -149,9 +149,9 @@ pub fn grid(
     jitter: Jitter,
     max_steps: usize,
     seed: u64,
-) -> Result<Vec<([f64; 2], Vec<Trace>)>, PolicyError> {
+) -> Result<Vec<([f64; 2], Vec<Trace>)>, RlError> {
     if !(jitter.x[0] <= jitter.x[1] && jitter.yz >= 0.0) {
-        return Err(PolicyError::Config("jitter: empty range".into()));
+        return Err(RlError::Config("jitter: empty range".into()));
     }
     let env = env_for(model, policy, max_steps)?;
     let cells = grid_cells();

@@ -15,41 +15,11 @@
 //! networks are a few small dense layers, so a hand-written f32 forward is
 //! simpler than pulling in a tensor library for inference.
 
-use thiserror::Error;
+use crate::RlError;
 
 /// The paper's trained actor weights (jEyeRL, MIT licence, © 2022 Julie Iskander), embedded.
 pub const JEYERL_ACTOR_SAFETENSORS: &[u8] =
     include_bytes!("../../../models/jeyerl/jEyeRL_trained_actor.safetensors");
-
-/// Errors of loading or running a policy.
-#[derive(Debug, Error)]
-pub enum PolicyError {
-    /// The file could not be read.
-    #[error("cannot read {path}: {source}")]
-    Io {
-        /// Path.
-        path: String,
-        /// Cause.
-        source: std::io::Error,
-    },
-    /// The safetensors data is malformed.
-    #[error("invalid safetensors: {0}")]
-    Format(String),
-    /// A tensor is missing or has the wrong shape or type.
-    #[error("tensor {name}: {why}")]
-    Tensor {
-        /// Tensor name.
-        name: String,
-        /// What is wrong.
-        why: String,
-    },
-    /// A configuration value is out of range.
-    #[error("invalid configuration: {0}")]
-    Config(String),
-    /// The observation has the wrong length or is not finite.
-    #[error("observation must have 27 finite values")]
-    Observation,
-}
 
 #[derive(Debug, Clone)]
 struct Dense {
@@ -104,13 +74,13 @@ pub struct JEyeRLActor {
 
 impl JEyeRLActor {
     /// The embedded trained actor of the paper.
-    pub fn paper() -> Result<Self, PolicyError> {
+    pub fn paper() -> Result<Self, RlError> {
         Self::from_safetensors(JEYERL_ACTOR_SAFETENSORS)
     }
 
     /// Loads an actor from a safetensors file with jEyeRL's state_dict names.
-    pub fn load(path: &std::path::Path) -> Result<Self, PolicyError> {
-        let bytes = std::fs::read(path).map_err(|source| PolicyError::Io {
+    pub fn load(path: &std::path::Path) -> Result<Self, RlError> {
+        let bytes = std::fs::read(path).map_err(|source| RlError::Io {
             path: path.display().to_string(),
             source,
         })?;
@@ -118,14 +88,14 @@ impl JEyeRLActor {
     }
 
     /// Builds an actor from safetensors bytes.
-    pub fn from_safetensors(bytes: &[u8]) -> Result<Self, PolicyError> {
+    pub fn from_safetensors(bytes: &[u8]) -> Result<Self, RlError> {
         let (tensors, _) = crate::store::from_bytes(bytes)?;
         Self::from_tensors(&tensors)
     }
 
     /// Builds an actor from tensors with jEyeRL's state_dict names.
-    pub fn from_tensors(tensors: &crate::nets::NamedTensors) -> Result<Self, PolicyError> {
-        let dense = |name: &str, inputs: usize, outputs: usize| -> Result<Dense, PolicyError> {
+    pub fn from_tensors(tensors: &crate::nets::NamedTensors) -> Result<Self, RlError> {
+        let dense = |name: &str, inputs: usize, outputs: usize| -> Result<Dense, RlError> {
             let get = |n, shape| crate::store::tensor(tensors, n, shape, false);
             Ok(Dense {
                 w: get(format!("{name}.weight"), vec![outputs, inputs])?,
@@ -133,13 +103,13 @@ impl JEyeRLActor {
                 inputs,
             })
         };
-        let head = |p: &str, n: usize| -> Result<[Dense; 2], PolicyError> {
+        let head = |p: &str, n: usize| -> Result<[Dense; 2], RlError> {
             Ok([
                 dense(&format!("{p}.model.1"), 64, 256)?,
                 dense(&format!("{p}.model.3"), 256, n)?,
             ])
         };
-        let map = |p: &str, n: usize| -> Result<ActionMap, PolicyError> {
+        let map = |p: &str, n: usize| -> Result<ActionMap, RlError> {
             Ok(ActionMap {
                 k: dense(&format!("{p}.k"), n, n)?,
                 x0: dense(&format!("{p}.x0"), n, n)?,
@@ -158,9 +128,9 @@ impl JEyeRLActor {
     }
 
     /// Excitations (model muscle order) for a jEyeRL-layout observation.
-    pub fn act(&self, obs: &[f32]) -> Result<[f32; 12], PolicyError> {
+    pub fn act(&self, obs: &[f32]) -> Result<[f32; 12], RlError> {
         if obs.len() != 27 || obs.iter().any(|v| !v.is_finite()) {
-            return Err(PolicyError::Observation);
+            return Err(RlError::Observation);
         }
         let relu = |v: &mut Vec<f32>| v.iter_mut().for_each(|x| *x = x.max(0.0));
         let (mut a, mut f) = (Vec::new(), Vec::new());

@@ -12,10 +12,11 @@
 //!   for the paper's trained weights and for evaluating ocular's.
 
 pub mod actor;
-pub mod amx;
 pub mod ddpg;
+mod error;
 pub mod eval;
 mod jeyerl;
+pub mod kernels;
 pub mod mlp;
 pub mod nets;
 mod policy;
@@ -23,7 +24,9 @@ pub mod replay;
 pub mod store;
 pub mod train;
 
-pub use jeyerl::{JEyeRLActor, PolicyError, JEYERL_ACTOR_SAFETENSORS};
+pub use error::RlError;
+pub use jeyerl::{JEyeRLActor, JEYERL_ACTOR_SAFETENSORS};
+pub use kernels::amx;
 pub use policy::Policy;
 
 /// Sets flush-to-zero and denormals-are-zero for the calling thread.

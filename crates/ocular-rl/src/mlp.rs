@@ -16,13 +16,11 @@ use std::ops::Range;
 
 use rayon::prelude::*;
 
-use crate::amx::PackedWeight;
+use crate::kernels::amx::PackedWeight;
+use crate::kernels::gemm::{matmul_split_rows, matmul_strided, relu_mask, row_stride};
+use crate::kernels::view::View;
 use crate::nets::NamedTensors;
-use crate::PolicyError;
-
-/// Products smaller than this (multiply-adds) stay on one thread: splitting
-/// them costs more than it saves.
-const PARALLEL_MACS: usize = 1 << 20;
+use crate::RlError;
 
 /// Elements per task of the parallel elementwise passes.
 const CHUNK: usize = 32 * 1024;
@@ -35,16 +33,16 @@ pub enum Precision {
     #[default]
     F32,
     /// Products with both operands rounded to bfloat16 and f32 sums, on
-    /// Intel AMX tiles ([`crate::amx`]); everything else, parameters and
+    /// Intel AMX tiles ([`crate::kernels::amx`]); everything else, parameters and
     /// Adam's state included, stays f32. Needs a CPU with AMX-BF16.
     Bf16,
 }
 
 impl Precision {
     /// A typed error where this CPU cannot run `self`.
-    pub fn check(self) -> Result<(), PolicyError> {
-        if self == Precision::Bf16 && !crate::amx::available() {
-            return Err(PolicyError::Config(
+    pub fn check(self) -> Result<(), RlError> {
+        if self == Precision::Bf16 && !crate::kernels::amx::available() {
+            return Err(RlError::Config(
                 "precision \"bf16\" needs a CPU with AMX-BF16 (Intel Xeon 4th generation or later) and an OS that grants it; this machine has none: use \"f32\"".into(),
             ));
         }
@@ -63,139 +61,7 @@ fn product(
 ) {
     match precision {
         Precision::F32 => matmul_strided(dst, dst_rs, a, b, false, threads),
-        Precision::Bf16 => crate::amx::matmul(dst, dst_rs, a, b, false, threads),
-    }
-}
-
-/// A matrix operand: `rows × cols`, element (r, c) at `data[r·rs + c·cs]`.
-#[derive(Clone, Copy)]
-pub(crate) struct View<'a> {
-    pub(crate) data: &'a [f32],
-    pub(crate) rows: usize,
-    pub(crate) cols: usize,
-    pub(crate) rs: usize,
-    pub(crate) cs: usize,
-}
-
-impl<'a> View<'a> {
-    pub(crate) fn row_major(data: &'a [f32], rows: usize, cols: usize) -> Self {
-        Self {
-            data,
-            rows,
-            cols,
-            rs: cols,
-            cs: 1,
-        }
-    }
-
-    /// `rows × cols` with rows `rs` elements apart (`rs ≥ cols`).
-    pub(crate) fn strided(data: &'a [f32], rows: usize, cols: usize, rs: usize) -> Self {
-        Self {
-            data,
-            rows,
-            cols,
-            rs,
-            cs: 1,
-        }
-    }
-
-    pub(crate) fn transposed(self) -> Self {
-        Self {
-            rows: self.cols,
-            cols: self.rows,
-            rs: self.cs,
-            cs: self.rs,
-            ..self
-        }
-    }
-
-    pub(crate) fn in_bounds(&self) -> bool {
-        self.rows == 0
-            || self.cols == 0
-            || (self.rows - 1) * self.rs + (self.cols - 1) * self.cs < self.data.len()
-    }
-}
-
-/// `dst[m × n] (row-major) = a·b`, or `+= a·b` with `accumulate`, on
-/// `threads` threads of the current rayon pool. gemm splits the output, not
-/// the sums, so the result is the same for any thread count.
-pub(crate) fn matmul(dst: &mut [f32], a: View<'_>, b: View<'_>, accumulate: bool, threads: usize) {
-    let n = b.cols;
-    assert!(dst.len() == a.rows * n, "matmul shapes");
-    matmul_strided(dst, n, a, b, accumulate, threads);
-}
-
-/// [`matmul`] into a destination whose rows are `dst_rs` elements apart;
-/// elements past column n of each row are left as they are.
-#[allow(unsafe_code)]
-pub(crate) fn matmul_strided(
-    dst: &mut [f32],
-    dst_rs: usize,
-    a: View<'_>,
-    b: View<'_>,
-    accumulate: bool,
-    threads: usize,
-) {
-    let (m, k, n) = (a.rows, a.cols, b.cols);
-    if m == 0 || n == 0 {
-        return;
-    }
-    // Sizes come from the network's own shapes; a mismatch is a bug here.
-    assert!(
-        b.rows == k
-            && dst_rs >= n
-            && (m - 1) * dst_rs + n <= dst.len()
-            && a.in_bounds()
-            && b.in_bounds(),
-        "matmul shapes"
-    );
-    if k == 0 {
-        if !accumulate {
-            for row in dst.chunks_mut(dst_rs).take(m) {
-                row[..n].fill(0.0);
-            }
-        }
-        return;
-    }
-    // SAFETY: the assertion above keeps every element gemm reads inside `a`
-    // and `b` and every element it writes inside `dst` (m rows of n, dst_rs apart);
-    // `dst` is borrowed mutably, so it aliases neither operand.
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            dst.as_mut_ptr(),
-            1,
-            dst_rs as isize,
-            accumulate,
-            a.data.as_ptr(),
-            a.cs as isize,
-            a.rs as isize,
-            b.data.as_ptr(),
-            b.cs as isize,
-            b.rs as isize,
-            if accumulate { 1.0 } else { 0.0 },
-            1.0,
-            false,
-            false,
-            false,
-            if threads > 1 && m * n * k >= PARALLEL_MACS {
-                gemm::Parallelism::Rayon(threads)
-            } else {
-                gemm::Parallelism::None
-            },
-        );
-    }
-}
-
-/// Zeroes the gradient `d` where the ReLU output `x` is 0 (x > 0 exactly
-/// where the pre-activation was positive). A select, not a branch: half the
-/// units are off at random, and the mispredicted branch made this pass cost
-/// a quarter of a critic backward pass.
-pub(crate) fn relu_mask(d: &mut [f32], x: &[f32]) {
-    for (g, &x) in d.iter_mut().zip(x) {
-        *g = if x > 0.0 { *g } else { 0.0 };
+        Precision::Bf16 => crate::kernels::amx::matmul(dst, dst_rs, a, b, false, threads),
     }
 }
 
@@ -222,45 +88,6 @@ pub fn chain(sizes: &[usize]) -> Vec<LayerSpec> {
             outputs: s[1],
         })
         .collect()
-}
-
-/// `dst = a·b` (rows `dst_rs` apart) with the rows of `dst` split evenly
-/// over `threads` threads of the current rayon pool, each running
-/// single-threaded gemm. For the weight gradients (inner dimension = the
-/// batch) this beats gemm's own split (a fifth less time at the critic's
-/// shapes). Each element is still one
-/// single-threaded sum over the batch, so the bits do not change.
-fn matmul_split_rows(dst: &mut [f32], dst_rs: usize, a: View<'_>, b: View<'_>, threads: usize) {
-    let (m, n) = (a.rows, b.cols);
-    if threads < 2 || m < 2 || m * n * a.cols < PARALLEL_MACS {
-        matmul_strided(dst, dst_rs, a, b, false, 1);
-        return;
-    }
-    let parts = threads.min(m);
-    let rows = m.div_ceil(parts);
-    rayon::scope(|s| {
-        for (p, chunk) in dst.chunks_mut(rows * dst_rs).enumerate() {
-            let r0 = p * rows;
-            let sub = View {
-                data: &a.data[r0 * a.rs..],
-                rows: chunk.len().div_ceil(dst_rs),
-                ..a
-            };
-            s.spawn(move |_| matmul_strided(chunk, dst_rs, sub, b, false, 1));
-        }
-    });
-}
-
-/// Row stride of a weight with `inputs` columns. Rows whose length is a
-/// multiple of 2 KiB alias in the L1 cache when gemm walks down a column of
-/// the weight (the input-gradient product Wᵀ·δ): one cache line of padding
-/// cuts that product's time by about 40 % at the critic's shapes.
-pub(crate) fn row_stride(inputs: usize) -> usize {
-    if inputs > 0 && inputs.is_multiple_of(512) {
-        inputs + 16
-    } else {
-        inputs
-    }
 }
 
 /// Weights and biases of every layer (also the shape of gradients and of
@@ -321,11 +148,7 @@ impl Params {
 
     /// From named tensors in [`Params::export`]'s layout; shapes and
     /// finiteness are checked.
-    pub fn import(
-        layers: &[LayerSpec],
-        t: &NamedTensors,
-        prefix: &str,
-    ) -> Result<Self, PolicyError> {
+    pub fn import(layers: &[LayerSpec], t: &NamedTensors, prefix: &str) -> Result<Self, RlError> {
         let get = |name, shape| crate::store::tensor(t, name, shape, true);
         let mut p = Params::zeros(layers);
         for (l, spec) in layers.iter().enumerate() {
@@ -500,7 +323,7 @@ impl Mlp {
             let x = View::row_major(x, i, b);
             match packed {
                 Some(p) if tape.precision == Precision::Bf16 => {
-                    crate::amx::matmul_weight(y, b, &p[l], x, tape.threads)
+                    crate::kernels::amx::matmul_weight(y, b, &p[l], x, tape.threads)
                 }
                 _ => product(
                     y,
@@ -593,7 +416,7 @@ impl Mlp {
                     let dx = &mut d_in[l];
                     let d = View::row_major(delta, o, b);
                     match packed {
-                        Some(p) => crate::amx::matmul_weight_t(dx, b, &p[l], d, inner),
+                        Some(p) => crate::kernels::amx::matmul_weight_t(dx, b, &p[l], d, inner),
                         None => product(dx, b, w, d, inner, precision),
                     }
                     relu_mask(dx, x);
@@ -650,7 +473,7 @@ impl Mlp {
 
     /// A network of widths `sizes` from named tensors in [`Mlp::export`]'s
     /// layout; shapes and finiteness are checked.
-    pub fn import(sizes: &[usize], t: &NamedTensors) -> Result<Self, PolicyError> {
+    pub fn import(sizes: &[usize], t: &NamedTensors) -> Result<Self, RlError> {
         let layers = chain(sizes);
         Ok(Self {
             sizes: sizes.to_vec(),
@@ -809,9 +632,9 @@ impl Adam {
                         pp: &mut [u16],
                         tr: &mut [u16]| {
                 adam_blend(c, p, g, m, v, t, tau);
-                crate::amx::pack_rows(p, s, i, kp, pr);
-                crate::amx::pack_rows(t, s, i, kp, tr);
-                crate::amx::pack_row_pairs(p, s, i, pl, pp);
+                crate::kernels::amx::pack_rows(p, s, i, kp, pr);
+                crate::kernels::amx::pack_rows(t, s, i, kp, tr);
+                crate::kernels::amx::pack_row_pairs(p, s, i, pl, pp);
             };
             let (pr, pp) = pk.parts_mut();
             let tr = pt.rows_mut();
@@ -923,7 +746,7 @@ impl Adam {
         eps: f32,
         t: &NamedTensors,
         step: u64,
-    ) -> Result<Self, PolicyError> {
+    ) -> Result<Self, RlError> {
         Ok(Self {
             layers: layers.to_vec(),
             threads: 1,
@@ -939,4 +762,62 @@ impl Adam {
 /// Gradient buffers shaped like a chain network of widths `sizes`.
 pub fn grads_for(sizes: &[usize]) -> Params {
     Params::zeros(&chain(sizes))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernels::amx::tests::data;
+
+    /// Adam's fused packing writes what packing the updated networks
+    /// afresh gives, and the same parameters as the plain Adam pass.
+    #[test]
+    fn adam_pass_packs_what_packing_gives() {
+        let sizes = [39, 512, 33, 1];
+        let net = |seed: usize| {
+            let mut m = Mlp::zeros(&sizes);
+            let strides: Vec<usize> = (0..3).map(|l| m.params.stride(l)).collect();
+            for (l, w) in m.params.w.iter_mut().enumerate() {
+                let s = strides[l];
+                let i = sizes[l];
+                for (k, x) in w.iter_mut().enumerate() {
+                    if k % s < i {
+                        *x = data(1, seed * 1000 + k)[0];
+                    }
+                }
+            }
+            m
+        };
+        let (mut a, mut ta, g) = (net(1), net(2), net(3));
+        let (mut b, mut tb) = (a.clone(), ta.clone());
+        for threads in [1, 2] {
+            let mut opt_a = Adam::new(a.layers(), [0.9, 0.999], 1e-8);
+            let mut opt_b = opt_a.clone();
+            opt_a.set_threads(threads);
+            opt_b.set_threads(threads);
+            let (mut pa, mut pt) = (Vec::new(), Vec::new());
+            for _ in 0..3 {
+                opt_a.apply_blend_and_pack(
+                    &mut a.params,
+                    &g.params,
+                    1e-2,
+                    &mut ta.params,
+                    0.1,
+                    &mut pa,
+                    &mut pt,
+                );
+                opt_b.apply_and_blend(&mut b.params, &g.params, 1e-2, &mut tb.params, 0.1);
+            }
+            assert_eq!(a.params, b.params, "parameters");
+            assert_eq!(ta.params, tb.params, "targets");
+            let (mut want, mut want_t) = (Vec::new(), Vec::new());
+            b.pack(&mut want, true);
+            tb.pack(&mut want_t, false);
+            for l in 0..3 {
+                assert_eq!(pa[l].rows, want[l].rows, "layer {l} rows");
+                assert_eq!(pa[l].pairs, want[l].pairs, "layer {l} pairs");
+                assert_eq!(pt[l].rows, want_t[l].rows, "layer {l} target rows");
+            }
+        }
+    }
 }

@@ -4,22 +4,19 @@
 //! (`weight` is `[out, in]`), so the paper's trained actor loads into
 //! [`Actor`] and ocular's checkpoints load into PyTorch.
 
-use std::collections::BTreeMap;
-
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::nn::Linear;
 use burn::tensor::activation::{relu, sigmoid};
 use burn::tensor::{Device, Gradients, Tensor, TensorData};
 
-use crate::PolicyError;
+use crate::RlError;
 
 /// Observation length of the paper's task.
 pub const OBS_DIM: usize = 27;
 /// Action length (twelve excitations).
 pub const ACT_DIM: usize = 12;
 
-/// Named f32 tensors in PyTorch layout: name → (shape, row-major values).
-pub type NamedTensors = BTreeMap<String, (Vec<usize>, Vec<f32>)>;
+pub use crate::store::NamedTensors;
 
 fn export_linear(out: &mut NamedTensors, name: &str, l: &Linear) {
     let w = l.weight.val();
@@ -62,7 +59,7 @@ fn import_linear(
     inputs: usize,
     outputs: usize,
     init: &mut Init<'_>,
-) -> Result<Linear, PolicyError> {
+) -> Result<Linear, RlError> {
     let w = crate::store::tensor(t, format!("{name}.weight"), vec![outputs, inputs], true)?;
     let b = crate::store::tensor(t, format!("{name}.bias"), vec![outputs], true)?;
     Ok(init.layer_from(inputs, outputs, w, b))
@@ -264,13 +261,13 @@ impl Actor {
     }
 
     /// Builds an actor from PyTorch-named tensors (the paper's `state_dict`).
-    pub fn import(t: &NamedTensors, init: &mut Init<'_>) -> Result<Self, PolicyError> {
+    pub fn import(t: &NamedTensors, init: &mut Init<'_>) -> Result<Self, RlError> {
         let mut l = Vec::with_capacity(14);
         for (name, i, o) in ACTOR_LINEARS {
             l.push(import_linear(t, name, i, o, init)?);
         }
         let mut it = l.into_iter();
-        let mut next = || it.next().ok_or(PolicyError::Format("actor layers".into()));
+        let mut next = || it.next().ok_or(RlError::Format("actor layers".into()));
         Ok(Self {
             obs1: next()?,
             obs2: next()?,
@@ -381,7 +378,7 @@ impl Critic {
     }
 
     /// Builds a critic from named tensors.
-    pub fn import(t: &NamedTensors, init: &mut Init<'_>) -> Result<Self, PolicyError> {
+    pub fn import(t: &NamedTensors, init: &mut Init<'_>) -> Result<Self, RlError> {
         let [a, b, c] = CRITIC_HIDDEN;
         Ok(Self {
             l1: import_linear(t, "model.0", OBS_DIM + ACT_DIM, a, init)?,

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use ocular_env::ObsLayout;
 
-use crate::{store, JEyeRLActor, PolicyError, JEYERL_ACTOR_SAFETENSORS};
+use crate::{store, JEyeRLActor, RlError, JEYERL_ACTOR_SAFETENSORS};
 
 /// A deterministic policy: the paper's actor architecture with some weights,
 /// and the observation layout it was trained on.
@@ -26,7 +26,7 @@ impl Policy {
     /// * `FILE.safetensors` — an ocular actor (milestone or `actor.safetensors`),
     ///   layout from its metadata;
     /// * `DIR` — a training run: its `actor.safetensors`.
-    pub fn load(spec: &str) -> Result<Self, PolicyError> {
+    pub fn load(spec: &str) -> Result<Self, RlError> {
         if let Some(rest) = spec.strip_prefix("jeyerl:") {
             let actor = if rest == "paper" {
                 JEyeRLActor::from_safetensors(JEYERL_ACTOR_SAFETENSORS)?
@@ -43,7 +43,7 @@ impl Policy {
         if path.is_dir() {
             path = path.join("actor.safetensors");
         }
-        let bytes = std::fs::read(&path).map_err(|source| PolicyError::Io {
+        let bytes = std::fs::read(&path).map_err(|source| RlError::Io {
             path: path.display().to_string(),
             source,
         })?;
@@ -52,7 +52,7 @@ impl Policy {
             Some("jeyerl") => ObsLayout::JEyeRL,
             Some("paper") | None => ObsLayout::Paper,
             Some(other) => {
-                return Err(PolicyError::Format(format!(
+                return Err(RlError::Format(format!(
                     "{}: unknown layout {other:?}",
                     path.display()
                 )))
@@ -66,7 +66,7 @@ impl Policy {
     }
 
     /// Excitations for an observation in [`Policy::layout`].
-    pub fn act(&self, obs: &[f32]) -> Result<[f32; 12], PolicyError> {
+    pub fn act(&self, obs: &[f32]) -> Result<[f32; 12], RlError> {
         self.actor.act(obs)
     }
 }

@@ -3,7 +3,7 @@
 use rand::Rng;
 
 use crate::nets::{NamedTensors, ACT_DIM, OBS_DIM};
-use crate::PolicyError;
+use crate::RlError;
 
 /// One sampled minibatch, row-major.
 #[derive(Debug, Clone, Default)]
@@ -111,14 +111,14 @@ impl Replay {
     }
 
     /// Rebuilds a buffer from [`Replay::export`]'s output.
-    pub fn import(t: &NamedTensors, pos: usize, capacity: usize) -> Result<Self, PolicyError> {
-        let col = |name: &str, width: usize| -> Result<Vec<f32>, PolicyError> {
-            let (shape, v) = t.get(name).ok_or_else(|| PolicyError::Tensor {
+    pub fn import(t: &NamedTensors, pos: usize, capacity: usize) -> Result<Self, RlError> {
+        let col = |name: &str, width: usize| -> Result<Vec<f32>, RlError> {
+            let (shape, v) = t.get(name).ok_or_else(|| RlError::Tensor {
                 name: name.into(),
                 why: "missing".into(),
             })?;
             if shape.iter().product::<usize>() != v.len() || v.len() % width != 0 {
-                return Err(PolicyError::Tensor {
+                return Err(RlError::Tensor {
                     name: name.into(),
                     why: format!("shape {shape:?}"),
                 });
@@ -142,7 +142,7 @@ impl Replay {
             || n > r.capacity
             || pos >= r.capacity
         {
-            return Err(PolicyError::Format("replay buffer columns disagree".into()));
+            return Err(RlError::Format("replay buffer columns disagree".into()));
         }
         Ok(r)
     }

@@ -1,16 +1,18 @@
 //! safetensors files of named f32 tensors, written atomically.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
 use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
 
-use crate::nets::NamedTensors;
-use crate::PolicyError;
+use crate::RlError;
 
-fn io_err(path: &Path, source: std::io::Error) -> PolicyError {
-    PolicyError::Io {
+/// Named f32 tensors in PyTorch layout: name → (shape, row-major values).
+pub type NamedTensors = BTreeMap<String, (Vec<usize>, Vec<f32>)>;
+
+fn io_err(path: &Path, source: std::io::Error) -> RlError {
+    RlError::Io {
         path: path.display().to_string(),
         source,
     }
@@ -20,7 +22,7 @@ fn io_err(path: &Path, source: std::io::Error) -> PolicyError {
 pub fn to_bytes(
     tensors: &NamedTensors,
     metadata: Option<HashMap<String, String>>,
-) -> Result<Vec<u8>, PolicyError> {
+) -> Result<Vec<u8>, RlError> {
     let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = tensors
         .iter()
         .map(|(n, (s, v))| {
@@ -31,21 +33,21 @@ pub fn to_bytes(
     let mut views = Vec::with_capacity(bytes.len());
     for (n, s, b) in &bytes {
         let v = TensorView::new(Dtype::F32, s.clone(), b)
-            .map_err(|e| PolicyError::Format(e.to_string()))?;
+            .map_err(|e| RlError::Format(e.to_string()))?;
         views.push((n.clone(), v));
     }
-    safetensors::serialize(views, metadata).map_err(|e| PolicyError::Format(e.to_string()))
+    safetensors::serialize(views, metadata).map_err(|e| RlError::Format(e.to_string()))
 }
 
 /// Parses safetensors bytes of f32 tensors; returns them and the metadata.
-pub fn from_bytes(bytes: &[u8]) -> Result<(NamedTensors, HashMap<String, String>), PolicyError> {
+pub fn from_bytes(bytes: &[u8]) -> Result<(NamedTensors, HashMap<String, String>), RlError> {
     let (_, meta) =
-        SafeTensors::read_metadata(bytes).map_err(|e| PolicyError::Format(e.to_string()))?;
-    let st = SafeTensors::deserialize(bytes).map_err(|e| PolicyError::Format(e.to_string()))?;
+        SafeTensors::read_metadata(bytes).map_err(|e| RlError::Format(e.to_string()))?;
+    let st = SafeTensors::deserialize(bytes).map_err(|e| RlError::Format(e.to_string()))?;
     let mut out = NamedTensors::new();
     for (name, view) in st.tensors() {
         if view.dtype() != Dtype::F32 {
-            return Err(PolicyError::Tensor {
+            return Err(RlError::Tensor {
                 name,
                 why: format!("dtype {:?}, expected F32", view.dtype()),
             });
@@ -62,7 +64,7 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(NamedTensors, HashMap<String, String>
 
 /// Writes `bytes` to `path` through a temporary file and a rename, so a
 /// reader never sees a torn file.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PolicyError> {
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), RlError> {
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".tmp");
     let tmp = std::path::PathBuf::from(tmp);
@@ -71,7 +73,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PolicyError> {
 }
 
 /// Reads a safetensors file.
-pub fn read(path: &Path) -> Result<(NamedTensors, HashMap<String, String>), PolicyError> {
+pub fn read(path: &Path) -> Result<(NamedTensors, HashMap<String, String>), RlError> {
     let bytes = std::fs::read(path).map_err(|e| io_err(path, e))?;
     from_bytes(&bytes)
 }
@@ -81,7 +83,7 @@ pub fn write(
     path: &Path,
     tensors: &NamedTensors,
     metadata: Option<HashMap<String, String>>,
-) -> Result<(), PolicyError> {
+) -> Result<(), RlError> {
     write_atomic(path, &to_bytes(tensors, metadata)?)
 }
 
@@ -92,19 +94,19 @@ pub(crate) fn tensor(
     name: String,
     shape: Vec<usize>,
     finite: bool,
-) -> Result<Vec<f32>, PolicyError> {
-    let (s, d) = t.get(&name).ok_or_else(|| PolicyError::Tensor {
+) -> Result<Vec<f32>, RlError> {
+    let (s, d) = t.get(&name).ok_or_else(|| RlError::Tensor {
         name: name.clone(),
         why: "missing".into(),
     })?;
     if *s != shape {
-        return Err(PolicyError::Tensor {
+        return Err(RlError::Tensor {
             name,
             why: format!("shape {s:?}, expected {shape:?}"),
         });
     }
     if finite && d.iter().any(|v| !v.is_finite()) {
-        return Err(PolicyError::Tensor {
+        return Err(RlError::Tensor {
             name,
             why: "non-finite values".into(),
         });

@@ -23,7 +23,7 @@ use ocular_model::Model;
 use serde::{Deserialize, Serialize};
 
 use crate::ddpg::{Ddpg, DdpgConfig};
-use crate::{store, PolicyError};
+use crate::{store, RlError};
 
 /// The task settings a training run may change.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -69,15 +69,15 @@ impl Default for TaskConfig {
 
 impl TaskConfig {
     /// The environment configuration.
-    pub fn fixation(&self) -> Result<FixationConfig, PolicyError> {
+    pub fn fixation(&self) -> Result<FixationConfig, RlError> {
         let paths: Paths = self
             .paths
             .parse()
-            .map_err(|e| PolicyError::Config(format!("task.paths: {e}")))?;
+            .map_err(|e| RlError::Config(format!("task.paths: {e}")))?;
         let integrator: Integrator = self
             .integrator
             .parse()
-            .map_err(|e| PolicyError::Config(format!("task.integrator: {e}")))?;
+            .map_err(|e| RlError::Config(format!("task.integrator: {e}")))?;
         Ok(FixationConfig {
             layout: self.layout,
             reward: self.reward,
@@ -130,19 +130,19 @@ impl Default for TrainConfig {
 
 impl TrainConfig {
     /// Parses TOML; unknown keys are errors.
-    pub fn from_toml(text: &str) -> Result<Self, PolicyError> {
-        let c: Self = toml::from_str(text).map_err(|e| PolicyError::Config(e.to_string()))?;
+    pub fn from_toml(text: &str) -> Result<Self, RlError> {
+        let c: Self = toml::from_str(text).map_err(|e| RlError::Config(e.to_string()))?;
         c.validate()?;
         Ok(c)
     }
 
     /// Reads a TOML file.
-    pub fn load(path: &Path) -> Result<Self, PolicyError> {
-        let text = std::fs::read_to_string(path).map_err(|source| PolicyError::Io {
+    pub fn load(path: &Path) -> Result<Self, RlError> {
+        let text = std::fs::read_to_string(path).map_err(|source| RlError::Io {
             path: path.display().to_string(),
             source,
         })?;
-        Self::from_toml(&text).map_err(|e| PolicyError::Config(format!("{}: {e}", path.display())))
+        Self::from_toml(&text).map_err(|e| RlError::Config(format!("{}: {e}", path.display())))
     }
 
     /// The configuration as TOML.
@@ -151,26 +151,22 @@ impl TrainConfig {
     }
 
     /// Checks ranges.
-    pub fn validate(&self) -> Result<(), PolicyError> {
+    pub fn validate(&self) -> Result<(), RlError> {
         if self.checkpoint_every == 0 {
-            return Err(PolicyError::Config(
-                "checkpoint_every: must be positive".into(),
-            ));
+            return Err(RlError::Config("checkpoint_every: must be positive".into()));
         }
         if !(1..=256).contains(&self.num_envs) {
-            return Err(PolicyError::Config("num_envs: must be in 1..=256".into()));
+            return Err(RlError::Config("num_envs: must be in 1..=256".into()));
         }
         if !self.checkpoint_every.is_multiple_of(self.num_envs) {
-            return Err(PolicyError::Config(format!(
+            return Err(RlError::Config(format!(
                 "checkpoint_every ({}) must be a multiple of num_envs ({})",
                 self.checkpoint_every, self.num_envs
             )));
         }
         self.task.fixation()?;
         if self.task.max_steps == 0 {
-            return Err(PolicyError::Config(
-                "task.max_steps: must be positive".into(),
-            ));
+            return Err(RlError::Config("task.max_steps: must be positive".into()));
         }
         self.ddpg.validate()
     }
@@ -238,8 +234,8 @@ impl std::fmt::Debug for Trainer {
     }
 }
 
-fn io(path: &Path) -> impl FnOnce(std::io::Error) -> PolicyError + '_ {
-    move |source| PolicyError::Io {
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RlError + '_ {
+    move |source| RlError::Io {
         path: path.display().to_string(),
         source,
     }
@@ -266,10 +262,10 @@ pub fn actor_metadata(layout: ObsLayout, extra: &[(&str, String)]) -> HashMap<St
 
 impl Trainer {
     /// Starts a new run in `dir` (created; it must not hold a run already).
-    pub fn start(config: TrainConfig, model: Arc<Model>, dir: &Path) -> Result<Self, PolicyError> {
+    pub fn start(config: TrainConfig, model: Arc<Model>, dir: &Path) -> Result<Self, RlError> {
         config.validate()?;
         if dir.join("checkpoint").exists() || dir.join("log.jsonl").exists() {
-            return Err(PolicyError::Config(format!(
+            return Err(RlError::Config(format!(
                 "{} already holds a training run; use --resume or another --out",
                 dir.display()
             )));
@@ -295,24 +291,20 @@ impl Trainer {
 
     /// Continues the run in `dir` from its last checkpoint; `episodes`, when
     /// given, replaces the configured total.
-    pub fn resume(
-        model: Arc<Model>,
-        dir: &Path,
-        episodes: Option<usize>,
-    ) -> Result<Self, PolicyError> {
+    pub fn resume(model: Arc<Model>, dir: &Path, episodes: Option<usize>) -> Result<Self, RlError> {
         let mut config = TrainConfig::load(&dir.join("config.toml"))?;
         if let Some(n) = episodes {
             config.episodes = n;
         }
         let ck = checkpoint_dir(dir).ok_or_else(|| {
-            PolicyError::Config(format!(
+            RlError::Config(format!(
                 "{} has no checkpoint to resume from",
                 dir.display()
             ))
         })?;
         let text = std::fs::read_to_string(ck.join("progress.json")).map_err(io(&ck))?;
         let progress: Progress =
-            serde_json::from_str(&text).map_err(|e| PolicyError::Format(e.to_string()))?;
+            serde_json::from_str(&text).map_err(|e| RlError::Format(e.to_string()))?;
         let agent = Ddpg::load(config.ddpg.clone(), &ck)?;
         // The log and the milestones go back to the checkpoint, so the
         // resumed run writes what an uninterrupted one would have.
@@ -367,7 +359,7 @@ impl Trainer {
     /// `updates_per_step` updates per stored transition once the buffer holds
     /// a batch — then logs them in episode order, saves a milestone for each
     /// that beats the best so far, and a checkpoint when due.
-    pub fn run_round(&mut self) -> Result<Vec<EpisodeLog>, PolicyError> {
+    pub fn run_round(&mut self) -> Result<Vec<EpisodeLog>, RlError> {
         let k0 = self.progress.episodes_done;
         let n = self
             .config
@@ -379,7 +371,7 @@ impl Trainer {
         for (i, env) in self.envs.iter_mut().take(n).enumerate() {
             let (o, _) = env
                 .reset(Some(episode_seed(self.config.seed, k0 + i)), None)
-                .map_err(|e| PolicyError::Config(format!("reset: {e}")))?;
+                .map_err(|e| RlError::Config(format!("reset: {e}")))?;
             obs.push(o);
         }
         self.agent.start_episodes(n);
@@ -395,7 +387,7 @@ impl Trainer {
                 let a = self.agent.act_env(i, &obs[i], true)?;
                 let s = self.envs[i]
                     .step(&a)
-                    .map_err(|e| PolicyError::Config(format!("step: {e}")))?;
+                    .map_err(|e| RlError::Config(format!("step: {e}")))?;
                 total[i] += s.reward;
                 steps += 1;
                 stored += 1;
@@ -459,8 +451,7 @@ impl Trainer {
                 steps_per_s: rate,
                 milestone,
             };
-            let line =
-                serde_json::to_string(&log).map_err(|e| PolicyError::Format(e.to_string()))?;
+            let line = serde_json::to_string(&log).map_err(|e| RlError::Format(e.to_string()))?;
             writeln!(f, "{line}").map_err(io(&path))?;
             logs.push(log);
         }
@@ -476,16 +467,16 @@ impl Trainer {
         Ok(logs)
     }
 
-    fn write_milestones(&self) -> Result<(), PolicyError> {
+    fn write_milestones(&self) -> Result<(), RlError> {
         let text = serde_json::to_string_pretty(&self.progress.milestones)
-            .map_err(|e| PolicyError::Format(e.to_string()))?;
+            .map_err(|e| RlError::Format(e.to_string()))?;
         store::write_atomic(&self.dir.join("milestones.json"), text.as_bytes())
     }
 
     /// Writes a full checkpoint and the latest actor. The checkpoint goes to
     /// `checkpoint.new/` first and replaces `checkpoint/` by renames, so a
     /// kill at any moment leaves one complete checkpoint.
-    pub fn checkpoint(&self) -> Result<(), PolicyError> {
+    pub fn checkpoint(&self) -> Result<(), RlError> {
         let new = self.dir.join("checkpoint.new");
         let cur = self.dir.join("checkpoint");
         let old = self.dir.join("checkpoint.old");
@@ -493,8 +484,8 @@ impl Trainer {
             std::fs::remove_dir_all(&new).map_err(io(&new))?;
         }
         self.agent.save(&new)?;
-        let text = serde_json::to_string(&self.progress)
-            .map_err(|e| PolicyError::Format(e.to_string()))?;
+        let text =
+            serde_json::to_string(&self.progress).map_err(|e| RlError::Format(e.to_string()))?;
         store::write_atomic(&new.join("progress.json"), text.as_bytes())?;
         if cur.exists() {
             if old.exists() {
@@ -518,12 +509,12 @@ impl Trainer {
     }
 }
 
-fn make_envs(model: &Arc<Model>, config: &TrainConfig) -> Result<Vec<EyeEnv>, PolicyError> {
+fn make_envs(model: &Arc<Model>, config: &TrainConfig) -> Result<Vec<EyeEnv>, RlError> {
     let fixation = config.task.fixation()?;
     (0..config.num_envs)
         .map(|_| {
             EyeEnv::new(model.clone(), fixation.clone())
-                .map_err(|e| PolicyError::Config(format!("task: {e}")))
+                .map_err(|e| RlError::Config(format!("task: {e}")))
         })
         .collect()
 }

@@ -11,7 +11,7 @@
 //! Each output element is one f32 sum over k in a fixed order of 32-wide
 //! tile steps, whatever the thread count, so results do not depend on it.
 
-use crate::mlp::View;
+use super::view::View;
 
 /// Tile edge: rows per tile and output columns per tile (16 f32 = 64 bytes).
 const T: usize = 16;
@@ -285,10 +285,10 @@ pub(crate) struct PackedWeight {
     out: usize,
     inputs: usize,
     /// W as [`pack_a`] lays out an `a` operand (for W·X).
-    rows: Vec<u16>,
+    pub(crate) rows: Vec<u16>,
     /// W as [`pack_b`] lays out a `b` operand (for Wᵀ·δ = (δᵀ·W)ᵀ); empty
     /// unless asked for.
-    pairs: Vec<u16>,
+    pub(crate) pairs: Vec<u16>,
 }
 
 impl PackedWeight {
@@ -691,7 +691,7 @@ fn kernel(a: &[u16], kp: usize, b: &[u16], ldb: usize, c: &mut [f32], ldc: usize
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     fn reference(m: usize, k: usize, n: usize, a: View<'_>, b: View<'_>) -> Vec<f64> {
@@ -707,7 +707,8 @@ mod tests {
         c
     }
 
-    fn data(len: usize, seed: usize) -> Vec<f32> {
+    /// Deterministic test values in [−1, 1].
+    pub(crate) fn data(len: usize, seed: usize) -> Vec<f32> {
         (0..len)
             .map(|i| (((i * 7919 + seed * 104_729) % 2003) as f32 - 1001.0) * 1e-3)
             .collect()
@@ -762,59 +763,6 @@ mod tests {
                         }
                     }
                 }
-            }
-        }
-    }
-
-    /// Adam's fused packing writes what packing the updated networks
-    /// afresh gives, and the same parameters as the plain Adam pass.
-    #[test]
-    fn adam_pass_packs_what_packing_gives() {
-        use crate::mlp::{Adam, Mlp};
-        let sizes = [39, 512, 33, 1];
-        let net = |seed: usize| {
-            let mut m = Mlp::zeros(&sizes);
-            let strides: Vec<usize> = (0..3).map(|l| m.params.stride(l)).collect();
-            for (l, w) in m.params.w.iter_mut().enumerate() {
-                let s = strides[l];
-                let i = sizes[l];
-                for (k, x) in w.iter_mut().enumerate() {
-                    if k % s < i {
-                        *x = data(1, seed * 1000 + k)[0];
-                    }
-                }
-            }
-            m
-        };
-        let (mut a, mut ta, g) = (net(1), net(2), net(3));
-        let (mut b, mut tb) = (a.clone(), ta.clone());
-        for threads in [1, 2] {
-            let mut opt_a = Adam::new(a.layers(), [0.9, 0.999], 1e-8);
-            let mut opt_b = opt_a.clone();
-            opt_a.set_threads(threads);
-            opt_b.set_threads(threads);
-            let (mut pa, mut pt) = (Vec::new(), Vec::new());
-            for _ in 0..3 {
-                opt_a.apply_blend_and_pack(
-                    &mut a.params,
-                    &g.params,
-                    1e-2,
-                    &mut ta.params,
-                    0.1,
-                    &mut pa,
-                    &mut pt,
-                );
-                opt_b.apply_and_blend(&mut b.params, &g.params, 1e-2, &mut tb.params, 0.1);
-            }
-            assert_eq!(a.params, b.params, "parameters");
-            assert_eq!(ta.params, tb.params, "targets");
-            let (mut want, mut want_t) = (Vec::new(), Vec::new());
-            b.pack(&mut want, true);
-            tb.pack(&mut want_t, false);
-            for l in 0..3 {
-                assert_eq!(pa[l].rows, want[l].rows, "layer {l} rows");
-                assert_eq!(pa[l].pairs, want[l].pairs, "layer {l} pairs");
-                assert_eq!(pt[l].rows, want_t[l].rows, "layer {l} target rows");
             }
         }
     }
