@@ -13,6 +13,26 @@
 //! actions, episode bookkeeping, plant failures; [`EnvConfig`]) → task
 //! ([`Task`], implemented by [`Fixation`]: target sampling, observation
 //! layout, reward terms).
+//!
+//! ```
+//! use ocular_env::{Env, EyeEnv, ResetOptions};
+//!
+//! let mut env = EyeEnv::paper()?;
+//! let options = ResetOptions { offset: Some([0.1, -0.1]), ..Default::default() };
+//! let (obs, _info) = env.reset(Some(0), Some(&options))?;
+//! assert_eq!(obs.len(), env.observation_space().low.len());
+//! let action = vec![0.1f32; env.action_space().low.len()];
+//! let mut steps = 0;
+//! loop {
+//!     let s = env.step(&action)?;
+//!     steps += 1;
+//!     if s.terminated || s.truncated {
+//!         break;
+//!     }
+//! }
+//! assert_eq!(steps, 100);
+//! # Ok::<(), ocular_env::EnvError>(())
+//! ```
 
 /// `Display` and `FromStr` of a setting's enum by the names its serde form
 /// uses (`#[serde(rename_all = "lowercase")]`): one spelling for the CLI,

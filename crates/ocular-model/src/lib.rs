@@ -4,6 +4,15 @@
 //! model, [`default_model`]) or from any `.osim` file ([`load_osim`]) — and
 //! validated; it is then shared read-only by every simulation. Stepping lives
 //! in `ocular-sim`. Units are SI (m, kg, s, N, rad).
+//!
+//! ```
+//! // The paper's model, embedded; `load_osim(path)` reads any supported .osim.
+//! let model = ocular_model::default_model()?;
+//! assert_eq!(model.muscles.len(), 12);
+//! let same = ocular_model::parse_osim(ocular_model::DEFAULT_MODEL_XML)?;
+//! assert_eq!(same.muscles[0].name, model.muscles[0].name);
+//! # Ok::<(), ocular_model::ModelError>(())
+//! ```
 
 mod error;
 

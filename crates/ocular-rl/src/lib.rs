@@ -10,6 +10,26 @@
 //! * [`train`] — training runs with milestones and resumable checkpoints;
 //! * [`JEyeRLActor`] / [`Policy`] — a plain-Rust forward of the same actor,
 //!   for the paper's trained weights and for evaluating ocular's.
+//!
+//! The paper's trained actor fixating the nominal target:
+//!
+//! ```
+//! use ocular_env::{Env, EyeEnv, FixationConfig};
+//! use ocular_rl::Policy;
+//!
+//! let policy = Policy::load("jeyerl:paper")?;
+//! let config = FixationConfig { layout: policy.layout, ..FixationConfig::default() };
+//! let mut env = EyeEnv::new(std::sync::Arc::new(ocular_model::default_model()?), config)?;
+//! let (mut obs, _) = env.reset(Some(0), None)?;
+//! let mut deviation = 0.0;
+//! for _ in 0..100 {
+//!     let s = env.step(&policy.act(&obs)?)?;
+//!     deviation = s.info.deviation_deg[0];
+//!     obs = s.obs;
+//! }
+//! assert!(deviation < 10.0, "right eye {deviation}° off the target");
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
 pub mod actor;
 pub mod ddpg;

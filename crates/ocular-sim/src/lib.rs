@@ -14,6 +14,23 @@
 //! accelerations. Muscle forces reach the bodies as OpenSim applies them:
 //! point forces where the path crosses between bodies, plus a generalised
 //! force on the coordinate that drives each moving path point.
+//!
+//! ```
+//! use ocular_sim::{step, Data, Model};
+//!
+//! let model: Model = ocular_model::default_model()?;
+//! let mut data = Data::new(&model);
+//! // The right lateral rectus fully on, the rest at 0.05, for 0.1 s.
+//! let mut u = vec![0.05; model.muscles.len()];
+//! u[model.muscle_index("rLR").expect("the paper's model has rLR")] = 1.0;
+//! data.set_excitations(&model, &u)?;
+//! for _ in 0..10 {
+//!     step(&model, &mut data)?;
+//! }
+//! let (right, _left) = ocular_sim::actions::eye_angles(&model, &data).expect("paper model");
+//! assert!(right.abduction_deg > 1.0, "the right eye turns out");
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
 pub mod actions;
 mod adaptive;
