@@ -238,33 +238,17 @@ fn stacked_infos<'py>(py: Python<'py>, infos: &[Info]) -> PyResult<Bound<'py, Py
     r.set_item("crossed", col(&|i| i.reward_terms.crossed).into_pyarray(py))?;
     r.set_item("total", col(&|i| i.reward_terms.total).into_pyarray(py))?;
     put("reward_terms", r.into_any())?;
-    put(
-        "clipped",
+    let counts = |f: &dyn Fn(&Info) -> usize| {
         infos
             .iter()
-            .map(|i| i.clipped as u64)
+            .map(|i| f(i) as u64)
             .collect::<Vec<_>>()
             .into_pyarray(py)
-            .into_any(),
-    )?;
-    put(
-        "clipped_total",
-        infos
-            .iter()
-            .map(|i| i.clipped_total as u64)
-            .collect::<Vec<_>>()
-            .into_pyarray(py)
-            .into_any(),
-    )?;
-    put(
-        "obs_clipped",
-        infos
-            .iter()
-            .map(|i| i.obs_clipped as u64)
-            .collect::<Vec<_>>()
-            .into_pyarray(py)
-            .into_any(),
-    )?;
+            .into_any()
+    };
+    put("clipped", counts(&|i| i.clipped))?;
+    put("clipped_total", counts(&|i| i.clipped_total))?;
+    put("obs_clipped", counts(&|i| i.obs_clipped))?;
     if infos.iter().any(|i| i.plant_error.is_some()) {
         let errors: Vec<String> = infos
             .iter()

@@ -12,6 +12,8 @@ use ocular_rl::{store, JEYERL_ACTOR_SAFETENSORS};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+mod support;
+
 fn paper_actor() -> Actor {
     let (t, _) = store::from_bytes(JEYERL_ACTOR_SAFETENSORS).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
@@ -20,28 +22,9 @@ fn paper_actor() -> Actor {
 
 #[test]
 fn burn_actor_with_the_paper_weights_gives_the_golden_actions() {
-    let text = include_str!("../../../models/jeyerl/jEyeRL_actor_golden.json");
-    let g: serde_json::Value = serde_json::from_str(text).unwrap();
     let actor = paper_actor();
     let dev = device();
-    let mut worst = 0.0f32;
-    for (o, a) in g["observations"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .zip(g["actions"].as_array().unwrap())
-    {
-        let o: Vec<f32> = o
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_f64().unwrap() as f32)
-            .collect();
-        let ours = act_with(&actor, &o, &dev).unwrap();
-        for (x, y) in ours.iter().zip(a.as_array().unwrap()) {
-            worst = worst.max((x - y.as_f64().unwrap() as f32).abs());
-        }
-    }
+    let worst = support::worst_golden_difference(|o| act_with(&actor, o, &dev).unwrap().to_vec());
     assert!(worst < 1e-5, "largest action difference {worst}");
     // And the export is the paper's state_dict, unchanged.
     let (t, _) = store::from_bytes(JEYERL_ACTOR_SAFETENSORS).unwrap();
@@ -184,12 +167,9 @@ fn bandit_reward(obs: &[f32], a: &[f32]) -> f32 {
     -a.iter().map(|x| (x - t) * (x - t)).sum::<f32>()
 }
 
-#[test]
-fn training_improves_the_return_on_a_tiny_task() {
-    let config = DdpgConfig {
-        noise: Noise::Gaussian { sigma: 0.2 },
-        ..DdpgConfig::default()
-    };
+/// The mean greedy return on 64 fixed bandit observations before and after
+/// 700 steps of learning.
+fn bandit_training(config: DdpgConfig) -> (f32, f32) {
     let mut agent = Ddpg::new(config, 11).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(12);
     let tests: Vec<Vec<f32>> = (0..64).map(|_| batch(&mut rng, 1, 27)).collect();
@@ -210,6 +190,16 @@ fn training_improves_the_return_on_a_tiny_task() {
         }
     }
     let after = greedy(&mut agent);
+    (before, after)
+}
+
+#[test]
+fn training_improves_the_return_on_a_tiny_task() {
+    let config = DdpgConfig {
+        noise: Noise::Gaussian { sigma: 0.2 },
+        ..DdpgConfig::default()
+    };
+    let (before, after) = bandit_training(config);
     assert!(
         after > 0.6 * before,
         "mean return before {before}, after {after}"
@@ -394,26 +384,7 @@ fn bf16_training_improves_the_return_on_a_tiny_task() {
         noise: Noise::Gaussian { sigma: 0.2 },
         ..DdpgConfig::default()
     };
-    let mut agent = Ddpg::new(config, 11).unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(12);
-    let tests: Vec<Vec<f32>> = (0..64).map(|_| batch(&mut rng, 1, 27)).collect();
-    let greedy = |agent: &mut Ddpg| {
-        tests
-            .iter()
-            .map(|o| bandit_reward(o, &agent.act(o, false).unwrap()))
-            .sum::<f32>()
-            / tests.len() as f32
-    };
-    let before = greedy(&mut agent);
-    for _ in 0..700 {
-        let o = batch(&mut rng, 1, 27);
-        let a = agent.act(&o, true).unwrap();
-        agent.observe(&o, &a, bandit_reward(&o, &a), &o, true);
-        if agent.ready() {
-            agent.update();
-        }
-    }
-    let after = greedy(&mut agent);
+    let (before, after) = bandit_training(config);
     assert!(
         after > 0.6 * before,
         "mean return before {before}, after {after}"

@@ -4,27 +4,13 @@
 
 use ocular_rl::JEyeRLActor;
 
+mod support;
+
 #[test]
 fn jeyerl_actor_reproduces_the_golden_actions() {
-    let text = include_str!("../../../models/jeyerl/jEyeRL_actor_golden.json");
-    let g: serde_json::Value = serde_json::from_str(text).unwrap();
-    let obs = g["observations"].as_array().unwrap();
-    let act = g["actions"].as_array().unwrap();
-    assert_eq!(obs.len(), 64);
+    assert_eq!(support::golden_pairs().len(), 64);
     let actor = JEyeRLActor::paper().unwrap();
-    let mut worst = 0.0f32;
-    for (o, a) in obs.iter().zip(act) {
-        let o: Vec<f32> = o
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_f64().unwrap() as f32)
-            .collect();
-        let ours = actor.act(&o).unwrap();
-        for (x, y) in ours.iter().zip(a.as_array().unwrap()) {
-            worst = worst.max((x - y.as_f64().unwrap() as f32).abs());
-        }
-    }
+    let worst = support::worst_golden_difference(|o| actor.act(o).unwrap().to_vec());
     assert!(worst < 1e-5, "largest action difference {worst}");
 }
 

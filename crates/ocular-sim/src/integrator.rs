@@ -307,17 +307,4 @@ pub(crate) const TSIT5: Tableau = Tableau {
     ],
 };
 
-/// Written as its spec (`"rk4:4"`, `"tsit5:1e-4"`), as in a config file.
-impl serde::Serialize for Integrator {
-    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        s.collect_str(self)
-    }
-}
-
-/// Read from a spec, as [`Integrator`]'s `FromStr`.
-impl<'de> serde::Deserialize<'de> for Integrator {
-    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        let spec = String::deserialize(d)?;
-        spec.parse().map_err(serde::de::Error::custom)
-    }
-}
+serde_as_spec!(Integrator);

@@ -32,6 +32,25 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+/// serde for a setting as its spec string (`"rk4:4"`, `"table:25"`):
+/// `Display` out, `FromStr` in, as a config file writes it.
+macro_rules! serde_as_spec {
+    ($t:ty) => {
+        impl serde::Serialize for $t {
+            fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+                s.collect_str(self)
+            }
+        }
+
+        impl<'de> serde::Deserialize<'de> for $t {
+            fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+                let spec = String::deserialize(d)?;
+                spec.parse().map_err(serde::de::Error::custom)
+            }
+        }
+    };
+}
+
 pub mod actions;
 mod adaptive;
 mod data;

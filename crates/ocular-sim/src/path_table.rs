@@ -131,20 +131,7 @@ impl FromStr for Paths {
     }
 }
 
-/// Written as `"exact"` or `"table:N"`, as in a config file.
-impl serde::Serialize for Paths {
-    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        s.collect_str(self)
-    }
-}
-
-/// Read as [`Paths`]' `FromStr` (`exact`, `table`, `table:N`).
-impl<'de> serde::Deserialize<'de> for Paths {
-    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        let spec = String::deserialize(d)?;
-        spec.parse().map_err(serde::de::Error::custom)
-    }
-}
+serde_as_spec!(Paths);
 
 /// The table of one rotating joint's muscles.
 #[derive(Debug, PartialEq)]

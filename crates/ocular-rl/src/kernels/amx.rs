@@ -241,12 +241,7 @@ pub(crate) fn matmul(
         return;
     }
     assert!(
-        available()
-            && b.rows == k
-            && dst_rs >= n
-            && (m - 1) * dst_rs + n <= dst.len()
-            && a.in_bounds()
-            && b.in_bounds(),
+        available() && a.fits_product(&b, dst, dst_rs),
         "amx matmul shapes"
     );
     // The large operand is a weight, packed fastest from its contiguous

@@ -31,14 +31,7 @@ pub(crate) fn matmul_strided(
         return;
     }
     // Sizes come from the network's own shapes; a mismatch is a bug here.
-    assert!(
-        b.rows == k
-            && dst_rs >= n
-            && (m - 1) * dst_rs + n <= dst.len()
-            && a.in_bounds()
-            && b.in_bounds(),
-        "matmul shapes"
-    );
+    assert!(a.fits_product(&b, dst, dst_rs), "matmul shapes");
     if k == 0 {
         if !accumulate {
             for row in dst.chunks_mut(dst_rs).take(m) {

@@ -42,6 +42,17 @@ impl<'a> View<'a> {
         }
     }
 
+    /// Whether `dst` (rows `dst_rs` apart) has room for the product
+    /// `self · b` and both operands are in bounds and conform.
+    pub(crate) fn fits_product(&self, b: &View<'_>, dst: &[f32], dst_rs: usize) -> bool {
+        let (m, n) = (self.rows, b.cols);
+        b.rows == self.cols
+            && dst_rs >= n
+            && (m == 0 || (m - 1) * dst_rs + n <= dst.len())
+            && self.in_bounds()
+            && b.in_bounds()
+    }
+
     pub(crate) fn in_bounds(&self) -> bool {
         self.rows == 0
             || self.cols == 0
