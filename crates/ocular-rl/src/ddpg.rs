@@ -495,35 +495,61 @@ impl Ddpg {
         }
     }
 
+    /// The update as the algorithm reads: a batch; the TD target and the
+    /// online passes; the critic's gradient and Adam step (with its target's
+    /// soft update); the actor's gradient through the updated critic and its
+    /// Adam step (with its target's). Each phase is timed into the profile.
     fn update_here(&mut self) -> UpdateStats {
-        let t0 = Instant::now();
-        let n = self.config.batch_size;
-        self.replay.sample(n, &mut self.rng, &mut self.batch);
-        let n = self.batch.reward.len();
-        let b = &self.batch;
-        let gamma = self.config.gamma;
-        let threads = self.config.threads;
-        let precision = self.config.precision;
+        let mut lap = Lap::start();
+        self.sample_batch();
+        self.forward_passes();
+        self.profile.forward += lap.next();
+        let critic_loss = self.critic_backward();
+        self.profile.critic_backward += lap.next();
+        self.critic_adam();
+        self.profile.critic_adam += lap.next();
+        let actor_loss = self.actor_through_critic();
+        self.profile.actor_through_critic += lap.next();
+        self.actor_backward_and_adam();
+        self.profile.actor_backward += lap.next();
+        self.updates += 1;
+        UpdateStats {
+            critic_loss,
+            actor_loss,
+        }
+    }
+
+    /// Draws the batch; at bf16, packs the critics' weights the first time.
+    fn sample_batch(&mut self) {
+        self.replay
+            .sample(self.config.batch_size, &mut self.rng, &mut self.batch);
         let sc = &mut self.scratch;
-        let bf16 = precision == Precision::Bf16;
-        if bf16 && !sc.packed {
+        if self.config.precision == Precision::Bf16 && !sc.packed {
             self.critic.pack(&mut sc.packed_critic, true);
             self.critic_target.pack(&mut sc.packed_target, false);
             sc.packed = true;
         }
+    }
+
+    /// The TD target y = r + γ(1 − done)·Q′(s′, μ′(s′)), and the online
+    /// Q(s, a) and μ(s). They need nothing from each other: on two threads
+    /// they run side by side, each whole on one core.
+    fn forward_passes(&mut self) {
+        let b = &self.batch;
+        let n = b.reward.len();
+        let gamma = self.config.gamma;
+        let precision = self.config.precision;
+        let bf16 = precision == Precision::Bf16;
+        let sc = &mut self.scratch;
         let (packed_critic, packed_target) = if bf16 {
             (Some(&sc.packed_critic[..]), Some(&sc.packed_target[..]))
         } else {
             (None, None)
         };
-        // The TD target (target networks at s′) and the online critic and
-        // actor at s need nothing from each other: on two threads they run
-        // side by side, each whole on one core.
         let (actor_target, critic_target) = (&self.actor_target, &self.critic_target);
         let (target_tape, target_actor_tape, y) =
             (&mut sc.target_tape, &mut sc.target_actor_tape, &mut sc.y);
-        // One thread each: side by side, or one after the other with one thread.
-        let mut td_target = || {
+        let td_target = || {
             actor_target.forward(&b.next_obs, target_actor_tape);
             target_tape.prepare(critic_target, n);
             target_tape.set_threads(1);
@@ -538,7 +564,7 @@ impl Ddpg {
         };
         let (actor, critic) = (&self.actor, &self.critic);
         let (tape, actor_tape) = (&mut sc.tape, &mut sc.actor_tape);
-        let mut online = || {
+        let online = || {
             tape.prepare(critic, n);
             tape.set_threads(1);
             tape.set_precision(precision);
@@ -549,16 +575,21 @@ impl Ddpg {
             // pass for its own update can run now.
             actor.forward(&b.obs, actor_tape);
         };
-        if threads > 1 {
+        if self.config.threads > 1 {
             rayon::join(td_target, online);
         } else {
+            let (mut td_target, mut online) = (td_target, online);
             td_target();
             online();
         }
-        sc.tape.set_threads(threads);
-        let t1 = Instant::now();
+        sc.tape.set_threads(self.config.threads);
+    }
 
-        // Critic: mean squared TD error, ∂/∂Q = 2(Q − y)/n.
+    /// The critic's loss, the mean squared TD error, and its gradient
+    /// (∂/∂Q = 2(Q − y)/n) into the scratch gradients.
+    fn critic_backward(&mut self) -> f32 {
+        let sc = &mut self.scratch;
+        let n = self.batch.reward.len();
         let mut sq = 0.0f32;
         sc.dq.clear();
         for (&q, &y) in sc.tape.output().iter().zip(&sc.y) {
@@ -566,7 +597,8 @@ impl Ddpg {
             sq += e * e;
             sc.dq.push(2.0 * e / n as f32);
         }
-        let critic_loss_value = sq / n as f32;
+        let packed_critic =
+            (self.config.precision == Precision::Bf16).then_some(&sc.packed_critic[..]);
         self.critic.backward_packed(
             &mut sc.tape,
             &sc.dq,
@@ -574,12 +606,16 @@ impl Ddpg {
             None,
             packed_critic,
         );
-        let t3 = Instant::now();
-        // The target critic is not read again in this update, so its soft
-        // update rides on the Adam pass.
+        sq / n as f32
+    }
+
+    /// The critic's Adam step. The target critic is not read again in this
+    /// update, so its soft update rides on the Adam pass (and at bf16 the
+    /// same pass packs the new weights).
+    fn critic_adam(&mut self) {
+        let sc = &mut self.scratch;
         let tau = self.config.tau;
-        if bf16 {
-            // The same pass packs the new weights for the bf16 products.
+        if self.config.precision == Precision::Bf16 {
             self.critic_opt.apply_blend_and_pack(
                 &mut self.critic.params,
                 &sc.grads,
@@ -589,6 +625,9 @@ impl Ddpg {
                 &mut sc.packed_critic,
                 &mut sc.packed_target,
             );
+            // With the weights packed, the actor's products through the
+            // critic take less time than splitting them over threads costs.
+            sc.tape.set_threads(1);
         } else {
             self.critic_opt.apply_and_blend(
                 &mut self.critic.params,
@@ -598,32 +637,38 @@ impl Ddpg {
                 tau,
             );
         }
-        let packed_critic = bf16.then_some(&sc.packed_critic[..]);
-        if bf16 {
-            // With the weights packed, these products take less time than
-            // splitting them over threads costs.
-            sc.tape.set_threads(1);
-        }
-        let t4 = Instant::now();
-        // Actor: −mean Q(s, μ(s)) through the updated critic, which is a
-        // constant here: only ∂Q/∂a flows back, into the actor.
+    }
+
+    /// The actor's loss, −mean Q(s, μ(s)) through the updated critic, and
+    /// its gradient with respect to the actions (the critic is a constant
+    /// here: only ∂Q/∂a flows back).
+    fn actor_through_critic(&mut self) -> f32 {
+        let n = self.batch.reward.len();
+        let sc = &mut self.scratch;
+        let packed_critic =
+            (self.config.precision == Precision::Bf16).then_some(&sc.packed_critic[..]);
         sc.tape.set_input_features(OBS_DIM, sc.actor_tape.actions());
         self.critic.forward_packed(&mut sc.tape, packed_critic);
-        let actor_loss_value = -sc.tape.output().iter().sum::<f32>() / n as f32;
+        let actor_loss = -sc.tape.output().iter().sum::<f32>() / n as f32;
         sc.dq.clear();
         sc.dq.resize(n, -1.0 / n as f32);
-        let actions = OBS_DIM..OBS_DIM + ACT_DIM;
         self.critic.backward_packed(
             &mut sc.tape,
             &sc.dq,
             None,
-            Some(actions.clone()),
+            Some(OBS_DIM..OBS_DIM + ACT_DIM),
             packed_critic,
         );
-        let t6 = Instant::now();
+        actor_loss
+    }
+
+    /// The actor's gradient from ∂Q/∂a, its Adam step and its target's soft
+    /// update in the same pass.
+    fn actor_backward_and_adam(&mut self) {
+        let sc = &mut self.scratch;
         self.actor.backward(
             &mut sc.actor_tape,
-            sc.tape.input_grad_features(actions),
+            sc.tape.input_grad_features(OBS_DIM..OBS_DIM + ACT_DIM),
             &mut sc.actor_grads,
         );
         self.actor_opt.apply_and_blend(
@@ -631,20 +676,8 @@ impl Ddpg {
             &sc.actor_grads,
             self.config.actor_lr,
             &mut self.actor_target.params,
-            tau,
+            self.config.tau,
         );
-        let t7 = Instant::now();
-        let p = &mut self.profile;
-        p.forward += (t1 - t0).as_secs_f64();
-        p.critic_backward += (t3 - t1).as_secs_f64();
-        p.critic_adam += (t4 - t3).as_secs_f64();
-        p.actor_through_critic += (t6 - t4).as_secs_f64();
-        p.actor_backward += (t7 - t6).as_secs_f64();
-        self.updates += 1;
-        UpdateStats {
-            critic_loss: critic_loss_value,
-            actor_loss: actor_loss_value,
-        }
     }
 
     /// Saves everything needed to continue exactly: the four networks,
@@ -746,6 +779,23 @@ impl Ddpg {
             updates: num("updates")?,
             config,
         })
+    }
+}
+
+/// Seconds between successive calls, for the update's profile.
+struct Lap(Instant);
+
+impl Lap {
+    fn start() -> Self {
+        Lap(Instant::now())
+    }
+
+    /// Seconds since the start or the last call.
+    fn next(&mut self) -> f64 {
+        let now = Instant::now();
+        let dt = (now - self.0).as_secs_f64();
+        self.0 = now;
+        dt
     }
 }
 

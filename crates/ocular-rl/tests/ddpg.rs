@@ -167,6 +167,23 @@ fn bandit_reward(obs: &[f32], a: &[f32]) -> f32 {
     -a.iter().map(|x| (x - t) * (x - t)).sum::<f32>()
 }
 
+/// `n` exploring steps on the bandit task, updating once the replay is
+/// ready: every action and every update's losses, in order.
+fn drive(agent: &mut Ddpg, rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
+    let mut out = Vec::new();
+    for _ in 0..n {
+        let o = batch(rng, 1, 27);
+        let act = agent.act(&o, true).unwrap();
+        agent.observe(&o, &act, bandit_reward(&o, &act), &o, false);
+        if agent.ready() {
+            let s = agent.update();
+            out.extend([s.critic_loss, s.actor_loss]);
+        }
+        out.extend_from_slice(&act);
+    }
+    out
+}
+
 /// The mean greedy return on 64 fixed bandit observations before and after
 /// 700 steps of learning.
 fn bandit_training(config: DdpgConfig) -> (f32, f32) {
@@ -221,21 +238,6 @@ fn a_saved_learner_continues_exactly() {
     };
     let mut a = Ddpg::new(config.clone(), 21).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(22);
-    let drive = |agent: &mut Ddpg, rng: &mut ChaCha8Rng, n: usize| -> Vec<f32> {
-        let mut out = Vec::new();
-        for _ in 0..n {
-            let o = batch(rng, 1, 27);
-            let act = agent.act(&o, true).unwrap();
-            agent.observe(&o, &act, bandit_reward(&o, &act), &o, false);
-            if agent.ready() {
-                let s = agent.update();
-                out.push(s.critic_loss);
-                out.push(s.actor_loss);
-            }
-            out.extend_from_slice(&act);
-        }
-        out
-    };
     drive(&mut a, &mut rng, 70);
     a.save(&dir).unwrap();
     let mut b = Ddpg::load(config, &dir).unwrap();
@@ -259,18 +261,7 @@ fn one_and_two_learner_threads_give_the_same_numbers() {
         };
         let mut agent = Ddpg::new(config, 5).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(6);
-        let mut out = Vec::new();
-        for _ in 0..80 {
-            let o = batch(&mut rng, 1, 27);
-            let act = agent.act(&o, true).unwrap();
-            agent.observe(&o, &act, bandit_reward(&o, &act), &o, false);
-            if agent.ready() {
-                let s = agent.update();
-                out.extend([s.critic_loss, s.actor_loss]);
-            }
-            out.extend_from_slice(&act);
-        }
-        (out, agent.actor().export())
+        (drive(&mut agent, &mut rng, 80), agent.actor().export())
     };
     let (one, actor_one) = run(1);
     let (two, actor_two) = run(2);
@@ -407,20 +398,6 @@ fn a_saved_bf16_learner_continues_exactly() {
     };
     let mut a = Ddpg::new(config.clone(), 31).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(32);
-    let drive = |agent: &mut Ddpg, rng: &mut ChaCha8Rng, n: usize| -> Vec<f32> {
-        let mut out = Vec::new();
-        for _ in 0..n {
-            let o = batch(rng, 1, 27);
-            let act = agent.act(&o, true).unwrap();
-            agent.observe(&o, &act, bandit_reward(&o, &act), &o, false);
-            if agent.ready() {
-                let s = agent.update();
-                out.extend([s.critic_loss, s.actor_loss]);
-            }
-            out.extend_from_slice(&act);
-        }
-        out
-    };
     drive(&mut a, &mut rng, 70);
     a.save(&dir).unwrap();
     let mut b = Ddpg::load(config, &dir).unwrap();
