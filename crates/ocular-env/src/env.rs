@@ -270,9 +270,9 @@ impl<T: Task> Env for EyeEnv<T> {
         };
         let mut task = self.task.clone();
         task.reset(&mut rng, &opts)?;
-        let mut data = Data::new(&self.model);
-        data.integrator = self.config.integrator;
-        data.set_path_table(&self.model, self.data.path_table().cloned())?;
+        // The same plant setting, table and model constants, from rest.
+        let mut data = self.data.clone();
+        data.reset(&self.model)?;
         // As osim-rl's reset does (a no-op for rigid tendons).
         data.equilibrate_muscles(&self.model)?;
         self.rng = rng;

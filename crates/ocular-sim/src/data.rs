@@ -144,21 +144,13 @@ impl Data {
             }
         }
         let mut state = vec![0.0; next];
+        default_state(model, n_dof, &fiber_state, &mut state);
         // Absolute scales: a relative part would loosen control exactly where
         // an eye spins fast near the Euler singularity and needs it most.
         let mut error_weight = vec![1.0; next];
         error_weight[2 * n_dof..2 * n_dof + nm].fill(0.0);
-        for c in &model.coordinates {
-            if let Some(d) = c.dof {
-                state[d] = c.default_value;
-                state[n_dof + d] = c.default_speed;
-            }
-        }
         for (i, m) in model.muscles.iter().enumerate() {
-            state[2 * n_dof + i] = m.default_activation;
             if let Some(k) = fiber_state[i] {
-                // OpenSim's setFiberLength clamps to the minimum.
-                state[k] = m.default_fiber_length.max(m.minimum_fiber_length);
                 let toe = m.tendon_force_length.domain().1 - 1.0;
                 error_weight[k] = 1.0 / (FIBRE_SCALE * toe * m.tendon_slack_length).max(1e-12);
             }
@@ -220,6 +212,34 @@ impl Data {
             fsal_valid: false,
             step_start: vec![0.0; n],
         }
+    }
+
+    /// Back to the state of [`Data::new`] (time 0, default coordinates,
+    /// speeds and activations, counters zeroed), keeping the integrator, the
+    /// path table and the workspace: what a new episode needs, without
+    /// rebuilding what depends only on the model. `model` must be the one
+    /// this `Data` was made for.
+    pub fn reset(&mut self, model: &Model) -> Result<(), SimError> {
+        let c = &self.c;
+        if model.dof_count() != c.n_dof || model.muscles.len() != self.excitation.len() {
+            return Err(SimError::StateLength {
+                expected: self.state.len(),
+                got: 2 * model.dof_count() + model.muscles.len(),
+            });
+        }
+        default_state(model, c.n_dof, &c.fiber_state, &mut self.state);
+        for (e, m) in self.excitation.iter_mut().zip(&model.muscles) {
+            *e = m.default_activation;
+        }
+        self.time = 0.0;
+        self.evaluations = 0.0;
+        self.tabulated_paths = 0;
+        self.steps_accepted = 0;
+        self.steps_rejected = 0;
+        self.h_last = 0.0;
+        self.outputs_valid = false;
+        self.fsal_valid = false;
+        Ok(())
     }
 
     /// Saves what is needed to continue this simulation exactly.
@@ -403,5 +423,24 @@ impl Data {
     /// Pose of body `i` in ground: (rotation, origin) (call [`Data::refresh`] first).
     pub fn body_pose(&self, i: usize) -> (DMat3, DVec3) {
         (self.bodies[i].rotation, self.bodies[i].origin)
+    }
+}
+
+/// The default state, as OpenSim's `initializeState()` gives it, into `state`
+/// (laid out by `n_dof` and `fiber_state`).
+fn default_state(model: &Model, n_dof: usize, fiber_state: &[Option<usize>], state: &mut [f64]) {
+    state.fill(0.0);
+    for c in &model.coordinates {
+        if let Some(d) = c.dof {
+            state[d] = c.default_value;
+            state[n_dof + d] = c.default_speed;
+        }
+    }
+    for (i, m) in model.muscles.iter().enumerate() {
+        state[2 * n_dof + i] = m.default_activation;
+        if let Some(k) = fiber_state[i] {
+            // OpenSim's setFiberLength clamps to the minimum.
+            state[k] = m.default_fiber_length.max(m.minimum_fiber_length);
+        }
     }
 }

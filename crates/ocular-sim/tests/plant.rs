@@ -867,3 +867,32 @@ fn the_state_derivative_has_activation_rates_after_fixed_steps_too() {
         );
     }
 }
+
+#[test]
+fn a_reset_data_runs_as_a_new_one() {
+    let model = default_model().unwrap();
+    let u: Vec<f64> = (0..12).map(|i| 0.05 + 0.07 * i as f64).collect();
+    let run = |d: &mut Data| {
+        d.set_excitations(&model, &u).unwrap();
+        for _ in 0..30 {
+            step(&model, d).unwrap();
+        }
+        d.state().to_vec()
+    };
+    for paths in [Paths::Exact, Paths::TABLE] {
+        let mut fresh = Data::new(&model);
+        fresh.integrator = Integrator::Rk4 { substeps: 4 };
+        fresh.set_paths(&model, paths).unwrap();
+        let mut reused = fresh.clone();
+        let want = run(&mut fresh);
+        run(&mut reused);
+        reused.reset(&model).unwrap();
+        assert_eq!(reused.time, 0.0);
+        assert_eq!(reused.state(), Data::new(&model).state());
+        assert_eq!(run(&mut reused), want, "{paths}");
+    }
+    let mut d = Data::new(&model);
+    let mut smaller = model.clone();
+    smaller.muscles.pop();
+    assert!(d.reset(&smaller).is_err());
+}
