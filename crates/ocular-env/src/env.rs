@@ -70,12 +70,6 @@ impl EyeEnv<Fixation> {
     pub fn new(model: Arc<Model>, config: FixationConfig) -> Result<Self, EnvError> {
         let env = config.env();
         check(&env)?;
-        if !(config.dy_range >= 0.0 && config.dz_range >= 0.0) {
-            return Err(EnvError::InvalidConfig {
-                field: "dy_range/dz_range",
-                why: "must be non-negative".to_owned(),
-            });
-        }
         let task = Fixation::new(&model, &config)?;
         Self::with_task(model, env, task)
     }
@@ -86,7 +80,8 @@ impl EyeEnv<Fixation> {
         Self::new(Arc::new(model), FixationConfig::default())
     }
 
-    /// The configuration.
+    /// The task's configuration (the environment runs [`EyeEnv::env_config`],
+    /// which [`EyeEnv::new`] takes from it).
     pub fn config(&self) -> &FixationConfig {
         self.task.config()
     }
@@ -273,6 +268,7 @@ impl<T: Task> Env for EyeEnv<T> {
         // The same plant setting, table and model constants, from rest.
         let mut data = self.data.clone();
         data.reset(&self.model)?;
+        data.integrator = self.config.integrator;
         // As osim-rl's reset does (a no-op for rigid tendons).
         data.equilibrate_muscles(&self.model)?;
         self.rng = rng;
@@ -318,10 +314,24 @@ impl<T: Task> Env for EyeEnv<T> {
             self.excitation[i] = e.clamp(0.0, 1.0);
         }
         self.data.save_into(&mut self.before);
+        let counters = (
+            self.data.evaluations,
+            self.data.tabulated_paths,
+            self.data.steps_accepted,
+            self.data.steps_rejected,
+        );
         self.data.set_excitations(&self.model, &self.excitation)?;
         let mut plant_error = None;
         if let Err(e) = step_for(&self.model, &mut self.data, self.config.control_step) {
-            self.data.load(&self.model, &self.before)?;
+            // The plant as it was, caches and counters included.
+            self.data.rewind(&self.before)?;
+            self.data.refresh(&self.model);
+            (
+                self.data.evaluations,
+                self.data.tabulated_paths,
+                self.data.steps_accepted,
+                self.data.steps_rejected,
+            ) = counters;
             match self.config.plant_failure {
                 PlantFailure::Error => return Err(e.into()),
                 PlantFailure::Truncate => plant_error = Some(e.to_string()),

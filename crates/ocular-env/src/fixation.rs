@@ -169,6 +169,12 @@ impl Fixation {
     /// and muscles, and checks that the targets stay in the ball
     /// coordinates' range.
     pub fn new(model: &Model, config: &FixationConfig) -> Result<Self, EnvError> {
+        if !(config.dy_range >= 0.0 && config.dz_range >= 0.0) {
+            return Err(EnvError::InvalidConfig {
+                field: "dy_range/dz_range",
+                why: "must be non-negative".to_owned(),
+            });
+        }
         let marker = |n: &str| {
             model
                 .marker_index(n)

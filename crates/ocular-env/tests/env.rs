@@ -496,10 +496,14 @@ fn a_plant_failure_truncates_the_episode_or_is_an_error_as_configured() {
         ..failing
     });
     strict.reset(Some(3), None).unwrap();
+    let (rejected, reward) = (strict.data().steps_rejected, strict.reward_terms());
     assert!(matches!(
         strict.step(&[0.5; 12]),
         Err(EnvError::Sim(SimError::StepTooSmall { .. }))
     ));
+    // Unchanged, the plant's caches and counters included.
+    assert_eq!(strict.data().steps_rejected, rejected);
+    assert_eq!(strict.reward_terms(), reward);
 }
 
 #[test]

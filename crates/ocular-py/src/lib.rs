@@ -69,8 +69,9 @@ fn sim_err(e: &SimError, context: &str) -> PyErr {
         SimError::ExcitationCount { .. }
         | SimError::NonFiniteExcitation { .. }
         | SimError::ExcitationOutOfRange { .. } => InvalidActionError::new_err(msg),
-        SimError::InvalidPathTable(_) | SimError::InvalidIntegrator(_) => ConfigError::new_err(msg),
-        SimError::NonFiniteState { .. }
+        SimError::InvalidIntegrator(_) => ConfigError::new_err(msg),
+        SimError::InvalidPathTable(_)
+        | SimError::NonFiniteState { .. }
         | SimError::StateLength { .. }
         | SimError::InvalidStep(_)
         | SimError::NoMuscleEquilibrium { .. }
@@ -116,8 +117,11 @@ fn choose_integrator(tolerance: f64, spec: Option<&str>) -> PyResult<Integrator>
 /// binding's own; every other key is a [`FixationConfig`] field in its serde
 /// form, missing ones taking Rust's defaults. `None` for `integrator` or
 /// `weights` means the default.
-fn spec_from_kwargs(py: Python<'_>, kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Spec> {
-    let mut model = None;
+fn spec_from_kwargs(
+    py: Python<'_>,
+    model: Option<String>,
+    kwargs: Option<&Bound<'_, PyDict>>,
+) -> PyResult<Spec> {
     let mut tolerance = None;
     let mut integrator_given = false;
     let settings = PyDict::new(py);
@@ -125,9 +129,15 @@ fn spec_from_kwargs(py: Python<'_>, kwargs: Option<&Bound<'_, PyDict>>) -> PyRes
         for (k, v) in kw.iter() {
             let key: String = k.extract()?;
             match key.as_str() {
-                "model" => model = v.extract()?,
                 "tolerance" => tolerance = v.extract()?,
                 "integrator" | "weights" if v.is_none() => {}
+                // serde would take any object by its truth value.
+                "normalized_actions" => {
+                    let b: bool = v.extract().map_err(|_| {
+                        ConfigError::new_err("normalized_actions must be True or False")
+                    })?;
+                    settings.set_item(k, b)?;
+                }
                 _ => {
                     integrator_given |= key == "integrator";
                     settings.set_item(k, v)?;
@@ -273,9 +283,13 @@ impl FixationEnv {
     /// The fixation task; keyword arguments as `ocular._native.defaults()`
     /// lists them (Rust's defaults), plus `model` and `tolerance`.
     #[new]
-    #[pyo3(signature = (**kwargs))]
-    fn new(py: Python<'_>, kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
-        let spec = spec_from_kwargs(py, kwargs)?;
+    #[pyo3(signature = (model=None, **kwargs))]
+    fn new(
+        py: Python<'_>,
+        model: Option<String>,
+        kwargs: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<Self> {
+        let spec = spec_from_kwargs(py, model, kwargs)?;
         let m = load_model(spec.model.as_deref())?;
         let inner = EyeEnv::new(m, spec.config.clone()).map_err(env_err)?;
         Ok(Self { inner, spec })
@@ -424,14 +438,15 @@ impl FixationVecEnv {
     /// `num_envs` fixation environments on `threads` threads (0: all
     /// cores); keyword arguments as [`FixationEnv`]'s.
     #[new]
-    #[pyo3(signature = (num_envs, threads=0, **kwargs))]
+    #[pyo3(signature = (num_envs, threads=0, model=None, **kwargs))]
     fn new(
         py: Python<'_>,
         num_envs: usize,
         threads: usize,
+        model: Option<String>,
         kwargs: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
-        let spec = spec_from_kwargs(py, kwargs)?;
+        let spec = spec_from_kwargs(py, model, kwargs)?;
         let m = load_model(spec.model.as_deref())?;
         let inner = VecEnv::new(m, spec.config.clone(), num_envs, threads).map_err(env_err)?;
         Ok(Self { inner, spec })

@@ -1,6 +1,6 @@
 //! Criterion benches: one 10 ms control step (the default integrator with
-//! exact and tabulated paths, RK4 × 6, and the fastest setting within the
-//! accuracy limits, `rk4:2-3` with tables) and one evaluation (exact and
+//! exact and tabulated paths, RK4 × 6, and the fastest fixed-step setting,
+//! `rk4:2-3` with tables) and one evaluation (exact and
 //! tabulated paths), the muscle curves, and sphere wrapping.
 
 #![allow(clippy::expect_used, missing_docs)] // a bench binary; criterion_main! generates undocumented items

@@ -13,7 +13,7 @@ use crate::muscle::{activation_at, activation_derivative};
 const MAX_ADAPTIVE_STEPS: usize = 100_000;
 
 /// The adaptive tolerance's factor while a globe is within 20° of the Euler
-/// pole (|cos q₂| < [`SINGULAR_COS`]).
+/// pole (|cos q₂| < `integrator::SINGULAR_COS`).
 const POLE_TOLERANCE_FACTOR: f64 = 0.01;
 
 /// An interval that fixed steps hand over runs under the default integrator.

@@ -221,13 +221,25 @@ impl Data {
     /// this `Data` was made for.
     pub fn reset(&mut self, model: &Model) -> Result<(), SimError> {
         let c = &self.c;
-        if model.dof_count() != c.n_dof || model.muscles.len() != self.excitation.len() {
+        let elastic = model
+            .muscles
+            .iter()
+            .filter(|m| !m.ignore_tendon_compliance)
+            .count();
+        let len = 2 * model.dof_count() + model.muscles.len() + elastic;
+        if model.dof_count() != c.n_dof
+            || model.muscles.len() != self.excitation.len()
+            || len != self.state.len()
+        {
             return Err(SimError::StateLength {
                 expected: self.state.len(),
-                got: 2 * model.dof_count() + model.muscles.len(),
+                got: len,
             });
         }
         default_state(model, c.n_dof, &c.fiber_state, &mut self.state);
+        // The paths remember their last wrap tangents (for a segment through
+        // a sphere's centre); a new Data has none.
+        self.paths.fill(PathState::default());
         for (e, m) in self.excitation.iter_mut().zip(&model.muscles) {
             *e = m.default_activation;
         }
@@ -258,6 +270,26 @@ impl Data {
         out.state.clone_from(&self.state);
         out.excitation.clone_from(&self.excitation);
         out.h_last = self.h_last;
+    }
+
+    /// Goes back to a state saved from this `Data` ([`Data::save_into`]) as it
+    /// was, without checking it again (its excitations were valid when
+    /// saved); only the lengths are checked. The output caches must be
+    /// refreshed ([`Data::refresh`]) before they are read.
+    pub fn rewind(&mut self, s: &DataState) -> Result<(), SimError> {
+        if s.state.len() != self.state.len() || s.excitation.len() != self.excitation.len() {
+            return Err(SimError::StateLength {
+                expected: self.state.len(),
+                got: s.state.len(),
+            });
+        }
+        self.time = s.time;
+        self.state.copy_from_slice(&s.state);
+        self.excitation.copy_from_slice(&s.excitation);
+        self.h_last = s.h_last;
+        self.outputs_valid = false;
+        self.fsal_valid = false;
+        Ok(())
     }
 
     /// Restores a [`DataState`] saved from a `Data` of the same model.

@@ -464,5 +464,5 @@ fn accelerations<const WHOLE: bool>(model: &Model, d: &Data, u: &[f64], out: &mu
 }
 
 /// Ramp widths per fixed substep above which a tissue ramp is stepped over
-/// (see the passive tissue in `evaluate`).
+/// (see [`tissue`]).
 pub(crate) const RAMP_WIDTHS: f64 = 3.0;

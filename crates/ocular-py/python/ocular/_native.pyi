@@ -16,7 +16,7 @@ def defaults() -> dict[str, Any]:
     """The fixation task's settings with Rust's defaults, as keyword arguments."""
 
 class FixationEnv:
-    def __init__(self, **kwargs: Any) -> None:
+    def __init__(self, model: str | None = None, **kwargs: Any) -> None:
         """Keyword arguments: those of ``defaults()``, plus ``model`` (an .osim
         path) and ``tolerance`` (of the default integrator, instead of
         ``integrator``)."""
@@ -47,7 +47,9 @@ class FixationEnv:
     def import_state(self, state: dict[str, Any]) -> None: ...
 
 class FixationVecEnv:
-    def __init__(self, num_envs: int, threads: int = 0, **kwargs: Any) -> None: ...
+    def __init__(
+        self, num_envs: int, threads: int = 0, model: str | None = None, **kwargs: Any
+    ) -> None: ...
     @property
     def num_envs(self) -> int: ...
     @property
