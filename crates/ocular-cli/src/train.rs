@@ -1,19 +1,39 @@
-//! `ocular train`: the paper's DDPG on the fixation task.
+//! `ocular train`: a learner (the paper's DDPG, or SAC) on the fixation task.
 
 use std::path::PathBuf;
 use std::sync::Arc;
 
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use ocular_rl::train::{TrainConfig, Trainer};
+use ocular_rl::train::{AgentKind, TrainConfig, Trainer};
 
 /// Arguments of `ocular train`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// TOML configuration (top-level `episodes`, `seed`, `checkpoint_every`;
-    /// tables `[task]` and `[ddpg]`); omitted keys take the paper's values.
+    /// TOML configuration (top-level `agent`, `episodes`, `seed`,
+    /// `checkpoint_every`, `num_envs`, `eval_every`; tables `[task]`,
+    /// `[ddpg]`, `[sac]`); omitted keys take their defaults (the paper's
+    /// for the task and DDPG). Presets: `configs/`.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Learner: ddpg-paper (the paper's DDPG) or sac (overrides `agent`).
+    #[arg(long)]
+    pub agent: Option<String>,
+    /// Observation: paper or egocentric (overrides `task.observation`).
+    #[arg(long)]
+    pub observation: Option<String>,
+    /// Reward: paper, jeyerl or precision (overrides `task.reward`).
+    #[arg(long)]
+    pub reward: Option<String>,
+    /// Evaluate on the 3×3 grid every this many episodes into curve.jsonl
+    /// (overrides `eval_every`; 0: never).
+    #[arg(long)]
+    pub eval_every: Option<usize>,
+    /// Stop after this many minutes of training (wall clock, checked after
+    /// each round; a checkpoint is written). Speed-dependent, so a run cut
+    /// by time is not reproducible to the step; the episode count is.
+    #[arg(long)]
+    pub minutes: Option<f64>,
     /// Episodes to train (overrides the config; paper: 10000).
     #[arg(long)]
     pub episodes: Option<usize>,
@@ -60,9 +80,13 @@ pub fn run(a: &Args) -> Result<Trainer> {
             || a.paths.is_some()
             || a.integrator.is_some()
             || a.precision.is_some()
+            || a.agent.is_some()
+            || a.observation.is_some()
+            || a.reward.is_some()
+            || a.eval_every.is_some()
         {
             anyhow::bail!(
-                "--resume takes the run's own config.toml; drop --config, --seed, --num-envs, --paths, --integrator and --precision"
+                "--resume takes the run's own config.toml; drop --config, --seed, --num-envs, --paths, --integrator, --precision, --agent, --observation, --reward and --eval-every"
             );
         }
         Trainer::resume(model, &a.out, a.episodes)
@@ -94,6 +118,18 @@ pub fn run(a: &Args) -> Result<Trainer> {
         if let Some(p) = &a.precision {
             config.ddpg.precision = crate::parse_precision(p)?;
         }
+        if let Some(k) = &a.agent {
+            config.agent = k.parse::<AgentKind>()?;
+        }
+        if let Some(o) = &a.observation {
+            config.task.observation = o.parse()?;
+        }
+        if let Some(r) = &a.reward {
+            config.task.reward = r.parse()?;
+        }
+        if let Some(n) = a.eval_every {
+            config.eval_every = n;
+        }
         Trainer::start(config, model, &a.out)?
     };
     if !a.quiet {
@@ -114,7 +150,16 @@ pub fn run(a: &Args) -> Result<Trainer> {
             .progress_chars("=> "),
     );
     bar.set_position(trainer.episodes_done() as u64);
+    let budget_s = a.minutes.map(|m| m * 60.0);
+    if budget_s.is_some_and(|b| b.is_nan() || b <= 0.0) {
+        anyhow::bail!("--minutes must be positive");
+    }
+    let t0 = std::time::Instant::now();
     while !trainer.finished() {
+        if budget_s.is_some_and(|b| t0.elapsed().as_secs_f64() >= b) {
+            trainer.checkpoint()?;
+            break;
+        }
         let logs = trainer.run_round()?;
         let Some(log) = logs.last() else { continue };
         bar.set_position(trainer.episodes_done() as u64);

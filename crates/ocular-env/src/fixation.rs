@@ -27,7 +27,25 @@ pub enum ObsLayout {
     JEyeRL,
 }
 
-/// Which reward formula (`"paper"`, `"jeyerl"`).
+/// Which observation (`"paper"`, `"egocentric"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ObservationKind {
+    /// The paper's 27 elements in ground coordinates, ordered by [`ObsLayout`].
+    #[default]
+    Paper,
+    /// 32 elements, 16 per eye (right, then left), each in the eye's own
+    /// frame: the target's direction from the line of sight as horizontal
+    /// and vertical angles (rad, positive towards the eye's +z and +y), the
+    /// same two angles compressed as sign(e)·ln(1 + |e|/0.1°) (so that
+    /// errors below a degree stay visible beside ones of tens of degrees),
+    /// the eye's three coordinates (rad) and their speeds (rad/s), and its
+    /// six activations (LR MR SR IR SO IO). Markov, unlike the paper's (which
+    /// lacks the speeds), and independent of where the head is.
+    Egocentric,
+}
+
+/// Which reward formula (`"paper"`, `"jeyerl"`, `"precision"`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum RewardKind {
@@ -39,10 +57,90 @@ pub enum RewardKind {
     /// "crossing" term 1 when the left PoG lies left of the right PoG
     /// (LPOG.z < RPOG.z), which penalises divergence rather than crossing.
     JEyeRL,
+    /// Angular, for precise fixation ([`PrecisionReward`]): each eye's
+    /// deviation δ in degrees through ln(1 + δ/s) + λ·δ, whose slope stays
+    /// large below a degree, a hinge on the vergence error and an optional
+    /// effort term.
+    Precision,
 }
 
 setting_names!(ObsLayout, "layout", ObsLayout::Paper => "paper", ObsLayout::JEyeRL => "jeyerl");
-setting_names!(RewardKind, "reward", RewardKind::Paper => "paper", RewardKind::JEyeRL => "jeyerl");
+setting_names!(
+    RewardKind,
+    "reward",
+    RewardKind::Paper => "paper",
+    RewardKind::JEyeRL => "jeyerl",
+    RewardKind::Precision => "precision",
+);
+setting_names!(
+    ObservationKind,
+    "observation",
+    ObservationKind::Paper => "paper",
+    ObservationKind::Egocentric => "egocentric",
+);
+
+/// The precision reward's parameters:
+/// r = −w·½ Σₑ [ln(1 + δₑ/s) + λ·δₑ] − w_v·max(0, |Δv| − m) − w_u·mean(u²),
+/// δₑ each eye's deviation (degrees), Δv the vergence error (degrees:
+/// the eyes' vergence minus the target's), u the excitations.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PrecisionReward {
+    /// w: weight of the deviation terms. Default 1.
+    pub deviation: f64,
+    /// s: the deviation, degrees, below which the log term's slope levels
+    /// off at 1/s per degree. Default 0.1 (human fixation precision).
+    pub scale_deg: f64,
+    /// λ: slope of the linear deviation term, per degree (it ranks large
+    /// errors, where the log term flattens). Default 0.1.
+    pub linear: f64,
+    /// w_v: weight of the vergence hinge, per degree. Default 0.1.
+    pub vergence: f64,
+    /// m: vergence error allowed before the hinge acts, degrees. Default 1.
+    pub vergence_margin_deg: f64,
+    /// w_u: weight of the mean squared excitation. Default 0.
+    pub effort: f64,
+}
+
+impl Default for PrecisionReward {
+    fn default() -> Self {
+        Self {
+            deviation: 1.0,
+            scale_deg: 0.1,
+            linear: 0.1,
+            vergence: 0.1,
+            vergence_margin_deg: 1.0,
+            effort: 0.0,
+        }
+    }
+}
+
+impl PrecisionReward {
+    fn check(&self) -> Result<(), EnvError> {
+        let fields = [
+            ("precision.deviation", self.deviation),
+            ("precision.linear", self.linear),
+            ("precision.vergence", self.vergence),
+            ("precision.vergence_margin_deg", self.vergence_margin_deg),
+            ("precision.effort", self.effort),
+        ];
+        for (field, v) in fields {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(EnvError::InvalidConfig {
+                    field,
+                    why: format!("must be finite and non-negative, not {v}"),
+                });
+            }
+        }
+        if !(self.scale_deg.is_finite() && self.scale_deg > 0.0) {
+            return Err(EnvError::InvalidConfig {
+                field: "precision.scale_deg",
+                why: format!("must be positive, not {}", self.scale_deg),
+            });
+        }
+        Ok(())
+    }
+}
 
 /// Reward weights (w₁ … w₅ of the paper: 16, 16, 32, 64, 64).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -88,12 +186,16 @@ pub struct FixationConfig {
     pub dy_range: f64,
     /// Half-width of the horizontal offset dz ~ U[−h, h], m. Default 0.32.
     pub dz_range: f64,
-    /// Observation order. Default [`ObsLayout::Paper`].
+    /// Observation order of the paper's observation. Default [`ObsLayout::Paper`].
     pub layout: ObsLayout,
+    /// Which observation. Default [`ObservationKind::Paper`].
+    pub observation: ObservationKind,
     /// Reward formula. Default [`RewardKind::Paper`].
     pub reward: RewardKind,
-    /// Reward weights.
+    /// Weights of the paper's and jEyeRL's rewards.
     pub weights: RewardWeights,
+    /// Parameters of the precision reward.
+    pub precision: PrecisionReward,
     /// Actions in [−1, 1] mapped to excitations (a + 1)/2 when true. Default false.
     pub normalized_actions: bool,
     /// Plant integrator. Default `rk4:4`: with tabulated paths, the fastest
@@ -119,8 +221,10 @@ impl Default for FixationConfig {
             dy_range: 0.16,
             dz_range: 0.32,
             layout: ObsLayout::Paper,
+            observation: ObservationKind::Paper,
             reward: RewardKind::Paper,
             weights: RewardWeights::default(),
+            precision: PrecisionReward::default(),
             normalized_actions: false,
             integrator: ENV_INTEGRATOR,
             paths: Paths::TABLE,
@@ -155,12 +259,25 @@ pub struct Fixation {
     /// coordinate ranges (from the model's `ball` body, or the head frame).
     target_origin: DVec3,
     target_range: [[f64; 2]; 3],
+    /// Per eye: its globe body and, in that body's frame, the line of sight
+    /// (forward), up and right unit vectors at rest (egocentric observation).
+    eye_frame: [(usize, [DVec3; 3]); 2],
     config: FixationConfig,
     /// The episode's target coordinates (ball_tx, ball_ty, ball_tz), m.
     target: [f64; 3],
 }
 
 const COORD_BOUND: f32 = 2.0 * std::f32::consts::PI;
+/// Bound of the egocentric coordinate speeds, rad/s (about 5 700°/s, ten
+/// times a large saccade's peak).
+const SPEED_BOUND: f32 = 100.0;
+/// Scale of the egocentric observation's compressed gaze error, rad (0.1°).
+const LOG_ERROR_SCALE: f64 = 0.1 * std::f64::consts::PI / 180.0;
+
+/// sign(e)·ln(1 + |e|/s).
+fn signed_log(e: f64, s: f64) -> f64 {
+    e.signum() * (e.abs() / s).ln_1p()
+}
 const EYE_SIDE: [&str; 2] = ["r", "l"];
 const MUSCLES: [&str; 6] = ["LR", "MR", "SR", "IR", "SO", "IO"];
 
@@ -175,6 +292,7 @@ impl Fixation {
                 why: "must be non-negative".to_owned(),
             });
         }
+        config.precision.check()?;
         let marker = |n: &str| {
             model
                 .marker_index(n)
@@ -228,6 +346,26 @@ impl Fixation {
                 (mid, [[0.25, 10.0], [-2.0, 2.0], [-2.0, 2.0]])
             }
         };
+        let eye_frame = {
+            let mut d = Data::new(model);
+            d.refresh(model);
+            let frame = |e: usize| -> Result<(usize, [DVec3; 3]), EnvError> {
+                let body = model.markers[pog[e]].body;
+                let rt = d.body_pose(body).0.transpose();
+                let at = |m: usize| d.marker_position(model, m);
+                let forward = (rt * (at(pog[e]) - at(centre[e]))).normalize_or_zero();
+                let up_ref = rt * DVec3::Y;
+                let up = (up_ref - up_ref.dot(forward) * forward).normalize_or_zero();
+                if forward == DVec3::ZERO || up == DVec3::ZERO {
+                    return Err(EnvError::Model(format!(
+                        "a line of sight (marker {} away from {}, not vertical)",
+                        model.markers[pog[e]].name, model.markers[centre[e]].name
+                    )));
+                }
+                Ok((body, [forward, up, forward.cross(up)]))
+            };
+            [frame(0)?, frame(1)?]
+        };
         for k in 0..3 {
             let half = [0.0, config.dy_range, config.dz_range][k];
             let (lo, hi) = (
@@ -248,6 +386,7 @@ impl Fixation {
             muscles,
             target_origin,
             target_range,
+            eye_frame,
             config: config.clone(),
             target: config.nominal_target,
         })
@@ -273,7 +412,116 @@ impl Fixation {
         )
     }
 
+    /// The target's direction from eye `e`'s line of sight, in the eye's
+    /// frame: (horizontal, vertical) angles, rad.
+    fn gaze_error(&self, model: &Model, data: &Data, e: usize) -> (f64, f64) {
+        let (body, [forward, up, right]) = self.eye_frame[e];
+        let centre = data.marker_position(model, self.centre[e]);
+        let t = data.body_pose(body).0.transpose() * (self.target_ground() - centre);
+        let (f, u, r) = (t.dot(forward), t.dot(up), t.dot(right));
+        (r.atan2(f), u.atan2(f.hypot(r)))
+    }
+
+    /// The target's vergence, degrees: the angle between the directions
+    /// from the eyes' centres to it, positive when in front.
+    fn target_vergence_deg(&self, centre: [DVec3; 2]) -> f64 {
+        let target = self.target_ground();
+        let azimuth = |g: DVec3| g.z.atan2(g.x);
+        (azimuth(target - centre[1]) - azimuth(target - centre[0])).to_degrees()
+    }
+
+    fn egocentric_space(&self, model: &Model) -> BoxSpace {
+        let pi = std::f32::consts::PI;
+        let log_bound = signed_log(std::f64::consts::PI, LOG_ERROR_SCALE) as f32;
+        let (mut low, mut high, mut names) = (Vec::new(), Vec::new(), Vec::new());
+        let mut push = |name: String, bound: [f32; 2]| {
+            names.push(name);
+            low.push(bound[0]);
+            high.push(bound[1]);
+        };
+        for (e, side) in EYE_SIDE.iter().enumerate() {
+            for (what, bound) in [("gaze_error", pi), ("gaze_error_log", log_bound)] {
+                for axis in ["horizontal", "vertical"] {
+                    push(format!("{side}.{what}.{axis}"), [-bound, bound]);
+                }
+            }
+            for &ci in &self.coords[e] {
+                push(
+                    model.coordinates[ci].name.clone(),
+                    [-COORD_BOUND, COORD_BOUND],
+                );
+            }
+            for &ci in &self.coords[e] {
+                let name = format!("{}.speed", model.coordinates[ci].name);
+                push(name, [-SPEED_BOUND, SPEED_BOUND]);
+            }
+            for &mi in &self.muscles[e] {
+                push(format!("{}.activation", model.muscles[mi].name), [0.0, 1.0]);
+            }
+        }
+        BoxSpace { low, high, names }
+    }
+
+    /// Appends the egocentric observation; returns the clipped count.
+    fn observe_egocentric(&self, model: &Model, data: &Data, obs: &mut Vec<f32>) -> usize {
+        let mut clipped = 0;
+        let mut push = |v: f64, bound: f32| {
+            let v = v as f32;
+            let c = v.clamp(-bound, bound);
+            clipped += (c != v) as usize;
+            obs.push(c);
+        };
+        for e in 0..2 {
+            let (h, v) = self.gaze_error(model, data, e);
+            push(h, f32::MAX);
+            push(v, f32::MAX);
+            push(signed_log(h, LOG_ERROR_SCALE), f32::MAX);
+            push(signed_log(v, LOG_ERROR_SCALE), f32::MAX);
+            for &ci in &self.coords[e] {
+                push(data.coordinate_value(model, ci), COORD_BOUND);
+            }
+            for &ci in &self.coords[e] {
+                push(data.coordinate_speed(model, ci), SPEED_BOUND);
+            }
+            for &mi in &self.muscles[e] {
+                push(data.muscle(mi).activation, f32::MAX);
+            }
+        }
+        clipped
+    }
+
+    /// Appends the paper's observation; returns the clipped count.
+    fn observe_paper(&self, model: &Model, data: &Data, obs: &mut Vec<f32>) -> usize {
+        let (pog, _) = self.eye_markers(model, data);
+        obs.extend(self.target_ground().to_array().map(|v| v as f32));
+        for p in pog {
+            obs.extend(p.to_array().map(|v| v as f32));
+        }
+        let mut obs_clipped = 0;
+        for e in 0..2 {
+            for &ci in &self.coords[e] {
+                let v = data.coordinate_value(model, ci) as f32;
+                let c = v.clamp(-COORD_BOUND, COORD_BOUND);
+                obs_clipped += (c != v) as usize;
+                obs.push(c);
+            }
+        }
+        let order = match self.config.layout {
+            ObsLayout::Paper => [0, 1],
+            ObsLayout::JEyeRL => [1, 0],
+        };
+        for e in order {
+            for &mi in &self.muscles[e] {
+                obs.push(data.muscle(mi).activation as f32);
+            }
+        }
+        obs_clipped
+    }
+
     fn space(&self, model: &Model) -> BoxSpace {
+        if self.config.observation == ObservationKind::Egocentric {
+            return self.egocentric_space(model);
+        }
         let layout = self.config.layout;
         let mut low = Vec::with_capacity(27);
         let mut high = Vec::with_capacity(27);
@@ -368,28 +616,10 @@ impl Task for Fixation {
     fn observe(&self, model: &Model, data: &Data, obs: &mut Vec<f32>, info: &mut Info) -> usize {
         let target = self.target_ground();
         let (pog, centre) = self.eye_markers(model, data);
-        obs.extend(target.to_array().map(|v| v as f32));
-        for p in pog {
-            obs.extend(p.to_array().map(|v| v as f32));
-        }
-        let mut obs_clipped = 0;
-        for e in 0..2 {
-            for &ci in &self.coords[e] {
-                let v = data.coordinate_value(model, ci) as f32;
-                let c = v.clamp(-COORD_BOUND, COORD_BOUND);
-                obs_clipped += (c != v) as usize;
-                obs.push(c);
-            }
-        }
-        let order = match self.config.layout {
-            ObsLayout::Paper => [0, 1],
-            ObsLayout::JEyeRL => [1, 0],
+        let obs_clipped = match self.config.observation {
+            ObservationKind::Paper => self.observe_paper(model, data, obs),
+            ObservationKind::Egocentric => self.observe_egocentric(model, data, obs),
         };
-        for e in order {
-            for &mi in &self.muscles[e] {
-                obs.push(data.muscle(mi).activation as f32);
-            }
-        }
         for e in 0..2 {
             info.distance_m[e] = (pog[e] - target).length();
             info.deviation_deg[e] = (pog[e] - centre[e])
@@ -408,8 +638,8 @@ impl Task for Fixation {
 
     fn reward(&self, model: &Model, data: &Data) -> RewardTerms {
         let target = self.target_ground();
-        let r = data.marker_position(model, self.pog[0]);
-        let l = data.marker_position(model, self.pog[1]);
+        let (pog, centre) = self.eye_markers(model, data);
+        let [r, l] = pog;
         let w = &self.config.weights;
         let mut terms = RewardTerms {
             right_target: (r - target).length_squared(),
@@ -417,6 +647,13 @@ impl Task for Fixation {
             vertical: (r.y - l.y).powi(2),
             ..Default::default()
         };
+        for e in 0..2 {
+            terms.deviation_deg[e] = (pog[e] - centre[e])
+                .angle_between(target - centre[e])
+                .to_degrees();
+        }
+        let u = data.excitations();
+        terms.effort = u.iter().map(|x| x * x).sum::<f64>() / u.len().max(1) as f64;
         match self.config.reward {
             RewardKind::Paper => {
                 terms.pog_pog = (r - l).length();
@@ -425,6 +662,22 @@ impl Task for Fixation {
             RewardKind::JEyeRL => {
                 terms.pog_pog = (r - l).length_squared();
                 terms.crossed = (l.z < r.z) as u8 as f64;
+            }
+            RewardKind::Precision => {
+                terms.pog_pog = (r - l).length();
+                terms.crossed = (r.z < l.z) as u8 as f64;
+                let azimuth = |g: DVec3| g.z.atan2(g.x);
+                let vergence = (azimuth(l - centre[1]) - azimuth(r - centre[0])).to_degrees();
+                terms.vergence_error_deg = vergence - self.target_vergence_deg(centre);
+                let p = &self.config.precision;
+                let eye = |d: f64| (d / p.scale_deg).ln_1p() + p.linear * d;
+                terms.total = -(p.deviation
+                    * 0.5
+                    * (eye(terms.deviation_deg[0]) + eye(terms.deviation_deg[1]))
+                    + p.vergence
+                        * (terms.vergence_error_deg.abs() - p.vergence_margin_deg).max(0.0)
+                    + p.effort * terms.effort);
+                return terms;
             }
         }
         terms.total = -(w.right_target * terms.right_target

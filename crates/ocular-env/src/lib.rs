@@ -75,7 +75,10 @@ mod vec_env;
 
 pub use config::{EnvConfig, PlantFailure, ENV_INTEGRATOR};
 pub use env::{EnvSnapshot, EnvState, EyeEnv};
-pub use fixation::{Fixation, FixationConfig, ObsLayout, RewardKind, RewardWeights};
+pub use fixation::{
+    Fixation, FixationConfig, ObsLayout, ObservationKind, PrecisionReward, RewardKind,
+    RewardWeights,
+};
 pub use ocular_sim::{Integrator, Paths};
 pub use spaces::BoxSpace;
 pub use task::{Info, ResetOptions, RewardTerms, Step, Task};

@@ -28,8 +28,15 @@ pub struct RewardTerms {
     pub pog_pog: f64,
     /// (RPOG.y − LPOG.y)², m².
     pub vertical: f64,
-    /// The crossing (paper) or divergence (jEyeRL) indicator, 0 or 1.
+    /// The crossing (paper, precision) or divergence (jEyeRL) indicator, 0 or 1.
     pub crossed: f64,
+    /// Deviation angle of the right and left eye, degrees.
+    pub deviation_deg: [f64; 2],
+    /// Vergence error, degrees: the eyes' vergence minus the target's
+    /// (precision reward only; 0 otherwise).
+    pub vergence_error_deg: f64,
+    /// Mean squared excitation of the step.
+    pub effort: f64,
     /// The weighted sum with its sign: the reward.
     pub total: f64,
 }

@@ -6,8 +6,8 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use ocular_env::{
-    Env, EnvError, EyeEnv, FixationConfig, ObsLayout, PlantFailure, ResetOptions, RewardKind,
-    VecEnv,
+    Env, EnvError, EyeEnv, FixationConfig, ObsLayout, ObservationKind, PlantFailure,
+    PrecisionReward, ResetOptions, RewardKind, VecEnv,
 };
 use ocular_model::default_model;
 use ocular_sim::{Integrator, SimError};
@@ -75,6 +75,108 @@ fn reset_observation_and_reward_equal_hand_computed_values() {
     // Squared PoG–PoG distance, and the jEyeRL "crossing" test fires for uncrossed eyes.
     assert!((t.pog_pog - 0.0036).abs() < 1e-12 && t.crossed == 1.0);
     assert!((t.total + (16.0 * 0.0629 + 16.0 * 0.0389 + 32.0 * 0.0036 + 64.0)).abs() < 1e-10);
+}
+
+/// The target at offset (0.1, −0.2) from each eye's centre at rest
+/// (right, left), m, as in the test above.
+const TO_TARGET: [[f64; 3]; 2] = [[1.0, 0.1, -0.23], [1.0, 0.1, -0.17]];
+
+#[test]
+fn precision_reward_equals_hand_computed_values() {
+    let precision = PrecisionReward {
+        effort: 2.0,
+        ..PrecisionReward::default()
+    };
+    let mut e = env(FixationConfig {
+        reward: RewardKind::Precision,
+        precision,
+        ..Default::default()
+    });
+    e.reset(
+        Some(1),
+        Some(&ResetOptions {
+            offset: Some([0.1, -0.2]),
+            ..Default::default()
+        }),
+    )
+    .unwrap();
+    let t = e.reward_terms();
+    // Eyes at rest look straight ahead (+x): δ = acos(x/‖t‖).
+    let dev = TO_TARGET.map(|[x, y, z]| (x / (x * x + y * y + z * z).sqrt()).acos().to_degrees());
+    for (got, want) in t.deviation_deg.iter().zip(dev) {
+        assert!((got - want).abs() < 1e-9, "{t:?}");
+    }
+    // Parallel lines of sight; the target's vergence is the difference of
+    // its azimuths from the two centres.
+    let target_vergence = ((-0.17f64).atan2(1.0) - (-0.23f64).atan2(1.0)).to_degrees();
+    assert!((t.vergence_error_deg + target_vergence).abs() < 1e-9);
+    // Every excitation at the default activation 0.05.
+    assert!((t.effort - 0.0025).abs() < 1e-12);
+    let eye = |d: f64| (1.0 + d / 0.1).ln() + 0.1 * d;
+    let expect =
+        -(0.5 * (eye(dev[0]) + eye(dev[1])) + 0.1 * (target_vergence - 1.0) + 2.0 * 0.0025);
+    assert!((t.total - expect).abs() < 1e-9, "{} vs {expect}", t.total);
+    // On target: the log term is zero and its slope 1/s per degree.
+    let at = |d: f64| -(eye(d));
+    assert!(at(0.0) == 0.0 && ((at(0.0) - at(1e-6)) / 1e-6 - 10.1).abs() < 1e-3);
+
+    let bad = FixationConfig {
+        reward: RewardKind::Precision,
+        precision: PrecisionReward {
+            scale_deg: 0.0,
+            ..PrecisionReward::default()
+        },
+        ..Default::default()
+    };
+    let err = EyeEnv::new(Arc::new(default_model().unwrap()), bad).unwrap_err();
+    assert!(err.to_string().contains("precision.scale_deg"), "{err}");
+}
+
+#[test]
+fn egocentric_observation_equals_hand_computed_values() {
+    let mut e = env(FixationConfig {
+        observation: ObservationKind::Egocentric,
+        ..Default::default()
+    });
+    let (obs, _) = e
+        .reset(
+            Some(1),
+            Some(&ResetOptions {
+                offset: Some([0.1, -0.2]),
+                ..Default::default()
+            }),
+        )
+        .unwrap();
+    let names = &e.observation_space().names;
+    assert_eq!(obs.len(), 32);
+    assert_eq!(names.len(), 32);
+    assert_eq!(names[0], "r.gaze_error.horizontal");
+    assert_eq!(names[3], "r.gaze_error_log.vertical");
+    assert_eq!(names[4], "rin_ex_cyclotorsion");
+    assert_eq!(names[7], "rin_ex_cyclotorsion.speed");
+    assert_eq!(names[10], "rLR.activation");
+    assert_eq!(names[16], "l.gaze_error.horizontal");
+    let s = 0.1f64.to_radians();
+    let log = |x: f64| x.signum() * (1.0 + x.abs() / s).ln();
+    for (eye, [x, y, z]) in TO_TARGET.iter().enumerate() {
+        let o = &obs[16 * eye..16 * (eye + 1)];
+        // At rest the eye frame is ground's: forward x, up y, right z.
+        let h = z.atan2(*x);
+        let v = y.atan2(x.hypot(*z));
+        assert!(close(o[0], h, 1e-6) && close(o[1], v, 1e-6), "{eye}: {o:?}");
+        assert!(close(o[2], log(h), 1e-5) && close(o[3], log(v), 1e-5));
+        assert!(o[4..10].iter().all(|&q| q == 0.0), "at rest, still");
+        assert!(o[10..].iter().all(|&a| (a - 0.05).abs() < 1e-7));
+    }
+    let space = e.observation_space().clone();
+    // Moving: the speeds are the plant's, the errors follow the eye.
+    let step = e.step(&[0.3; 12]).unwrap();
+    for (i, v) in step.obs.iter().enumerate() {
+        assert!(v.is_finite() && *v >= space.low[i] && *v <= space.high[i]);
+    }
+    let ci = e.model().coordinate_index("rab_ad_duction").unwrap();
+    let u = e.data().coordinate_speed(e.model(), ci) as f32;
+    assert!(u != 0.0 && step.obs[8] == u, "{} vs {u}", step.obs[8]);
 }
 
 #[test]

@@ -184,6 +184,9 @@ fn info_dict<'py>(py: Python<'py>, i: &Info) -> PyResult<Bound<'py, PyDict>> {
     r.set_item("pog_pog", t.pog_pog)?;
     r.set_item("vertical", t.vertical)?;
     r.set_item("crossed", t.crossed)?;
+    r.set_item("deviation_deg", t.deviation_deg.to_vec().into_pyarray(py))?;
+    r.set_item("vergence_error_deg", t.vergence_error_deg)?;
+    r.set_item("effort", t.effort)?;
     r.set_item("total", t.total)?;
     d.set_item("reward_terms", r)?;
     d.set_item("clipped", i.clipped)?;
@@ -246,6 +249,15 @@ fn stacked_infos<'py>(py: Python<'py>, infos: &[Info]) -> PyResult<Bound<'py, Py
         col(&|i| i.reward_terms.vertical).into_pyarray(py),
     )?;
     r.set_item("crossed", col(&|i| i.reward_terms.crossed).into_pyarray(py))?;
+    r.set_item(
+        "deviation_deg",
+        mat(2, &|i| i.reward_terms.deviation_deg.to_vec())?,
+    )?;
+    r.set_item(
+        "vergence_error_deg",
+        col(&|i| i.reward_terms.vergence_error_deg).into_pyarray(py),
+    )?;
+    r.set_item("effort", col(&|i| i.reward_terms.effort).into_pyarray(py))?;
     r.set_item("total", col(&|i| i.reward_terms.total).into_pyarray(py))?;
     put("reward_terms", r.into_any())?;
     let counts = |f: &dyn Fn(&Info) -> usize| {

@@ -818,7 +818,7 @@ pub fn act_with(actor: &Actor, obs: &[f32], device: &Device) -> Result<[f32; ACT
     Ok(a)
 }
 
-fn rng_state(rng: &ChaCha8Rng) -> String {
+pub(crate) fn rng_state(rng: &ChaCha8Rng) -> String {
     let seed: Vec<String> = rng.get_seed().iter().map(|b| format!("{b:02x}")).collect();
     format!(
         "{}:{}:{}",
@@ -828,7 +828,7 @@ fn rng_state(rng: &ChaCha8Rng) -> String {
     )
 }
 
-fn rng_from_state(s: &str) -> Result<ChaCha8Rng, RlError> {
+pub(crate) fn rng_from_state(s: &str) -> Result<ChaCha8Rng, RlError> {
     let bad = || RlError::Format(format!("random-stream state {s:?}"));
     let mut it = s.split(':');
     let (seed, stream, pos) = (

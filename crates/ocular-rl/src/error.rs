@@ -29,6 +29,6 @@ pub enum RlError {
     #[error("invalid configuration: {0}")]
     Config(String),
     /// The observation has the wrong length or is not finite.
-    #[error("observation must have 27 finite values")]
+    #[error("observation has the wrong length or a value that is not finite")]
     Observation,
 }

@@ -83,6 +83,7 @@ fn env_for(model: &Arc<Model>, policy: &Policy, max_steps: usize) -> Result<EyeE
         model.clone(),
         FixationConfig {
             layout: policy.layout,
+            observation: policy.observation,
             max_steps,
             ..FixationConfig::default()
         },

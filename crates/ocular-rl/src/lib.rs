@@ -39,8 +39,10 @@ mod jeyerl;
 pub mod kernels;
 pub mod mlp;
 pub mod nets;
+pub mod offpolicy;
 mod policy;
 pub mod replay;
+pub mod sac;
 pub mod store;
 pub mod train;
 

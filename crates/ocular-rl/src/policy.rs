@@ -1,20 +1,35 @@
 //! Policies for evaluation and rendering: an ocular actor file, a training
 //! run directory, or the paper's trained actor.
 
+use std::collections::HashMap;
 use std::path::Path;
 
-use ocular_env::ObsLayout;
+use ocular_env::{ObsLayout, ObservationKind};
 
+use crate::mlp::{Mlp, Tape};
+use crate::nets::{NamedTensors, ACT_DIM};
 use crate::{store, JEyeRLActor, RlError, JEYERL_ACTOR_SAFETENSORS};
 
-/// A deterministic policy: the paper's actor architecture with some weights,
-/// and the observation layout it was trained on.
+/// The network of a [`Policy`].
+#[derive(Debug, Clone)]
+pub enum PolicyNet {
+    /// The paper's actor architecture (DDPG's), sigmoid excitations.
+    JEyeRL(Box<JEyeRLActor>),
+    /// A ReLU MLP whose first 12 outputs are squashed as (tanh(z) + 1)/2:
+    /// a SAC actor's mode (its other 12 outputs, the log standard
+    /// deviations, are unused) or a TD3 actor.
+    MlpTanh(Mlp),
+}
+
+/// A deterministic policy: a network and the observation it was trained on.
 #[derive(Debug, Clone)]
 pub struct Policy {
-    /// The network (plain-Rust forward; the same architecture ocular trains).
-    pub actor: JEyeRLActor,
-    /// Observation layout the network expects.
+    /// The network.
+    pub net: PolicyNet,
+    /// Observation layout the network expects (of the paper's observation).
     pub layout: ObsLayout,
+    /// The observation the network expects.
+    pub observation: ObservationKind,
     /// Where it came from, for reports.
     pub source: String,
 }
@@ -34,8 +49,9 @@ impl Policy {
                 JEyeRLActor::load(Path::new(rest))?
             };
             return Ok(Self {
-                actor,
+                net: PolicyNet::JEyeRL(Box::new(actor)),
                 layout: ObsLayout::JEyeRL,
+                observation: ObservationKind::Paper,
                 source: spec.to_string(),
             });
         }
@@ -48,25 +64,73 @@ impl Policy {
             source,
         })?;
         let (tensors, meta) = store::from_bytes(&bytes)?;
+        Self::from_tensors(&tensors, &meta, &path.display().to_string())
+    }
+
+    /// A policy from an actor's tensors and the metadata of an ocular
+    /// actor file (`arch`, `sizes`, `layout`, `observation`).
+    pub fn from_tensors(
+        tensors: &NamedTensors,
+        meta: &HashMap<String, String>,
+        source: &str,
+    ) -> Result<Self, RlError> {
+        let bad = |what: &str, v: &str| RlError::Format(format!("{source}: unknown {what} {v:?}"));
         let layout = match meta.get("layout").map(String::as_str) {
-            Some("jeyerl") => ObsLayout::JEyeRL,
-            Some("paper") | None => ObsLayout::Paper,
-            Some(other) => {
-                return Err(RlError::Format(format!(
-                    "{}: unknown layout {other:?}",
-                    path.display()
-                )))
+            Some(v) => v.parse().map_err(|_| bad("layout", v))?,
+            None => ObsLayout::Paper,
+        };
+        let observation = match meta.get("observation").map(String::as_str) {
+            Some(v) => v.parse().map_err(|_| bad("observation", v))?,
+            None => ObservationKind::Paper,
+        };
+        let net = match meta.get("arch").map(String::as_str) {
+            None | Some("jeyerl") => {
+                PolicyNet::JEyeRL(Box::new(JEyeRLActor::from_tensors(tensors)?))
             }
+            Some("mlp-tanh") => {
+                let sizes = meta.get("sizes").map(String::as_str).unwrap_or_default();
+                let sizes: Vec<usize> = sizes
+                    .split(',')
+                    .map(|w| w.trim().parse().map_err(|_| bad("sizes", sizes)))
+                    .collect::<Result<_, _>>()?;
+                if sizes.len() < 2 || sizes[sizes.len() - 1] < ACT_DIM {
+                    return Err(bad("sizes", &format!("{sizes:?}")));
+                }
+                PolicyNet::MlpTanh(Mlp::import(&sizes, tensors)?)
+            }
+            Some(other) => return Err(bad("arch", other)),
         };
         Ok(Self {
-            actor: JEyeRLActor::from_tensors(&tensors)?,
+            net,
             layout,
-            source: path.display().to_string(),
+            observation,
+            source: source.to_string(),
         })
+    }
+
+    /// Observation length the network expects.
+    pub fn obs_dim(&self) -> usize {
+        match &self.net {
+            PolicyNet::JEyeRL(_) => crate::nets::OBS_DIM,
+            PolicyNet::MlpTanh(m) => m.sizes()[0],
+        }
     }
 
     /// Excitations for an observation in [`Policy::layout`].
     pub fn act(&self, obs: &[f32]) -> Result<[f32; 12], RlError> {
-        self.actor.act(obs)
+        match &self.net {
+            PolicyNet::JEyeRL(a) => a.act(obs),
+            PolicyNet::MlpTanh(m) => {
+                if obs.len() != m.sizes()[0] || obs.iter().any(|v| !v.is_finite()) {
+                    return Err(RlError::Observation);
+                }
+                let mut tape = Tape::default();
+                tape.prepare(m, 1);
+                tape.set_input(0, obs.len(), obs);
+                m.forward(&mut tape);
+                let z = tape.output();
+                Ok(std::array::from_fn(|j| 0.5 * (z[j].tanh() + 1.0)))
+            }
+        }
     }
 }

@@ -1,4 +1,5 @@
-//! Training DDPG on the fixation task, with milestones and resumable checkpoints.
+//! Training a learner (the paper's DDPG, or SAC) on the fixation task,
+//! with milestones, learning curves and resumable checkpoints.
 //!
 //! Output directory:
 //! * `config.toml` — the full configuration the run used;
@@ -7,6 +8,9 @@
 //!   beat every earlier one (PyTorch names, loadable by `--policy`), listed in
 //!   `milestones.json`;
 //! * `actor.safetensors` — the latest actor;
+//! * `curve.jsonl` — with `eval_every`, the deterministic policy's mean
+//!   deviation on the paper's 3×3 grid against episodes, environment steps
+//!   and wall-clock time ([`CurvePoint`]);
 //! * `checkpoint/` — networks, optimisers, replay and random state, every
 //!   `checkpoint_every` episodes and at the end; `--resume` continues from it.
 
@@ -17,13 +21,150 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use ocular_env::{
-    Env, EyeEnv, FixationConfig, Integrator, ObsLayout, Paths, PlantFailure, RewardKind,
+    Env, EyeEnv, FixationConfig, Integrator, ObsLayout, ObservationKind, Paths, PlantFailure,
+    PrecisionReward, RewardKind,
 };
 use ocular_model::Model;
 use serde::{Deserialize, Serialize};
 
 use crate::ddpg::{Ddpg, DdpgConfig};
-use crate::{store, RlError};
+use crate::eval::{grid, grid_table, Jitter};
+use crate::nets::NamedTensors;
+use crate::sac::{Sac, SacConfig};
+use crate::{store, Policy, RlError};
+
+/// Which learner a run trains.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum AgentKind {
+    /// The paper's DDPG (`[ddpg]`), its networks and hyperparameters.
+    #[default]
+    #[serde(rename = "ddpg-paper")]
+    DdpgPaper,
+    /// Soft actor-critic (`[sac]`).
+    #[serde(rename = "sac")]
+    Sac,
+}
+
+impl std::fmt::Display for AgentKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            AgentKind::DdpgPaper => "ddpg-paper",
+            AgentKind::Sac => "sac",
+        })
+    }
+}
+
+impl std::str::FromStr for AgentKind {
+    type Err = RlError;
+
+    fn from_str(s: &str) -> Result<Self, RlError> {
+        match s {
+            "ddpg-paper" | "ddpg" => Ok(AgentKind::DdpgPaper),
+            "sac" => Ok(AgentKind::Sac),
+            other => Err(RlError::Config(format!(
+                "agent: must be 'ddpg-paper' or 'sac', not '{other}'"
+            ))),
+        }
+    }
+}
+
+/// A learner of either kind, as the trainer drives it.
+enum Agent {
+    Ddpg(Box<Ddpg>),
+    Sac(Box<Sac>),
+}
+
+impl Agent {
+    fn new(config: &TrainConfig, obs_dim: usize) -> Result<Self, RlError> {
+        Ok(match config.agent {
+            AgentKind::DdpgPaper => {
+                Agent::Ddpg(Box::new(Ddpg::new(config.ddpg.clone(), config.seed)?))
+            }
+            AgentKind::Sac => Agent::Sac(Box::new(Sac::new(
+                config.sac.clone(),
+                obs_dim,
+                config.seed,
+            )?)),
+        })
+    }
+
+    fn load(config: &TrainConfig, obs_dim: usize, dir: &Path) -> Result<Self, RlError> {
+        Ok(match config.agent {
+            AgentKind::DdpgPaper => Agent::Ddpg(Box::new(Ddpg::load(config.ddpg.clone(), dir)?)),
+            AgentKind::Sac => Agent::Sac(Box::new(Sac::load(config.sac.clone(), obs_dim, dir)?)),
+        })
+    }
+
+    fn act(&mut self, env: usize, obs: &[f32]) -> Result<[f32; 12], RlError> {
+        match self {
+            Agent::Ddpg(a) => a.act_env(env, obs, true),
+            Agent::Sac(a) => a.act(obs, true),
+        }
+    }
+
+    fn start_episodes(&mut self, n: usize) {
+        if let Agent::Ddpg(a) = self {
+            a.start_episodes(n);
+        }
+    }
+
+    fn observe(&mut self, obs: &[f32], action: &[f32], reward: f32, next: &[f32], term: bool) {
+        match self {
+            Agent::Ddpg(a) => a.observe(obs, action, reward, next, term),
+            Agent::Sac(a) => a.observe(obs, action, reward, next, term),
+        }
+    }
+
+    fn ready(&self) -> bool {
+        match self {
+            Agent::Ddpg(a) => a.ready(),
+            Agent::Sac(a) => a.ready(),
+        }
+    }
+
+    fn updates_per_step(&self) -> usize {
+        match self {
+            Agent::Ddpg(a) => a.config().updates_per_step,
+            Agent::Sac(a) => a.config().updates_per_step,
+        }
+    }
+
+    /// One update: critic loss and, when the actor was updated, its loss.
+    fn update(&mut self) -> (f32, Option<f32>) {
+        match self {
+            Agent::Ddpg(a) => {
+                let u = a.update();
+                (u.critic_loss, Some(u.actor_loss))
+            }
+            Agent::Sac(a) => {
+                let u = a.update();
+                (u.critic_loss, u.actor_loss)
+            }
+        }
+    }
+
+    fn updates(&self) -> u64 {
+        match self {
+            Agent::Ddpg(a) => a.updates(),
+            Agent::Sac(a) => a.updates(),
+        }
+    }
+
+    fn save(&self, dir: &Path) -> Result<(), RlError> {
+        match self {
+            Agent::Ddpg(a) => a.save(dir),
+            Agent::Sac(a) => a.save(dir),
+        }
+    }
+
+    /// The actor's tensors and the metadata of its architecture.
+    fn actor(&self) -> (NamedTensors, HashMap<String, String>) {
+        match self {
+            Agent::Ddpg(a) => (a.actor().export(), HashMap::new()),
+            Agent::Sac(a) => a.export_actor(),
+        }
+    }
+}
 
 /// The task settings a training run may change.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -31,8 +172,14 @@ use crate::{store, RlError};
 pub struct TaskConfig {
     /// Observation layout: "paper" or "jeyerl".
     pub layout: ObsLayout,
-    /// Reward formula: "paper" or "jeyerl".
+    /// Observation: "paper" (27 elements in `layout`'s order) or
+    /// "egocentric" (32, each eye's gaze error in its own frame, angles,
+    /// speeds and activations).
+    pub observation: ObservationKind,
+    /// Reward formula: "paper", "jeyerl" or "precision".
     pub reward: RewardKind,
+    /// Parameters of the precision reward (`[task.precision]`).
+    pub precision: PrecisionReward,
     /// Steps per episode. Paper: 100.
     pub max_steps: usize,
     /// Half-range of the vertical target offset, m. Paper: 0.16.
@@ -56,7 +203,9 @@ impl Default for TaskConfig {
         let f = FixationConfig::default();
         Self {
             layout: f.layout,
+            observation: f.observation,
             reward: f.reward,
+            precision: f.precision,
             max_steps: f.max_steps,
             dy_range: f.dy_range,
             dz_range: f.dz_range,
@@ -80,7 +229,9 @@ impl TaskConfig {
             .map_err(|e| RlError::Config(format!("task.integrator: {e}")))?;
         Ok(FixationConfig {
             layout: self.layout,
+            observation: self.observation,
             reward: self.reward,
+            precision: self.precision,
             max_steps: self.max_steps,
             dy_range: self.dy_range,
             dz_range: self.dz_range,
@@ -109,10 +260,18 @@ pub struct TrainConfig {
     /// `ddpg.updates_per_step` updates per transition, so the replay ratio is
     /// the paper's. Paper: 1.
     pub num_envs: usize,
+    /// The learner: "ddpg-paper" (the paper's DDPG, `[ddpg]`) or "sac" (`[sac]`).
+    pub agent: AgentKind,
+    /// Every this many episodes (0: never), evaluate the deterministic
+    /// policy on the paper's 3×3 grid (one episode per cell, no jitter,
+    /// statistics after step 20) into `curve.jsonl`. A multiple of `num_envs`.
+    pub eval_every: usize,
     /// The task.
     pub task: TaskConfig,
-    /// The learner.
+    /// The paper's DDPG.
     pub ddpg: DdpgConfig,
+    /// SAC.
+    pub sac: SacConfig,
 }
 
 impl Default for TrainConfig {
@@ -122,8 +281,11 @@ impl Default for TrainConfig {
             seed: 0,
             checkpoint_every: 100,
             num_envs: 1,
+            agent: AgentKind::DdpgPaper,
+            eval_every: 0,
             task: TaskConfig::default(),
             ddpg: DdpgConfig::default(),
+            sac: SacConfig::default(),
         }
     }
 }
@@ -164,11 +326,27 @@ impl TrainConfig {
                 self.checkpoint_every, self.num_envs
             )));
         }
+        if !self.eval_every.is_multiple_of(self.num_envs) {
+            return Err(RlError::Config(format!(
+                "eval_every ({}) must be a multiple of num_envs ({})",
+                self.eval_every, self.num_envs
+            )));
+        }
         self.task.fixation()?;
         if self.task.max_steps == 0 {
             return Err(RlError::Config("task.max_steps: must be positive".into()));
         }
-        self.ddpg.validate()
+        match self.agent {
+            AgentKind::DdpgPaper => {
+                if self.task.observation != ObservationKind::Paper {
+                    return Err(RlError::Config(
+                        "task.observation: the paper's DDPG takes the paper's observation".into(),
+                    ));
+                }
+                self.ddpg.validate()
+            }
+            AgentKind::Sac => self.sac.validate(),
+        }
     }
 }
 
@@ -195,6 +373,21 @@ pub struct EpisodeLog {
     pub milestone: bool,
 }
 
+/// One line of `curve.jsonl`: the deterministic policy on the paper's grid.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CurvePoint {
+    /// Episodes done.
+    pub episodes: usize,
+    /// Environment steps so far.
+    pub env_steps: u64,
+    /// Training wall-clock time so far, s (evaluations excluded).
+    pub wall_s: f64,
+    /// Mean deviation of both eyes over the grid after step 20, degrees.
+    pub grid_deg: f64,
+    /// The worst cell's mean deviation, degrees.
+    pub worst_cell_deg: f64,
+}
+
 /// A saved milestone.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Milestone {
@@ -212,6 +405,8 @@ pub struct Milestone {
 struct Progress {
     episodes_done: usize,
     env_steps: u64,
+    #[serde(default)]
+    wall_s: f64,
     best: Option<f64>,
     milestones: Vec<Milestone>,
 }
@@ -220,8 +415,9 @@ struct Progress {
 pub struct Trainer {
     config: TrainConfig,
     dir: PathBuf,
+    model: Arc<Model>,
     envs: Vec<EyeEnv>,
-    agent: Ddpg,
+    agent: Agent,
     progress: Progress,
 }
 
@@ -274,15 +470,17 @@ impl Trainer {
         store::write_atomic(&dir.join("config.toml"), config.to_toml().as_bytes())?;
         std::fs::write(dir.join("log.jsonl"), b"").map_err(io(dir))?;
         let envs = make_envs(&model, &config)?;
-        let agent = Ddpg::new(config.ddpg.clone(), config.seed)?;
+        let agent = Agent::new(&config, obs_dim(&envs))?;
         Ok(Self {
             config,
             dir: dir.to_path_buf(),
+            model,
             envs,
             agent,
             progress: Progress {
                 episodes_done: 0,
                 env_steps: 0,
+                wall_s: 0.0,
                 best: None,
                 milestones: Vec::new(),
             },
@@ -305,9 +503,10 @@ impl Trainer {
         let text = std::fs::read_to_string(ck.join("progress.json")).map_err(io(&ck))?;
         let progress: Progress =
             serde_json::from_str(&text).map_err(|e| RlError::Format(e.to_string()))?;
-        let agent = Ddpg::load(config.ddpg.clone(), &ck)?;
-        // The log and the milestones go back to the checkpoint, so the
-        // resumed run writes what an uninterrupted one would have.
+        let envs = make_envs(&model, &config)?;
+        let agent = Agent::load(&config, obs_dim(&envs), &ck)?;
+        // The log, the curve and the milestones go back to the checkpoint,
+        // so the resumed run writes what an uninterrupted one would have.
         let log_path = dir.join("log.jsonl");
         let log = std::fs::read_to_string(&log_path).unwrap_or_default();
         let kept: String = log
@@ -316,10 +515,22 @@ impl Trainer {
             .map(|l| format!("{l}\n"))
             .collect();
         store::write_atomic(&log_path, kept.as_bytes())?;
-        let envs = make_envs(&model, &config)?;
+        let curve_path = dir.join("curve.jsonl");
+        if let Ok(curve) = std::fs::read_to_string(&curve_path) {
+            let kept: String = curve
+                .lines()
+                .filter(|l| {
+                    serde_json::from_str::<CurvePoint>(l)
+                        .is_ok_and(|p| p.episodes <= progress.episodes_done)
+                })
+                .map(|l| format!("{l}\n"))
+                .collect();
+            store::write_atomic(&curve_path, kept.as_bytes())?;
+        }
         let t = Self {
             config,
             dir: dir.to_path_buf(),
+            model,
             envs,
             agent,
             progress,
@@ -334,9 +545,32 @@ impl Trainer {
         &self.config
     }
 
-    /// The learner.
-    pub fn agent(&self) -> &Ddpg {
-        &self.agent
+    /// Gradient updates so far.
+    pub fn updates(&self) -> u64 {
+        self.agent.updates()
+    }
+
+    /// Training wall-clock time so far, s (evaluations excluded; across resumes).
+    pub fn wall_s(&self) -> f64 {
+        self.progress.wall_s
+    }
+
+    /// The current actor as a deterministic policy.
+    pub fn policy(&self) -> Result<Policy, RlError> {
+        let (tensors, meta) = self.actor_file_meta(&[]);
+        Policy::from_tensors(&tensors, &meta, &self.dir.display().to_string())
+    }
+
+    /// The actor's tensors and an actor file's metadata (with `extra`).
+    fn actor_file_meta(&self, extra: &[(&str, String)]) -> (NamedTensors, HashMap<String, String>) {
+        let (tensors, arch) = self.agent.actor();
+        let mut meta = actor_metadata(self.config.task.layout, extra);
+        meta.insert(
+            "observation".into(),
+            self.config.task.observation.to_string(),
+        );
+        meta.extend(arch);
+        (tensors, meta)
     }
 
     /// Episodes done.
@@ -377,14 +611,14 @@ impl Trainer {
         self.agent.start_episodes(n);
         let mut total = vec![0.0; n];
         let mut dev: Vec<Option<f64>> = vec![None; n];
-        let (mut closs, mut aloss, mut nupd, mut steps) = (0.0, 0.0, 0u64, 0u64);
+        let (mut closs, mut aloss, mut nupd, mut nact, mut steps) = (0.0, 0.0, 0u64, 0u64, 0u64);
         while dev.iter().any(Option::is_none) {
             let mut stored = 0;
             for i in 0..n {
                 if dev[i].is_some() {
                     continue;
                 }
-                let a = self.agent.act_env(i, &obs[i], true)?;
+                let a = self.agent.act(i, &obs[i])?;
                 let s = self.envs[i]
                     .step(&a)
                     .map_err(|e| RlError::Config(format!("step: {e}")))?;
@@ -399,16 +633,21 @@ impl Trainer {
                 obs[i] = s.obs;
             }
             if self.agent.ready() {
-                for _ in 0..self.config.ddpg.updates_per_step * stored {
-                    let u = self.agent.update();
-                    closs += f64::from(u.critic_loss);
-                    aloss += f64::from(u.actor_loss);
+                for _ in 0..self.agent.updates_per_step() * stored {
+                    let (c, a) = self.agent.update();
+                    closs += f64::from(c);
                     nupd += 1;
+                    if let Some(a) = a {
+                        aloss += f64::from(a);
+                        nact += 1;
+                    }
                 }
             }
         }
-        let rate = steps as f64 / t0.elapsed().as_secs_f64().max(1e-9);
-        let mean = |x: f64| (nupd > 0).then(|| x / nupd as f64);
+        let elapsed = t0.elapsed().as_secs_f64();
+        self.progress.wall_s += elapsed;
+        let rate = steps as f64 / elapsed.max(1e-9);
+        let mean = |x: f64, n: u64| (n > 0).then(|| x / n as f64);
         let mut logs = Vec::with_capacity(n);
         let path = self.dir.join("log.jsonl");
         let mut f = std::fs::OpenOptions::new()
@@ -423,15 +662,9 @@ impl Trainer {
                 self.progress.best = Some(total);
                 let index = self.progress.milestones.len();
                 let file = format!("milestones/{index:03}.safetensors");
-                let meta = actor_metadata(
-                    self.config.task.layout,
-                    &[("episode", k.to_string()), ("reward", total.to_string())],
-                );
-                store::write(
-                    &self.dir.join(&file),
-                    &self.agent.actor().export(),
-                    Some(meta),
-                )?;
+                let (tensors, meta) = self
+                    .actor_file_meta(&[("episode", k.to_string()), ("reward", total.to_string())]);
+                store::write(&self.dir.join(&file), &tensors, Some(meta))?;
                 self.progress.milestones.push(Milestone {
                     index,
                     episode: k,
@@ -443,8 +676,8 @@ impl Trainer {
             let log = EpisodeLog {
                 episode: k,
                 reward: total,
-                critic_loss: mean(closs),
-                actor_loss: mean(aloss),
+                critic_loss: mean(closs, nupd),
+                actor_loss: mean(aloss, nact),
                 final_deviation_deg: dev.unwrap_or(f64::NAN),
                 env_steps: self.progress.env_steps + (i as u64 + 1) * steps / n as u64,
                 updates: self.agent.updates(),
@@ -456,6 +689,14 @@ impl Trainer {
             logs.push(log);
         }
         self.progress.env_steps += steps;
+        if self.config.eval_every > 0
+            && self
+                .progress
+                .episodes_done
+                .is_multiple_of(self.config.eval_every)
+        {
+            self.evaluate()?;
+        }
         if self
             .progress
             .episodes_done
@@ -465,6 +706,41 @@ impl Trainer {
             self.checkpoint()?;
         }
         Ok(logs)
+    }
+
+    /// Evaluates the current policy on the grid and appends the point to
+    /// `curve.jsonl`.
+    pub fn evaluate(&self) -> Result<CurvePoint, RlError> {
+        let policy = self.policy()?;
+        let cells = grid(
+            &self.model,
+            &policy,
+            1,
+            Jitter::NONE,
+            self.config.task.max_steps,
+            self.config.seed,
+        )?;
+        let table = grid_table(&cells, 20);
+        let point = CurvePoint {
+            episodes: self.progress.episodes_done,
+            env_steps: self.progress.env_steps,
+            wall_s: self.progress.wall_s,
+            grid_deg: table.overall.dev_deg,
+            worst_cell_deg: table
+                .cells
+                .iter()
+                .map(|c| c.dev_deg)
+                .fold(f64::NEG_INFINITY, f64::max),
+        };
+        let path = self.dir.join("curve.jsonl");
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .map_err(io(&path))?;
+        let line = serde_json::to_string(&point).map_err(|e| RlError::Format(e.to_string()))?;
+        writeln!(f, "{line}").map_err(io(&path))?;
+        Ok(point)
     }
 
     fn write_milestones(&self) -> Result<(), RlError> {
@@ -497,15 +773,9 @@ impl Trainer {
         if old.exists() {
             std::fs::remove_dir_all(&old).map_err(io(&old))?;
         }
-        let meta = actor_metadata(
-            self.config.task.layout,
-            &[("episode", self.progress.episodes_done.to_string())],
-        );
-        store::write(
-            &self.dir.join("actor.safetensors"),
-            &self.agent.actor().export(),
-            Some(meta),
-        )
+        let (tensors, meta) =
+            self.actor_file_meta(&[("episode", self.progress.episodes_done.to_string())]);
+        store::write(&self.dir.join("actor.safetensors"), &tensors, Some(meta))
     }
 }
 
@@ -517,6 +787,11 @@ fn make_envs(model: &Arc<Model>, config: &TrainConfig) -> Result<Vec<EyeEnv>, Rl
                 .map_err(|e| RlError::Config(format!("task: {e}")))
         })
         .collect()
+}
+
+fn obs_dim(envs: &[EyeEnv]) -> usize {
+    envs.first()
+        .map_or(crate::nets::OBS_DIM, |e| e.observation_space().low.len())
 }
 
 fn checkpoint_dir(dir: &Path) -> Option<PathBuf> {

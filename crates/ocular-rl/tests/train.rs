@@ -179,7 +179,7 @@ fn a_vector_env_run_logs_every_episode_and_keeps_the_replay_ratio() {
     assert_eq!(log.last().unwrap().env_steps, steps);
     // One update per stored transition once the buffer holds a batch: the
     // first batch_size - 1 transitions (two per step) go without.
-    let updates = t.agent().updates();
+    let updates = t.updates();
     let unready = (c.ddpg.batch_size as u64).div_ceil(2) * 2 - 2;
     assert_eq!(
         updates,

@@ -1,0 +1,227 @@
+//! SAC: the squashed Gaussian's density and gradient, the TD target, the
+//! temperature and its Adam, learning on a bandit, save/load and threads.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
+
+use ocular_rl::offpolicy::ScalarAdam;
+use ocular_rl::sac::{squash, squash_backward, td_target, temperature_grad, Sac, SacConfig};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn uniform(rng: &mut ChaCha8Rng, n: usize, lo: f32, hi: f32) -> Vec<f32> {
+    (0..n).map(|_| rng.random_range(lo..hi)).collect()
+}
+
+#[test]
+fn the_squashed_gaussian_density_equals_the_hand_computed_one() {
+    // One action, one sample: log π = log N(ε) − log σ − ln(1 − tanh²u).
+    for (mu, ls, e) in [
+        (0.3f64, -0.5f64, 0.7f64),
+        (-1.2, 0.4, -1.5),
+        (4.0, 1.0, 2.0),
+    ] {
+        let (mut a, mut logp) = (Vec::new(), Vec::new());
+        squash(&[mu as f32, ls as f32], &[e as f32], 1, &mut a, &mut logp);
+        let u = mu + ls.exp() * e;
+        let want = -0.5 * e * e
+            - 0.5 * (2.0 * std::f64::consts::PI).ln()
+            - ls
+            - (1.0 - u.tanh().powi(2)).ln();
+        assert!((f64::from(a[0]) - u.tanh()).abs() < 1e-6);
+        assert!(
+            (f64::from(logp[0]) - want).abs() < 2e-4 * want.abs().max(1.0),
+            "{} vs {want}",
+            logp[0]
+        );
+    }
+    // The log standard deviation is clamped to [−20, 2].
+    let (mut a, mut logp) = (Vec::new(), Vec::new());
+    squash(&[0.0, 5.0], &[0.1], 1, &mut a, &mut logp);
+    assert!((f64::from(a[0]) - (2f64.exp() * 0.1).tanh()).abs() < 1e-6);
+}
+
+#[test]
+fn the_squash_gradient_matches_central_differences() {
+    let (act, n) = (3, 4);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut z = uniform(&mut rng, 2 * act * n, -1.5, 1.0);
+    z[2 * act * n - 1] = 2.5; // one clamped log standard deviation
+    let eps = uniform(&mut rng, act * n, -2.0, 2.0);
+    let g = uniform(&mut rng, act * n, -1.0, 1.0);
+    let c = 0.37f32;
+    let loss = |z: &[f32]| -> f64 {
+        let (mut a, mut logp) = (Vec::new(), Vec::new());
+        squash(z, &eps, act, &mut a, &mut logp);
+        let l: f64 = logp.iter().map(|&v| f64::from(c * v)).sum();
+        l + a.iter().zip(&g).map(|(a, g)| f64::from(a * g)).sum::<f64>()
+    };
+    let (mut a, mut logp, mut dz) = (Vec::new(), Vec::new(), Vec::new());
+    squash(&z, &eps, act, &mut a, &mut logp);
+    squash_backward(&z, &eps, &a, c, &g, act, &mut dz);
+    let h = 1e-2f32;
+    for k in 0..z.len() {
+        let (mut zp, mut zm) = (z.clone(), z.clone());
+        zp[k] += h;
+        zm[k] -= h;
+        let fd = (loss(&zp) - loss(&zm)) / (2.0 * f64::from(h));
+        let an = f64::from(dz[k]);
+        assert!(
+            (fd - an).abs() <= 2e-3 + 2e-2 * fd.abs(),
+            "z[{k}]: analytic {an}, central difference {fd}"
+        );
+    }
+    assert_eq!(dz[2 * act * n - 1], 0.0, "clamped entry");
+}
+
+#[test]
+fn the_td_target_and_temperature_equal_hand_computed_values() {
+    // r + γ(1 − d)(min q′ − α log π′)
+    assert!((td_target(1.0, 0.0, 0.9, 2.0, 0.5, -3.0) - (1.0 + 0.9 * (2.0 + 1.5))).abs() < 1e-6);
+    assert_eq!(td_target(1.0, 1.0, 0.9, 2.0, 0.5, -3.0), 1.0);
+    // ∂/∂ log α of −log α (mean log π + H̄): entropy −mean log π = 10 above
+    // the target −12 → the gradient is positive, α falls.
+    assert_eq!(temperature_grad(-10.0, -12.0), 22.0);
+    assert_eq!(temperature_grad(14.0, -12.0), -2.0);
+    // Adam's first step moves by lr·g/(|g| + ε) exactly.
+    let mut x = 1.0f32;
+    let mut opt = ScalarAdam::new([0.9, 0.999], 1e-8);
+    opt.step(&mut x, 22.0, 0.01);
+    assert!((x - 0.99).abs() < 1e-6, "{x}");
+    // Its exported state continues exactly.
+    let mut y = x;
+    let mut again = ScalarAdam::import([0.9, 0.999], 1e-8, &opt.export()).unwrap();
+    opt.step(&mut x, -3.0, 0.01);
+    again.step(&mut y, -3.0, 0.01);
+    assert_eq!(x, y);
+}
+
+/// A one-step task: the best excitations are 0.8 + 0.1·obs[0] everywhere.
+fn bandit_reward(obs: &[f32], a: &[f32]) -> f32 {
+    let t = 0.8 + 0.1 * obs[0];
+    -a.iter().map(|x| (x - t) * (x - t)).sum::<f32>()
+}
+
+fn small() -> SacConfig {
+    SacConfig {
+        hidden: vec![64, 64],
+        batch_size: 64,
+        random_steps: 100,
+        actor_lr: 1e-3,
+        critic_lr: 1e-3,
+        alpha_lr: 1e-3,
+        init_alpha: 0.1,
+        ..SacConfig::default()
+    }
+}
+
+/// `n` exploring bandit steps with updates once ready: every action and
+/// every update's losses, in order.
+fn drive(agent: &mut Sac, rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
+    let mut out = Vec::new();
+    for _ in 0..n {
+        let o = uniform(rng, 6, -1.0, 1.0);
+        let a = agent.act(&o, true).unwrap();
+        agent.observe(&o, &a, bandit_reward(&o, &a), &o, true);
+        if agent.ready() {
+            let s = agent.update();
+            out.extend([s.critic_loss, s.actor_loss.unwrap(), s.alpha.unwrap()]);
+        }
+        out.extend_from_slice(&a);
+    }
+    out
+}
+
+#[test]
+fn sac_learns_a_bandit() {
+    let mut agent = Sac::new(small(), 6, 1).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let tests: Vec<Vec<f32>> = (0..64).map(|_| uniform(&mut rng, 6, -1.0, 1.0)).collect();
+    let greedy = |agent: &mut Sac| {
+        tests
+            .iter()
+            .map(|o| bandit_reward(o, &agent.act(o, false).unwrap()))
+            .sum::<f32>()
+            / 64.0
+    };
+    let before = greedy(&mut agent);
+    drive(&mut agent, &mut rng, 800);
+    let after = greedy(&mut agent);
+    // Before: about −12·(0.8 − 0.5)²; an exact policy scores 0.
+    assert!(
+        after > 0.2 * before,
+        "mean return before {before}, after {after}"
+    );
+    assert!(
+        agent.alpha() < 0.1,
+        "the temperature falls: {}",
+        agent.alpha()
+    );
+}
+
+#[test]
+fn a_saved_sac_continues_exactly() {
+    let dir = std::env::temp_dir().join(format!("ocular-sac-save-{}", std::process::id()));
+    let mut a = Sac::new(small(), 6, 21).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(22);
+    drive(&mut a, &mut rng, 150);
+    a.save(&dir).unwrap();
+    let mut b = Sac::load(small(), 6, &dir).unwrap();
+    let mut rng_b = rng.clone();
+    let xa = drive(&mut a, &mut rng, 5);
+    let xb = drive(&mut b, &mut rng_b, 5);
+    assert_eq!(xa, xb, "actions and losses after reload");
+    assert_eq!(a.export_actor().0, b.export_actor().0);
+    assert!(
+        Sac::load(small(), 7, &dir).is_err(),
+        "another observation width"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn sac_numbers_do_not_depend_on_the_thread_count() {
+    let run = |threads: usize| {
+        let config = SacConfig { threads, ..small() };
+        let mut agent = Sac::new(config, 6, 3).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        drive(&mut agent, &mut rng, 140)
+    };
+    assert_eq!(run(1), run(2));
+}
+
+#[test]
+fn bad_sac_settings_name_the_key() {
+    for (config, key) in [
+        (
+            SacConfig {
+                hidden: vec![],
+                ..small()
+            },
+            "sac.hidden",
+        ),
+        (
+            SacConfig {
+                tau: 0.0,
+                ..small()
+            },
+            "sac.tau",
+        ),
+        (
+            SacConfig {
+                init_alpha: -1.0,
+                ..small()
+            },
+            "sac.init_alpha",
+        ),
+        (
+            SacConfig {
+                updates_per_step: 0,
+                ..small()
+            },
+            "sac.updates_per_step",
+        ),
+    ] {
+        let err = Sac::new(config, 6, 0).unwrap_err().to_string();
+        assert!(err.contains(key), "{err}");
+    }
+}
