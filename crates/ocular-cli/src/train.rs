@@ -16,7 +16,7 @@ pub struct Args {
     /// for the task and DDPG). Presets: `configs/`.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Learner: ddpg-paper (the paper's DDPG) or sac (overrides `agent`).
+    /// Learner: ddpg-paper (the paper's DDPG), sac or td3 (overrides `agent`).
     #[arg(long)]
     pub agent: Option<String>,
     /// Observation: paper or egocentric (overrides `task.observation`).

@@ -7,6 +7,8 @@
 //!   PyTorch `state_dict` names: initial weights and the tests' reference;
 //! * [`ddpg`] — DDPG as the paper ran it, every hyperparameter in
 //!   [`ddpg::DdpgConfig`];
+//! * [`sac`], [`td3`] — SAC and TD3 on networks of any width, sharing
+//!   [`offpolicy`]'s twin critics;
 //! * [`train`] — training runs with milestones and resumable checkpoints;
 //! * [`JEyeRLActor`] / [`Policy`] — a plain-Rust forward of the same actor,
 //!   for the paper's trained weights and for evaluating ocular's.
@@ -44,6 +46,7 @@ mod policy;
 pub mod replay;
 pub mod sac;
 pub mod store;
+pub mod td3;
 pub mod train;
 
 pub use error::RlError;

@@ -71,6 +71,71 @@ pub fn sample_normals(rng: &mut ChaCha8Rng, n: usize, out: &mut Vec<f32>) {
     out.extend((0..n).map(|_| normal(rng)));
 }
 
+/// Normalised inputs are clipped to ±this many standard deviations.
+pub const OBS_CLIP: f32 = 10.0;
+
+/// Running mean and variance of the observations (Welford's update in
+/// f64), which normalise the networks' inputs: x = clip((o − mean)/std, ±10).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ObsNorm {
+    count: f64,
+    mean: Vec<f64>,
+    m2: Vec<f64>,
+}
+
+impl ObsNorm {
+    /// No observations yet (mean 0, std 1).
+    pub fn new(dim: usize) -> Self {
+        Self {
+            count: 0.0,
+            mean: vec![0.0; dim],
+            m2: vec![0.0; dim],
+        }
+    }
+
+    /// Adds one observation.
+    pub fn update(&mut self, obs: &[f32]) {
+        self.count += 1.0;
+        for ((m, m2), &o) in self.mean.iter_mut().zip(&mut self.m2).zip(obs) {
+            let d = f64::from(o) - *m;
+            *m += d / self.count;
+            *m2 += d * (f64::from(o) - *m);
+        }
+    }
+
+    /// The current mean and standard deviation, f32 (std 1 before two
+    /// observations; at least 10⁻⁴ of nothing-varies).
+    pub fn moments(&self) -> (Vec<f32>, Vec<f32>) {
+        let std = self
+            .m2
+            .iter()
+            .map(|&m2| {
+                if self.count < 2.0 {
+                    1.0
+                } else {
+                    ((m2 / self.count) + 1e-8).sqrt() as f32
+                }
+            })
+            .collect();
+        (self.mean.iter().map(|&m| m as f32).collect(), std)
+    }
+
+    /// Normalises row-major rows of observations in place.
+    pub fn apply(&self, rows: &mut [f32]) {
+        let (mean, std) = self.moments();
+        normalise(rows, &mean, &std);
+    }
+}
+
+/// x ← clip((x − mean)/std, ±[`OBS_CLIP`]) for each row of `rows`.
+pub fn normalise(rows: &mut [f32], mean: &[f32], std: &[f32]) {
+    for row in rows.chunks_exact_mut(mean.len()) {
+        for ((x, m), s) in row.iter_mut().zip(mean).zip(std) {
+            *x = ((*x - m) / s).clamp(-OBS_CLIP, OBS_CLIP);
+        }
+    }
+}
+
 /// Adam on one scalar (SAC's log α), PyTorch's update.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ScalarAdam {
@@ -176,6 +241,42 @@ pub(crate) fn pool(threads: usize, name: &str) -> Result<Option<Arc<rayon::Threa
         .map_err(|e| RlError::Config(format!("{name}.threads: {e}")))
 }
 
+/// An actor's tensors with its observation normaliser's moments
+/// (`obs_norm.mean`, `obs_norm.std`) when it has one.
+pub(crate) fn actor_tensors(net: &Mlp, norm: Option<&ObsNorm>) -> NamedTensors {
+    let mut t = net.export();
+    if let Some(n) = norm {
+        let (mean, std) = n.moments();
+        let d = mean.len();
+        t.insert("obs_norm.mean".into(), (vec![d], mean));
+        t.insert("obs_norm.std".into(), (vec![d], std));
+    }
+    t
+}
+
+/// The normaliser of a checkpoint's metadata (`None` when it has none).
+pub(crate) fn load_norm(s: &Loaded, wanted: bool, dim: usize) -> Result<Option<ObsNorm>, RlError> {
+    if !wanted {
+        return Ok(None);
+    }
+    let n: ObsNorm = serde_json::from_str(s.get("obs_norm")?)
+        .map_err(|_| RlError::Format("checkpoint obs_norm".into()))?;
+    if n.mean.len() != dim || n.m2.len() != dim {
+        return Err(RlError::Format("checkpoint obs_norm width".into()));
+    }
+    Ok(Some(n))
+}
+
+/// Adds a normaliser to a checkpoint's metadata.
+pub(crate) fn save_norm(meta: &mut HashMap<String, String>, norm: Option<&ObsNorm>) {
+    if let Some(n) = norm {
+        meta.insert(
+            "obs_norm".into(),
+            serde_json::to_string(n).unwrap_or_default(),
+        );
+    }
+}
+
 /// Metadata of an actor file of a tanh-squashed MLP actor.
 pub(crate) fn actor_meta(algo: &str, sizes: &[usize]) -> HashMap<String, String> {
     let sizes: Vec<String> = sizes.iter().map(usize::to_string).collect();
@@ -262,23 +363,122 @@ pub(crate) fn load_state(dir: &Path, capacity: usize, obs_dim: usize) -> Result<
     Ok(l)
 }
 
+/// One critic: its network, target, optimiser and scratch.
+#[derive(Debug, Clone)]
+struct Critic {
+    q: Mlp,
+    target: Mlp,
+    opt: Adam,
+    tape: Tape,
+    target_tape: Tape,
+    grads: Params,
+    dq: Vec<f32>,
+}
+
+impl Critic {
+    fn new(q: Mlp, target: Mlp, opt: Adam) -> Self {
+        Self {
+            grads: Params::zeros(q.layers()),
+            q,
+            target,
+            opt,
+            tape: Tape::default(),
+            target_tape: Tape::default(),
+            dq: Vec::new(),
+        }
+    }
+
+    fn target_forward(&mut self, obs: &[f32], a: &[f32], n: usize, threads: usize) {
+        let obs_dim = obs.len() / n.max(1);
+        let tape = &mut self.target_tape;
+        tape.prepare(&self.target, n);
+        tape.set_threads(threads);
+        tape.set_input(0, obs_dim, obs);
+        tape.set_input_features(obs_dim, a);
+        self.target.forward(tape);
+    }
+
+    /// One Adam step on the mean-squared error to `y`; returns it halved.
+    #[allow(clippy::too_many_arguments)]
+    fn fit(
+        &mut self,
+        obs: &[f32],
+        actions: &[f32],
+        y: &[f32],
+        lr: f64,
+        tau: f32,
+        threads: usize,
+    ) -> f32 {
+        let n = y.len();
+        let obs_dim = obs.len() / n.max(1);
+        let tape = &mut self.tape;
+        tape.prepare(&self.q, n);
+        tape.set_threads(threads);
+        tape.set_input(0, obs_dim, obs);
+        tape.set_input(obs_dim, ACT_DIM, actions);
+        self.q.forward(tape);
+        self.dq.clear();
+        let mut sq = 0.0f32;
+        for (&q, &y) in tape.output().iter().zip(y) {
+            let e = q - y;
+            sq += e * e;
+            self.dq.push(2.0 * e / n as f32);
+        }
+        self.q.backward(tape, &self.dq, Some(&mut self.grads), None);
+        self.opt.set_threads(threads);
+        self.opt.apply_and_blend(
+            &mut self.q.params,
+            &self.grads,
+            lr,
+            &mut self.target.params,
+            tau,
+        );
+        0.5 * sq / n as f32
+    }
+
+    /// Q at the fitted observations and actions `a` (feature-major).
+    fn forward_actions(&mut self, obs_dim: usize, a: &[f32], threads: usize) {
+        self.tape.set_threads(threads);
+        self.tape.set_input_features(obs_dim, a);
+        self.q.forward(&mut self.tape);
+    }
+
+    /// ∂(Σᵢ wᵢ·Qᵢ)/∂a after [`Critic::forward_actions`].
+    fn action_grad(&mut self, obs_dim: usize, w: impl Iterator<Item = f32>, threads: usize) {
+        self.dq.clear();
+        self.dq.extend(w);
+        self.tape.set_threads(threads);
+        let rows = obs_dim..obs_dim + ACT_DIM;
+        self.q.backward(&mut self.tape, &self.dq, None, Some(rows));
+    }
+}
+
+/// Runs `a` and `b`, side by side on two threads of the current pool
+/// when `threads` > 1 (each then whole on one core: at 256-wide layers
+/// that beats splitting each product), else one after the other.
+fn both<A: FnOnce() -> RA + Send, B: FnOnce() -> RB + Send, RA: Send, RB: Send>(
+    threads: usize,
+    a: A,
+    b: B,
+) -> (RA, RB) {
+    if threads > 1 {
+        rayon::join(a, b)
+    } else {
+        (a(), b())
+    }
+}
+
 /// Twin Q critics Q₁, Q₂ on (observation, a) with a ∈ [−1, 1]ᴬ the
 /// tanh-space action (excitation e = (a + 1)/2), their Polyak-averaged
-/// targets and Adam optimisers.
+/// targets and Adam optimisers. The two run side by side on two threads;
+/// the numbers do not depend on it.
 #[derive(Debug, Clone)]
 pub struct Critics {
     obs_dim: usize,
     threads: usize,
-    q: [Mlp; 2],
-    target: [Mlp; 2],
-    opt: [Adam; 2],
-    tape: [Tape; 2],
-    target_tape: [Tape; 2],
-    grads: [Params; 2],
+    c: [Critic; 2],
     actions: Vec<f32>,
     out: Vec<f32>,
-    dq: Vec<f32>,
-    g: Vec<f32>,
 }
 
 impl Critics {
@@ -293,101 +493,69 @@ impl Critics {
         rng: &mut ChaCha8Rng,
     ) -> Self {
         let sizes = sizes(obs_dim + ACT_DIM, hidden, 1);
-        let q = [0, 1].map(|_| {
+        let c = [0, 1].map(|_| {
             let mut m = Mlp::zeros(&sizes);
             init_uniform(&mut m, rng);
-            m
-        });
-        Self::from_parts(obs_dim, threads, q.clone(), q, betas, eps)
-    }
-
-    fn from_parts(
-        obs_dim: usize,
-        threads: usize,
-        q: [Mlp; 2],
-        target: [Mlp; 2],
-        betas: [f32; 2],
-        eps: f32,
-    ) -> Self {
-        let opt = [0, 1].map(|k| {
-            let mut a = Adam::new(q[k].layers(), betas, eps);
-            a.set_threads(threads);
-            a
+            let opt = Adam::new(m.layers(), betas, eps);
+            Critic::new(m.clone(), m, opt)
         });
         Self {
-            grads: [0, 1].map(|k| Params::zeros(q[k].layers())),
             obs_dim,
             threads,
-            q,
-            target,
-            opt,
-            tape: Default::default(),
-            target_tape: Default::default(),
+            c,
             actions: Vec::new(),
             out: Vec::new(),
-            dq: Vec::new(),
-            g: Vec::new(),
+        }
+    }
+
+    /// Threads inside each critic's passes: one each when the two run side
+    /// by side.
+    fn inner(&self) -> usize {
+        if self.threads > 1 {
+            1.max(self.threads / 2)
+        } else {
+            1
         }
     }
 
     /// The online critics.
-    pub fn online(&self) -> &[Mlp; 2] {
-        &self.q
+    pub fn online(&self) -> [&Mlp; 2] {
+        [&self.c[0].q, &self.c[1].q]
     }
 
     /// Per sample, min(Q₁′, Q₂′) of the targets at (`obs`, `a`): `obs`
     /// row-major `[n × obs_dim]`, `a` feature-major `[A × n]`.
     pub fn target_min(&mut self, obs: &[f32], a: &[f32], n: usize) -> &[f32] {
-        for k in 0..2 {
-            let tape = &mut self.target_tape[k];
-            tape.prepare(&self.target[k], n);
-            tape.set_threads(self.threads);
-            tape.set_input(0, self.obs_dim, obs);
-            tape.set_input_features(self.obs_dim, a);
-            self.target[k].forward(tape);
-        }
-        let [t1, t2] = &self.target_tape;
+        let inner = self.inner();
+        let [c1, c2] = &mut self.c;
+        both(
+            self.threads,
+            || c1.target_forward(obs, a, n, inner),
+            || c2.target_forward(obs, a, n, inner),
+        );
+        let (t1, t2) = (c1.target_tape.output(), c2.target_tape.output());
         self.out.clear();
-        self.out
-            .extend(t1.output().iter().zip(t2.output()).map(|(a, b)| a.min(*b)));
+        self.out.extend(t1.iter().zip(t2).map(|(a, b)| a.min(*b)));
         &self.out
     }
 
     /// One Adam step of each critic on the mean-squared error to `y` at
-    /// (`obs`, `excitations`, row-major), then the targets' soft update;
-    /// returns the mean of the two losses. The online tapes keep `obs` for
-    /// [`Critics::min_and_action_grad`].
+    /// (`obs`, `excitations`, row-major), then the targets' soft update
+    /// (none with `tau` = 0); returns the mean of the two losses. The
+    /// online tapes keep `obs` for [`Critics::action_grad`].
     pub fn fit(&mut self, obs: &[f32], excitations: &[f32], y: &[f32], lr: f64, tau: f32) -> f32 {
-        let n = y.len();
         self.actions.clear();
         self.actions
             .extend(excitations.iter().map(|&e| 2.0 * e - 1.0));
-        let mut loss = 0.0;
-        for k in 0..2 {
-            let tape = &mut self.tape[k];
-            tape.prepare(&self.q[k], n);
-            tape.set_threads(self.threads);
-            tape.set_input(0, self.obs_dim, obs);
-            tape.set_input(self.obs_dim, ACT_DIM, &self.actions);
-            self.q[k].forward(tape);
-            self.dq.clear();
-            let mut sq = 0.0f32;
-            for (&q, &y) in tape.output().iter().zip(y) {
-                let e = q - y;
-                sq += e * e;
-                self.dq.push(2.0 * e / n as f32);
-            }
-            loss += 0.5 * sq / n as f32;
-            self.q[k].backward(tape, &self.dq, Some(&mut self.grads[k]), None);
-            self.opt[k].apply_and_blend(
-                &mut self.q[k].params,
-                &self.grads[k],
-                lr,
-                &mut self.target[k].params,
-                tau,
-            );
-        }
-        loss
+        let inner = self.inner();
+        let actions = &self.actions;
+        let [c1, c2] = &mut self.c;
+        let (l1, l2) = both(
+            self.threads,
+            || c1.fit(obs, actions, y, lr, tau, inner),
+            || c2.fit(obs, actions, y, lr, tau, inner),
+        );
+        0.5 * (l1 + l2)
     }
 
     /// At the observations of the last [`Critics::fit`] and actions `a`
@@ -401,48 +569,39 @@ impl Critics {
         only: Option<usize>,
         g_a: &mut Vec<f32>,
     ) -> &[f32] {
-        let rows = self.obs_dim..self.obs_dim + ACT_DIM;
-        let ks: &[usize] = match only {
-            Some(0) => &[0],
-            Some(_) => &[1],
-            None => &[0, 1],
-        };
-        for &k in ks {
-            self.tape[k].set_input_features(self.obs_dim, a);
-            self.q[k].forward(&mut self.tape[k]);
-        }
-        self.out.clear();
-        let pick: Vec<usize> = match only {
-            Some(k) => {
-                let k = k.min(1);
-                self.out.extend_from_slice(self.tape[k].output());
-                vec![k; n]
-            }
-            None => {
-                let (q1, q2) = (self.tape[0].output(), self.tape[1].output());
-                (0..n)
-                    .map(|i| {
-                        let k = usize::from(q2[i] < q1[i]);
-                        self.out.push(q1[i].min(q2[i]));
-                        k
-                    })
-                    .collect()
-            }
-        };
+        let d = self.obs_dim;
+        let rows = d..d + ACT_DIM;
         g_a.clear();
-        g_a.resize(ACT_DIM * n, 0.0);
-        for &k in ks {
-            self.dq.clear();
-            self.dq
-                .extend(pick.iter().map(|&p| if p == k { 1.0 } else { 0.0 }));
-            self.q[k].backward(&mut self.tape[k], &self.dq, None, Some(rows.clone()));
-            self.g.clear();
-            self.g
-                .extend_from_slice(self.tape[k].input_grad_features(rows.clone()));
-            for (g, d) in g_a.iter_mut().zip(&self.g) {
-                *g += d;
-            }
+        self.out.clear();
+        if let Some(k) = only {
+            let c = &mut self.c[k.min(1)];
+            c.forward_actions(d, a, self.threads);
+            self.out.extend_from_slice(c.tape.output());
+            c.action_grad(d, std::iter::repeat_n(1.0, n), self.threads);
+            g_a.extend_from_slice(c.tape.input_grad_features(rows));
+            return &self.out;
         }
+        let inner = self.inner();
+        let [c1, c2] = &mut self.c;
+        both(
+            self.threads,
+            || c1.forward_actions(d, a, inner),
+            || c2.forward_actions(d, a, inner),
+        );
+        let (q1, q2) = (c1.tape.output(), c2.tape.output());
+        let second: Vec<bool> = q1.iter().zip(q2).map(|(a, b)| b < a).collect();
+        self.out.extend(q1.iter().zip(q2).map(|(a, b)| a.min(*b)));
+        let pick = |k: bool| second.iter().map(move |&s| if s == k { 1.0 } else { 0.0 });
+        both(
+            self.threads,
+            || c1.action_grad(d, pick(false), inner),
+            || c2.action_grad(d, pick(true), inner),
+        );
+        let (g1, g2) = (
+            c1.tape.input_grad_features(rows.clone()),
+            c2.tape.input_grad_features(rows),
+        );
+        g_a.extend(g1.iter().zip(g2).map(|(a, b)| a + b));
         &self.out
     }
 
@@ -458,14 +617,10 @@ impl Critics {
         opts: &mut NamedTensors,
         meta: &mut HashMap<String, String>,
     ) {
-        for k in 0..2 {
-            put(nets, &format!("q{}.", k + 1), self.q[k].export());
-            put(
-                nets,
-                &format!("q{}_target.", k + 1),
-                self.target[k].export(),
-            );
-            let (m, step) = self.opt[k].export();
+        for (k, c) in self.c.iter().enumerate() {
+            put(nets, &format!("q{}.", k + 1), c.q.export());
+            put(nets, &format!("q{}_target.", k + 1), c.target.export());
+            let (m, step) = c.opt.export();
             put(opts, &format!("q{}.", k + 1), m);
             meta.insert(format!("q{}_adam_step", k + 1), step.to_string());
         }
@@ -481,21 +636,24 @@ impl Critics {
         s: &Loaded,
     ) -> Result<Self, RlError> {
         let sizes = sizes(obs_dim + ACT_DIM, hidden, 1);
-        let net = |p: String| Mlp::import(&sizes, &part(&s.nets, &p));
-        let q = [net("q1.".into())?, net("q2.".into())?];
-        let target = [net("q1_target.".into())?, net("q2_target.".into())?];
-        let mut c = Self::from_parts(obs_dim, threads, q, target, betas, eps);
-        for k in 0..2 {
-            let mut a = Adam::import(
-                c.q[k].layers(),
+        let critic = |k: usize| -> Result<Critic, RlError> {
+            let q = Mlp::import(&sizes, &part(&s.nets, &format!("q{k}.")))?;
+            let target = Mlp::import(&sizes, &part(&s.nets, &format!("q{k}_target.")))?;
+            let opt = Adam::import(
+                q.layers(),
                 betas,
                 eps,
-                &part(&s.opts, &format!("q{}.", k + 1)),
-                s.num(&format!("q{}_adam_step", k + 1))?,
+                &part(&s.opts, &format!("q{k}.")),
+                s.num(&format!("q{k}_adam_step"))?,
             )?;
-            a.set_threads(threads);
-            c.opt[k] = a;
-        }
-        Ok(c)
+            Ok(Critic::new(q, target, opt))
+        };
+        Ok(Self {
+            obs_dim,
+            threads,
+            c: [critic(1)?, critic(2)?],
+            actions: Vec::new(),
+            out: Vec::new(),
+        })
     }
 }

@@ -18,7 +18,13 @@ pub enum PolicyNet {
     /// A ReLU MLP whose first 12 outputs are squashed as (tanh(z) + 1)/2:
     /// a SAC actor's mode (its other 12 outputs, the log standard
     /// deviations, are unused) or a TD3 actor.
-    MlpTanh(Mlp),
+    MlpTanh {
+        /// The network.
+        net: Mlp,
+        /// Mean and standard deviation that normalise its input
+        /// (clip((o − mean)/std, ±10)), when it was trained so.
+        norm: Option<(Vec<f32>, Vec<f32>)>,
+    },
 }
 
 /// A deterministic policy: a network and the observation it was trained on.
@@ -96,7 +102,22 @@ impl Policy {
                 if sizes.len() < 2 || sizes[sizes.len() - 1] < ACT_DIM {
                     return Err(bad("sizes", &format!("{sizes:?}")));
                 }
-                PolicyNet::MlpTanh(Mlp::import(&sizes, tensors)?)
+                let norm = match (tensors.get("obs_norm.mean"), tensors.get("obs_norm.std")) {
+                    (Some((_, m)), Some((_, s)))
+                        if m.len() == sizes[0]
+                            && s.len() == sizes[0]
+                            && s.iter().all(|&v| v > 0.0 && v.is_finite())
+                            && m.iter().all(|v| v.is_finite()) =>
+                    {
+                        Some((m.clone(), s.clone()))
+                    }
+                    (None, None) => None,
+                    _ => return Err(bad("obs_norm", "of another width or not finite")),
+                };
+                PolicyNet::MlpTanh {
+                    net: Mlp::import(&sizes, tensors)?,
+                    norm,
+                }
             }
             Some(other) => return Err(bad("arch", other)),
         };
@@ -112,7 +133,7 @@ impl Policy {
     pub fn obs_dim(&self) -> usize {
         match &self.net {
             PolicyNet::JEyeRL(_) => crate::nets::OBS_DIM,
-            PolicyNet::MlpTanh(m) => m.sizes()[0],
+            PolicyNet::MlpTanh { net, .. } => net.sizes()[0],
         }
     }
 
@@ -120,14 +141,19 @@ impl Policy {
     pub fn act(&self, obs: &[f32]) -> Result<[f32; 12], RlError> {
         match &self.net {
             PolicyNet::JEyeRL(a) => a.act(obs),
-            PolicyNet::MlpTanh(m) => {
-                if obs.len() != m.sizes()[0] || obs.iter().any(|v| !v.is_finite()) {
+            PolicyNet::MlpTanh { net, norm } => {
+                if obs.len() != net.sizes()[0] || obs.iter().any(|v| !v.is_finite()) {
                     return Err(RlError::Observation);
                 }
+                let mut x = obs.to_vec();
+                if let Some((mean, std)) = norm {
+                    crate::offpolicy::normalise(&mut x, mean, std);
+                }
                 let mut tape = Tape::default();
-                tape.prepare(m, 1);
-                tape.set_input(0, obs.len(), obs);
-                m.forward(&mut tape);
+                tape.set_threads(1);
+                tape.prepare(net, 1);
+                tape.set_input(0, x.len(), &x);
+                net.forward(&mut tape);
                 let z = tape.output();
                 Ok(std::array::from_fn(|j| 0.5 * (z[j].tanh() + 1.0)))
             }

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use crate::mlp::{Adam, Mlp, Params, Tape};
 use crate::nets::{NamedTensors, ACT_DIM};
 use crate::offpolicy::{
-    self, init_uniform, sample_normals, Critics, OffPolicyStats, ScalarAdam, LOG_STD_MAX,
+    self, init_uniform, sample_normals, Critics, ObsNorm, OffPolicyStats, ScalarAdam, LOG_STD_MAX,
     LOG_STD_MIN,
 };
 use crate::replay::{Batch, Replay};
@@ -60,6 +60,10 @@ pub struct SacConfig {
     /// Transitions taken with uniformly random excitations before the
     /// actor acts (and before the first update).
     pub random_steps: usize,
+    /// Normalise the networks' inputs by the running mean and standard
+    /// deviation of the observations seen ([`offpolicy::ObsNorm`]; the
+    /// actor file carries them).
+    pub obs_norm: bool,
     /// Threads for the matrix products (the numbers do not depend on it).
     pub threads: usize,
 }
@@ -81,6 +85,7 @@ impl Default for SacConfig {
             target_entropy: None,
             updates_per_step: 1,
             random_steps: 1000,
+            obs_norm: true,
             threads: 2,
         }
     }
@@ -227,6 +232,7 @@ pub struct Sac {
     critics: Critics,
     log_alpha: f32,
     alpha_opt: ScalarAdam,
+    norm: Option<ObsNorm>,
     replay: Replay,
     rng: ChaCha8Rng,
     batch: Batch,
@@ -247,6 +253,7 @@ impl std::fmt::Debug for Sac {
 
 #[derive(Debug, Clone, Default)]
 struct Scratch {
+    obs: Vec<f32>,
     act_tape: Tape,
     next_tape: Tape,
     pi_tape: Tape,
@@ -284,6 +291,7 @@ impl Sac {
             critics,
             log_alpha: config.init_alpha.ln(),
             alpha_opt: ScalarAdam::new(config.adam_betas, config.adam_eps),
+            norm: config.obs_norm.then(|| ObsNorm::new(obs_dim)),
             replay: Replay::with_dims(config.replay_capacity, obs_dim, ACT_DIM),
             rng,
             batch: Batch::default(),
@@ -333,7 +341,14 @@ impl Sac {
             out.iter_mut().for_each(|x| *x = self.rng.random::<f32>());
             return Ok(out);
         }
-        let tape = &mut self.scratch.act_tape;
+        let sc = &mut self.scratch;
+        sc.obs.clear();
+        sc.obs.extend_from_slice(obs);
+        if let Some(n) = &self.norm {
+            n.apply(&mut sc.obs);
+        }
+        let obs = &sc.obs;
+        let tape = &mut sc.act_tape;
         tape.prepare(&self.actor, 1);
         tape.set_threads(1);
         tape.set_input(0, self.obs_dim, obs);
@@ -361,6 +376,9 @@ impl Sac {
         next_obs: &[f32],
         terminated: bool,
     ) {
+        if let Some(n) = &mut self.norm {
+            n.update(obs);
+        }
         self.replay.push(obs, action, reward, next_obs, terminated);
     }
 
@@ -380,6 +398,10 @@ impl Sac {
     fn update_here(&mut self) -> OffPolicyStats {
         let n = self.config.batch_size.min(self.replay.len());
         self.replay.sample(n, &mut self.rng, &mut self.batch);
+        if let Some(norm) = &self.norm {
+            norm.apply(&mut self.batch.obs);
+            norm.apply(&mut self.batch.next_obs);
+        }
         let sc = &mut self.scratch;
         sample_normals(&mut self.rng, ACT_DIM * n, &mut sc.eps_next);
         sample_normals(&mut self.rng, ACT_DIM * n, &mut sc.eps_pi);
@@ -471,7 +493,7 @@ impl Sac {
     /// metadata that [`crate::Policy`] reads.
     pub fn export_actor(&self) -> (NamedTensors, HashMap<String, String>) {
         (
-            self.actor.export(),
+            offpolicy::actor_tensors(&self.actor, self.norm.as_ref()),
             offpolicy::actor_meta("sac", self.actor.sizes()),
         )
     }
@@ -489,6 +511,7 @@ impl Sac {
             ("alpha_adam".to_string(), self.alpha_opt.export()),
         ]);
         self.critics.save_into(&mut nets, &mut opts, &mut meta);
+        offpolicy::save_norm(&mut meta, self.norm.as_ref());
         offpolicy::save_state(
             dir,
             &nets,
@@ -530,6 +553,7 @@ impl Sac {
         let alpha_opt =
             ScalarAdam::import(config.adam_betas, config.adam_eps, s.get("alpha_adam")?)?;
         Ok(Self {
+            norm: offpolicy::load_norm(&s, config.obs_norm, obs_dim)?,
             pool: offpolicy::pool(config.threads, "sac")?,
             actor,
             actor_opt,

@@ -31,6 +31,7 @@ use crate::ddpg::{Ddpg, DdpgConfig};
 use crate::eval::{grid, grid_table, Jitter};
 use crate::nets::NamedTensors;
 use crate::sac::{Sac, SacConfig};
+use crate::td3::{Td3, Td3Config};
 use crate::{store, Policy, RlError};
 
 /// Which learner a run trains.
@@ -43,6 +44,9 @@ pub enum AgentKind {
     /// Soft actor-critic (`[sac]`).
     #[serde(rename = "sac")]
     Sac,
+    /// TD3 (`[td3]`).
+    #[serde(rename = "td3")]
+    Td3,
 }
 
 impl std::fmt::Display for AgentKind {
@@ -50,6 +54,7 @@ impl std::fmt::Display for AgentKind {
         f.write_str(match self {
             AgentKind::DdpgPaper => "ddpg-paper",
             AgentKind::Sac => "sac",
+            AgentKind::Td3 => "td3",
         })
     }
 }
@@ -61,8 +66,9 @@ impl std::str::FromStr for AgentKind {
         match s {
             "ddpg-paper" | "ddpg" => Ok(AgentKind::DdpgPaper),
             "sac" => Ok(AgentKind::Sac),
+            "td3" => Ok(AgentKind::Td3),
             other => Err(RlError::Config(format!(
-                "agent: must be 'ddpg-paper' or 'sac', not '{other}'"
+                "agent: must be 'ddpg-paper', 'sac' or 'td3', not '{other}'"
             ))),
         }
     }
@@ -72,6 +78,7 @@ impl std::str::FromStr for AgentKind {
 enum Agent {
     Ddpg(Box<Ddpg>),
     Sac(Box<Sac>),
+    Td3(Box<Td3>),
 }
 
 impl Agent {
@@ -85,6 +92,11 @@ impl Agent {
                 obs_dim,
                 config.seed,
             )?)),
+            AgentKind::Td3 => Agent::Td3(Box::new(Td3::new(
+                config.td3.clone(),
+                obs_dim,
+                config.seed,
+            )?)),
         })
     }
 
@@ -92,6 +104,7 @@ impl Agent {
         Ok(match config.agent {
             AgentKind::DdpgPaper => Agent::Ddpg(Box::new(Ddpg::load(config.ddpg.clone(), dir)?)),
             AgentKind::Sac => Agent::Sac(Box::new(Sac::load(config.sac.clone(), obs_dim, dir)?)),
+            AgentKind::Td3 => Agent::Td3(Box::new(Td3::load(config.td3.clone(), obs_dim, dir)?)),
         })
     }
 
@@ -99,6 +112,7 @@ impl Agent {
         match self {
             Agent::Ddpg(a) => a.act_env(env, obs, true),
             Agent::Sac(a) => a.act(obs, true),
+            Agent::Td3(a) => a.act(obs, true),
         }
     }
 
@@ -112,6 +126,7 @@ impl Agent {
         match self {
             Agent::Ddpg(a) => a.observe(obs, action, reward, next, term),
             Agent::Sac(a) => a.observe(obs, action, reward, next, term),
+            Agent::Td3(a) => a.observe(obs, action, reward, next, term),
         }
     }
 
@@ -119,6 +134,7 @@ impl Agent {
         match self {
             Agent::Ddpg(a) => a.ready(),
             Agent::Sac(a) => a.ready(),
+            Agent::Td3(a) => a.ready(),
         }
     }
 
@@ -126,6 +142,7 @@ impl Agent {
         match self {
             Agent::Ddpg(a) => a.config().updates_per_step,
             Agent::Sac(a) => a.config().updates_per_step,
+            Agent::Td3(a) => a.config().updates_per_step,
         }
     }
 
@@ -140,6 +157,10 @@ impl Agent {
                 let u = a.update();
                 (u.critic_loss, u.actor_loss)
             }
+            Agent::Td3(a) => {
+                let u = a.update();
+                (u.critic_loss, u.actor_loss)
+            }
         }
     }
 
@@ -147,6 +168,7 @@ impl Agent {
         match self {
             Agent::Ddpg(a) => a.updates(),
             Agent::Sac(a) => a.updates(),
+            Agent::Td3(a) => a.updates(),
         }
     }
 
@@ -154,6 +176,7 @@ impl Agent {
         match self {
             Agent::Ddpg(a) => a.save(dir),
             Agent::Sac(a) => a.save(dir),
+            Agent::Td3(a) => a.save(dir),
         }
     }
 
@@ -162,6 +185,7 @@ impl Agent {
         match self {
             Agent::Ddpg(a) => (a.actor().export(), HashMap::new()),
             Agent::Sac(a) => a.export_actor(),
+            Agent::Td3(a) => a.export_actor(),
         }
     }
 }
@@ -260,7 +284,8 @@ pub struct TrainConfig {
     /// `ddpg.updates_per_step` updates per transition, so the replay ratio is
     /// the paper's. Paper: 1.
     pub num_envs: usize,
-    /// The learner: "ddpg-paper" (the paper's DDPG, `[ddpg]`) or "sac" (`[sac]`).
+    /// The learner: "ddpg-paper" (the paper's DDPG, `[ddpg]`), "sac"
+    /// (`[sac]`) or "td3" (`[td3]`).
     pub agent: AgentKind,
     /// Every this many episodes (0: never), evaluate the deterministic
     /// policy on the paper's 3×3 grid (one episode per cell, no jitter,
@@ -272,6 +297,8 @@ pub struct TrainConfig {
     pub ddpg: DdpgConfig,
     /// SAC.
     pub sac: SacConfig,
+    /// TD3.
+    pub td3: Td3Config,
 }
 
 impl Default for TrainConfig {
@@ -286,6 +313,7 @@ impl Default for TrainConfig {
             task: TaskConfig::default(),
             ddpg: DdpgConfig::default(),
             sac: SacConfig::default(),
+            td3: Td3Config::default(),
         }
     }
 }
@@ -346,6 +374,7 @@ impl TrainConfig {
                 self.ddpg.validate()
             }
             AgentKind::Sac => self.sac.validate(),
+            AgentKind::Td3 => self.td3.validate(),
         }
     }
 }

@@ -225,3 +225,20 @@ fn bad_sac_settings_name_the_key() {
         assert!(err.contains(key), "{err}");
     }
 }
+
+#[test]
+fn the_exported_actor_acts_as_the_learners_mode() {
+    let mut agent = Sac::new(small(), 6, 8).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    drive(&mut agent, &mut rng, 130);
+    let (tensors, mut meta) = agent.export_actor();
+    assert!(tensors.contains_key("obs_norm.mean"), "normaliser exported");
+    meta.insert("layout".into(), "paper".into());
+    let policy = ocular_rl::Policy::from_tensors(&tensors, &meta, "test").unwrap();
+    assert_eq!(policy.obs_dim(), 6);
+    for _ in 0..5 {
+        let o = uniform(&mut rng, 6, -3.0, 3.0);
+        assert_eq!(policy.act(&o).unwrap(), agent.act(&o, false).unwrap());
+    }
+    assert!(policy.act(&[0.0; 5]).is_err(), "wrong width");
+}
