@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
-use ocular_env::{Env, EyeEnv, FixationConfig, ObsLayout, ResetOptions};
+use ocular_env::{Env, EyeEnv, FixationConfig, ObsLayout, ObservationKind, ResetOptions};
 use ocular_rl::Policy;
 
 use crate::simulate::read_excitations;
@@ -57,6 +57,9 @@ pub fn run(a: &Args) -> Result<()> {
     let config = FixationConfig {
         max_steps: rows.len().max(1),
         layout: actor.as_ref().map_or(ObsLayout::Paper, |p| p.layout),
+        observation: actor
+            .as_ref()
+            .map_or(ObservationKind::Paper, |p| p.observation),
         ..Default::default()
     };
     let mut env = EyeEnv::new(model, config)?;

@@ -1,6 +1,7 @@
-//! `ocular reproduce`: the paper's pipeline — train, phase 1 on every
-//! milestone, phase 2 on the final policy, and `report.md` beside the
-//! paper's Table 2 (and the paper's own trained actor run in ocular's plant).
+//! `ocular reproduce`: the paper's pipeline for any learner — train, phase
+//! 1 on every milestone, phase 2 on the final policy, and `report.md`
+//! beside the paper's Table 2 (and the paper's own trained actor run in
+//! ocular's plant), with the learning curve where the run recorded one.
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -9,7 +10,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use ocular_rl::eval::{self, Jitter, Table, Trace, PAPER_DEVIATION_DEG, PAPER_TABLE2};
-use ocular_rl::train::TrainConfig;
+use ocular_rl::train::{AgentKind, CurvePoint, TrainConfig};
 use ocular_rl::Policy;
 
 use crate::eval::{grid_phase, write_episode_activations, write_step_rewards};
@@ -18,10 +19,18 @@ use crate::figures::{self, Panel, Series};
 /// Arguments of `ocular reproduce`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// A few minutes' version: 60 training episodes, 5 episodes per grid cell.
+    /// A few minutes' version: 5 episodes per grid cell, and 550 training
+    /// episodes for SAC and TD3 (about 4.5 minutes of training on 2 cores),
+    /// 60 for the paper's DDPG.
     #[arg(long)]
     pub quick: bool,
-    /// Training episodes (default: 10000, the paper's; 60 with --quick).
+    /// Learner: sac (default: ocular's best, on the precision task), td3, or
+    /// ddpg-paper (the paper's DDPG on the paper's task, as the paper ran
+    /// it). Its preset is the training configuration unless --config is given.
+    #[arg(long)]
+    pub agent: Option<String>,
+    /// Training episodes (default: the preset's: 3000 for SAC and TD3,
+    /// 10000 for the paper's DDPG; see --quick).
     #[arg(long)]
     pub episodes: Option<usize>,
     /// Episodes per grid cell in phase 2 (default: 50; 5 with --quick).
@@ -94,11 +103,86 @@ fn side_by_side(ours: &Table, theirs: &Table) -> String {
     s
 }
 
+/// Draws `train/curve.jsonl` (grid deviation against wall-clock time and
+/// against environment steps) into `learning_curve.png` beside `train/`;
+/// returns the last point, or `None` when the run recorded no curve.
+fn learning_curve(train_dir: &std::path::Path) -> Result<Option<CurvePoint>> {
+    let Ok(text) = std::fs::read_to_string(train_dir.join("curve.jsonl")) else {
+        return Ok(None);
+    };
+    let points: Vec<CurvePoint> = text
+        .lines()
+        .map(serde_json::from_str)
+        .collect::<Result<_, _>>()?;
+    let Some(last) = points.last().cloned() else {
+        return Ok(None);
+    };
+    let panel = |x_label: &str, x: Vec<f64>| Panel {
+        title: format!("grid deviation against {x_label}"),
+        x_label: x_label.into(),
+        y_label: "mean deviation (°)".into(),
+        series: vec![
+            Series::line(
+                "mean",
+                x.clone(),
+                points.iter().map(|p| p.grid_deg).collect(),
+            ),
+            Series::line(
+                "worst cell",
+                x,
+                points.iter().map(|p| p.worst_cell_deg).collect(),
+            ),
+        ],
+        y_range: None,
+    };
+    let out = train_dir
+        .parent()
+        .unwrap_or(train_dir)
+        .join("learning_curve.png");
+    figures::grid(
+        &out,
+        "Learning curve",
+        &[
+            panel(
+                "training time (s)",
+                points.iter().map(|p| p.wall_s).collect(),
+            ),
+            panel(
+                "environment steps",
+                points.iter().map(|p| p.env_steps as f64).collect(),
+            ),
+        ],
+        1,
+        2,
+    )?;
+    Ok(Some(last))
+}
+
 /// Runs the subcommand.
 pub fn run(a: &Args) -> Result<()> {
     let t_all = Instant::now();
     let model = Arc::new(crate::load_model(None)?);
-    let episodes = a.episodes.unwrap_or(if a.quick { 60 } else { 10_000 });
+    let agent = a
+        .agent
+        .as_deref()
+        .map(str::parse::<AgentKind>)
+        .transpose()?;
+    let mut config = match (&a.config, agent) {
+        (Some(p), _) => TrainConfig::load(p)?,
+        (None, k) => TrainConfig::preset(k.unwrap_or(AgentKind::Sac)),
+    };
+    if let Some(k) = agent {
+        config.agent = k;
+    }
+    let quick_episodes = match config.agent {
+        AgentKind::DdpgPaper => 60,
+        AgentKind::Sac | AgentKind::Td3 => 550,
+    };
+    let episodes = a.episodes.unwrap_or(if a.quick {
+        quick_episodes
+    } else {
+        config.episodes
+    });
     let per_cell = a.episodes_per_cell.unwrap_or(if a.quick { 5 } else { 50 });
     if per_cell == 0 || episodes == 0 {
         anyhow::bail!("--episodes and --episodes-per-cell must be at least 1");
@@ -106,10 +190,6 @@ pub fn run(a: &Args) -> Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let train_dir = a.out.join("train");
     let config_path = a.out.join("train-config.toml");
-    let mut config = match &a.config {
-        Some(p) => TrainConfig::load(p)?,
-        None => TrainConfig::default(),
-    };
     config.episodes = episodes;
     config.seed = a.seed;
     std::fs::write(&config_path, config.to_toml())?;
@@ -223,9 +303,18 @@ pub fn run(a: &Args) -> Result<()> {
         "# ocular reproduce{}\n",
         if a.quick { " --quick" } else { "" }
     );
+    let what = match config.agent {
+        AgentKind::DdpgPaper => "the paper's DDPG on the paper's task".to_string(),
+        k => format!(
+            "{} on the {} reward with the {} observation",
+            k.to_string().to_uppercase(),
+            config.task.reward,
+            config.task.observation
+        ),
+    };
     let _ = writeln!(
         r,
-        "Iskander & Hossny, *An ocular biomechanics environment for reinforcement learning*: DDPG on the binocular fixation task, trained and evaluated in ocular's native plant.\n"
+        "Iskander & Hossny, *An ocular biomechanics environment for reinforcement learning*: the binocular fixation task, {what}, trained and evaluated in ocular's native plant.\n"
     );
     let _ = writeln!(
         r,
@@ -263,6 +352,13 @@ pub fn run(a: &Args) -> Result<()> {
     );
     r.push_str(&table.markdown());
     let _ = writeln!(r, "\n![distance](phase2/grid_distance.png)\n\n![right activations](phase2/grid_activations_right.png)\n\n![left activations](phase2/grid_activations_left.png)\n");
+    if let Some(c) = learning_curve(&train_dir)? {
+        let _ = writeln!(
+            r,
+            "## Learning curve\n\nThe deterministic policy on the grid (one episode per cell, no jitter, after step 20) during training: {:.2}° after {:.0} s ({} steps).\n\n![learning curve](learning_curve.png)\n",
+            c.grid_deg, c.wall_s, c.env_steps
+        );
+    }
     let _ = writeln!(r, "## Phase 1: milestones\n\n| milestone | episode | training reward | phase-1 reward (mean ± std, 10 episodes) |\n|---|---|---|---|");
     for (i, e, tr, m, s) in &p1_rows {
         let _ = writeln!(r, "| {i} | {e} | {tr:.1} | {m:.1} ± {s:.1} |");

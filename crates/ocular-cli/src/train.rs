@@ -16,7 +16,10 @@ pub struct Args {
     /// for the task and DDPG). Presets: `configs/`.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Learner: ddpg-paper (the paper's DDPG), sac or td3 (overrides `agent`).
+    /// Learner: ddpg-paper (the paper's DDPG), sac or td3. Without --config
+    /// the run starts from the learner's preset (crates/ocular-rl/presets/:
+    /// SAC and TD3 on the precision task, DDPG on the paper's); with it,
+    /// this overrides the file's `agent`.
     #[arg(long)]
     pub agent: Option<String>,
     /// Observation: paper or egocentric (overrides `task.observation`).
@@ -92,9 +95,15 @@ pub fn run(a: &Args) -> Result<Trainer> {
         Trainer::resume(model, &a.out, a.episodes)
             .with_context(|| format!("resuming {}", a.out.display()))?
     } else {
-        let mut config = match &a.config {
-            Some(p) => TrainConfig::load(p)?,
-            None => TrainConfig::default(),
+        let agent = a
+            .agent
+            .as_deref()
+            .map(str::parse::<AgentKind>)
+            .transpose()?;
+        let mut config = match (&a.config, agent) {
+            (Some(p), _) => TrainConfig::load(p)?,
+            (None, Some(k)) => TrainConfig::preset(k),
+            (None, None) => TrainConfig::default(),
         };
         if let Some(n) = a.episodes {
             config.episodes = n;
@@ -118,8 +127,8 @@ pub fn run(a: &Args) -> Result<Trainer> {
         if let Some(p) = &a.precision {
             config.ddpg.precision = crate::parse_precision(p)?;
         }
-        if let Some(k) = &a.agent {
-            config.agent = k.parse::<AgentKind>()?;
+        if let Some(k) = agent {
+            config.agent = k;
         }
         if let Some(o) = &a.observation {
             config.task.observation = o.parse()?;

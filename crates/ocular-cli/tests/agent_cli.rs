@@ -104,6 +104,14 @@ fn eval_grid_writes_the_table_and_every_figure() {
 #[test]
 fn reproduce_trains_evaluates_and_reports() {
     let out = tmp("reproduce");
+    std::fs::create_dir_all(&out).unwrap();
+    // A tiny SAC that updates from its 60th step and records a curve.
+    let cfg = out.join("sac.toml");
+    std::fs::write(
+        &cfg,
+        "agent = \"sac\"\neval_every = 1\n[task]\nobservation = \"egocentric\"\nreward = \"precision\"\n[sac]\nhidden = [32]\nbatch_size = 32\nrandom_steps = 60\n",
+    )
+    .unwrap();
     let o = ocular()
         .args([
             "reproduce",
@@ -112,8 +120,10 @@ fn reproduce_trains_evaluates_and_reports() {
             "--episodes-per-cell",
             "1",
             "--quiet",
-            "--out",
+            "--config",
         ])
+        .arg(&cfg)
+        .arg("--out")
         .arg(&out)
         .output()
         .unwrap();
@@ -130,9 +140,13 @@ fn reproduce_trains_evaluates_and_reports() {
         "phase2/grid_activations_right.png",
         "phase2/grid_activations_left.png",
         "paper_actor/grid_distance.png",
+        "learning_curve.png",
     ] {
         assert_figure(&out.join(f));
     }
+    assert!(report.contains("SAC on the precision reward"), "{report}");
+    let curve = std::fs::read_to_string(out.join("train/curve.jsonl")).unwrap();
+    assert_eq!(curve.lines().count(), 2, "one point per episode");
     assert!(out.join("phase2/table.json").exists());
     assert!(out.join("train/milestones/000.safetensors").exists());
 

@@ -77,7 +77,10 @@ def test_episode_truncates_after_100_steps_and_never_terminates() -> None:
         assert not terminated
         assert truncated == (k == 100)
         assert isinstance(reward, float) and info["step"] == k
-    assert set(info["reward_terms"]) == {"right_target", "left_target", "pog_pog", "vertical", "crossed", "total"}
+    assert set(info["reward_terms"]) == {
+        "right_target", "left_target", "pog_pog", "vertical", "crossed",
+        "deviation_deg", "vergence_error_deg", "effort", "total",
+    }
 
 
 def test_trajectory_equals_the_rust_cli_for_the_same_actions() -> None:
@@ -288,3 +291,24 @@ def test_the_integrator_can_be_chosen_and_is_kept_in_the_spec() -> None:
             ocular.FixationEnv(**bad)
     with pytest.raises(ocular.ConfigError):
         ocular._native.FixationVecEnv(2, integrator="nope")
+
+
+def test_precision_task_and_egocentric_observation_by_name() -> None:
+    env = gym.make("ocular/Fixation-v0", reward="precision", observation="egocentric")
+    check_env(env.unwrapped)
+    assert env.observation_space.shape == (32,)
+    obs, info = env.reset(seed=0, options={"offset": [0.1, -0.2]})
+    # The eyes at rest look along +x; the target lies (1, 0.1, -0.23) m from the right eye.
+    assert np.isclose(obs[0], np.arctan2(-0.23, 1.0), atol=1e-6)
+    _, reward, _, _, info = env.step(np.full(12, 0.05, dtype=np.float32))
+    terms = info["reward_terms"]
+    d = terms["deviation_deg"]
+    expect = -(0.5 * sum(np.log1p(x / 0.1) + 0.1 * x for x in d)
+               + 0.1 * max(0.0, abs(terms["vergence_error_deg"]) - 1.0))
+    assert np.isclose(reward, expect, rtol=1e-9)
+    assert env.unwrapped._env.spec()["reward"] == "precision"
+    assert ocular._native.defaults()["precision"]["scale_deg"] == 0.1
+    with pytest.raises(ocular.ConfigError):
+        ocular.FixationEnv(observation="allocentric")
+    with pytest.raises(ocular.ConfigError):
+        ocular.FixationEnv(precision={"scale_deg": -1.0})

@@ -318,7 +318,28 @@ impl Default for TrainConfig {
     }
 }
 
+/// The presets' TOML (`presets/*.toml` in this crate).
+const PRESETS: [(AgentKind, &str); 3] = [
+    (AgentKind::Sac, include_str!("../presets/sac.toml")),
+    (AgentKind::Td3, include_str!("../presets/td3.toml")),
+    (
+        AgentKind::DdpgPaper,
+        include_str!("../presets/ddpg-paper.toml"),
+    ),
+];
+
 impl TrainConfig {
+    /// The preset of a learner (`presets/<agent>.toml`): SAC and TD3 on the
+    /// precision task with the egocentric observation, 3 000 episodes and
+    /// learning curves; the paper's DDPG on the paper's task, 10 000 episodes.
+    pub fn preset(agent: AgentKind) -> Self {
+        PRESETS
+            .iter()
+            .find(|(k, _)| *k == agent)
+            .and_then(|(_, text)| Self::from_toml(text).ok())
+            .unwrap_or_default()
+    }
+
     /// Parses TOML; unknown keys are errors.
     pub fn from_toml(text: &str) -> Result<Self, RlError> {
         let c: Self = toml::from_str(text).map_err(|e| RlError::Config(e.to_string()))?;

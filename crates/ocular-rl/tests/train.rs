@@ -280,3 +280,27 @@ fn integrator_setting_reaches_the_environment() {
     // The saved configuration reads back with the same integrator.
     assert_eq!(TrainConfig::from_toml(&fast.to_toml()).unwrap(), fast);
 }
+
+#[test]
+fn presets_parse_and_name_their_agent() {
+    use ocular_rl::train::AgentKind;
+    for kind in [AgentKind::Sac, AgentKind::Td3, AgentKind::DdpgPaper] {
+        let c = TrainConfig::preset(kind);
+        assert_eq!(c.agent, kind);
+        c.validate().unwrap();
+    }
+    let sac = TrainConfig::preset(AgentKind::Sac);
+    assert_eq!(sac.task.reward, ocular_env::RewardKind::Precision);
+    assert_eq!(
+        TrainConfig::preset(AgentKind::DdpgPaper),
+        TrainConfig {
+            episodes: 10_000,
+            ..TrainConfig::default()
+        }
+    );
+    assert!("ppo"
+        .parse::<AgentKind>()
+        .unwrap_err()
+        .to_string()
+        .contains("agent"));
+}

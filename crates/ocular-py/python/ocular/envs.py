@@ -32,8 +32,13 @@ class FixationEnv(Env):
 
     Keyword arguments (all optional) are those of ``ocular._native.FixationEnv``;
     ``ocular._native.defaults()`` lists them with Rust's defaults:
-    ``model`` (path to an .osim; default: the embedded paper model), ``layout`` and
-    ``reward`` (``"paper"`` or ``"jeyerl"``), ``control_step``, ``max_steps``,
+    ``model`` (path to an .osim; default: the embedded paper model), ``layout``
+    (``"paper"`` or ``"jeyerl"``), ``observation`` (``"paper"``, or
+    ``"egocentric"``: 32 values, each eye's gaze error in its own frame, its
+    angles, speeds and activations), ``reward`` (``"paper"``, ``"jeyerl"`` or
+    ``"precision"``: angular, for precise fixation, parameters in ``precision``:
+    any of ``deviation``, ``scale_deg``, ``linear``, ``vergence``,
+    ``vergence_margin_deg``, ``effort``), ``control_step``, ``max_steps``,
     ``dy_range``, ``dz_range``, ``nominal_target``, ``weights`` (any of
     ``right_target``, ``left_target``, ``pog_pog``, ``vertical``, ``crossed``),
     ``normalized_actions``, ``tolerance`` (of the default integrator), ``paths`` (``"exact"``, or ``"table"`` / ``"table:N"`` for
