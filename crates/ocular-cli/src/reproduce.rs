@@ -166,14 +166,10 @@ pub fn run(a: &Args) -> Result<()> {
         .agent
         .as_deref()
         .map(str::parse::<AgentKind>)
-        .transpose()?;
-    let mut config = match (&a.config, agent) {
-        (Some(p), _) => TrainConfig::load(p)?,
-        (None, k) => TrainConfig::preset(k.unwrap_or(AgentKind::Sac)),
-    };
-    if let Some(k) = agent {
-        config.agent = k;
-    }
+        .transpose()?
+        // Without a file, the best learner's preset.
+        .or(a.config.is_none().then_some(AgentKind::Sac));
+    let mut config = TrainConfig::choose(a.config.as_deref(), agent)?;
     let quick_episodes = match config.agent {
         AgentKind::DdpgPaper => 60,
         AgentKind::Sac | AgentKind::Td3 => 550,

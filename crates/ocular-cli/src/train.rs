@@ -100,11 +100,7 @@ pub fn run(a: &Args) -> Result<Trainer> {
             .as_deref()
             .map(str::parse::<AgentKind>)
             .transpose()?;
-        let mut config = match (&a.config, agent) {
-            (Some(p), _) => TrainConfig::load(p)?,
-            (None, Some(k)) => TrainConfig::preset(k),
-            (None, None) => TrainConfig::default(),
-        };
+        let mut config = TrainConfig::choose(a.config.as_deref(), agent)?;
         if let Some(n) = a.episodes {
             config.episodes = n;
         }
@@ -126,9 +122,6 @@ pub fn run(a: &Args) -> Result<Trainer> {
         }
         if let Some(p) = &a.precision {
             config.ddpg.precision = crate::parse_precision(p)?;
-        }
-        if let Some(k) = agent {
-            config.agent = k;
         }
         if let Some(o) = &a.observation {
             config.task.observation = o.parse()?;

@@ -330,19 +330,6 @@ impl Scratch {
     }
 }
 
-fn pool(threads: usize) -> Result<Option<Arc<rayon::ThreadPool>>, RlError> {
-    if threads <= 1 {
-        return Ok(None);
-    }
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .thread_name(|i| format!("ocular-learner-{i}"))
-        .start_handler(|_| crate::flush_denormals())
-        .build()
-        .map(|p| Some(Arc::new(p)))
-        .map_err(|e| RlError::Config(format!("ddpg.threads: {e}")))
-}
-
 fn tensor2(v: &[f32], rows: usize, cols: usize, device: &Device) -> Tensor<2> {
     Tensor::from_data(TensorData::new(v.to_vec(), [rows, cols]), device)
 }
@@ -367,7 +354,7 @@ impl Ddpg {
             actor,
             critic,
             scratch: Scratch::new(),
-            pool: pool(config.threads)?,
+            pool: crate::offpolicy::pool(config.threads, "ddpg")?,
             replay: Replay::new(config.replay_capacity),
             rng,
             ou: vec![[config.noise.ou_start(); ACT_DIM]],
@@ -766,7 +753,7 @@ impl Ddpg {
             actor_opt: adam("actor_adam.safetensors", actor.layers())?,
             critic_opt: adam("critic_adam.safetensors", critic.layers())?,
             scratch: Scratch::new(),
-            pool: pool(config.threads)?,
+            pool: crate::offpolicy::pool(config.threads, "ddpg")?,
             actor,
             critic,
             actor_target,

@@ -12,7 +12,7 @@ use rand_distr::{Distribution, StandardNormal};
 use crate::ddpg::{rng_from_state, rng_state};
 use crate::mlp::{Adam, Mlp, Params, Tape};
 use crate::nets::{NamedTensors, ACT_DIM};
-use crate::replay::Replay;
+use crate::replay::{Batch, Replay};
 use crate::{store, RlError};
 
 /// Bounds of the Gaussian actors' log standard deviation (SB3's, and the
@@ -241,42 +241,6 @@ pub(crate) fn pool(threads: usize, name: &str) -> Result<Option<Arc<rayon::Threa
         .map_err(|e| RlError::Config(format!("{name}.threads: {e}")))
 }
 
-/// An actor's tensors with its observation normaliser's moments
-/// (`obs_norm.mean`, `obs_norm.std`) when it has one.
-pub(crate) fn actor_tensors(net: &Mlp, norm: Option<&ObsNorm>) -> NamedTensors {
-    let mut t = net.export();
-    if let Some(n) = norm {
-        let (mean, std) = n.moments();
-        let d = mean.len();
-        t.insert("obs_norm.mean".into(), (vec![d], mean));
-        t.insert("obs_norm.std".into(), (vec![d], std));
-    }
-    t
-}
-
-/// The normaliser of a checkpoint's metadata (`None` when it has none).
-pub(crate) fn load_norm(s: &Loaded, wanted: bool, dim: usize) -> Result<Option<ObsNorm>, RlError> {
-    if !wanted {
-        return Ok(None);
-    }
-    let n: ObsNorm = serde_json::from_str(s.get("obs_norm")?)
-        .map_err(|_| RlError::Format("checkpoint obs_norm".into()))?;
-    if n.mean.len() != dim || n.m2.len() != dim {
-        return Err(RlError::Format("checkpoint obs_norm width".into()));
-    }
-    Ok(Some(n))
-}
-
-/// Adds a normaliser to a checkpoint's metadata.
-pub(crate) fn save_norm(meta: &mut HashMap<String, String>, norm: Option<&ObsNorm>) {
-    if let Some(n) = norm {
-        meta.insert(
-            "obs_norm".into(),
-            serde_json::to_string(n).unwrap_or_default(),
-        );
-    }
-}
-
 /// Metadata of an actor file of a tanh-squashed MLP actor.
 pub(crate) fn actor_meta(algo: &str, sizes: &[usize]) -> HashMap<String, String> {
     let sizes: Vec<String> = sizes.iter().map(usize::to_string).collect();
@@ -301,14 +265,26 @@ pub(crate) fn part(t: &NamedTensors, prefix: &str) -> NamedTensors {
 
 /// A checkpoint as read back.
 pub(crate) struct Loaded {
-    pub nets: NamedTensors,
-    pub opts: NamedTensors,
-    pub meta: HashMap<String, String>,
-    pub replay: Replay,
-    pub rng: ChaCha8Rng,
+    nets: NamedTensors,
+    opts: NamedTensors,
+    meta: HashMap<String, String>,
+    buffer: NamedTensors,
 }
 
 impl Loaded {
+    /// Reads what [`Core::save`] wrote into `dir`.
+    pub fn read(dir: &Path) -> Result<Self, RlError> {
+        let (nets, _) = store::read(&dir.join("networks.safetensors"))?;
+        let (opts, meta) = store::read(&dir.join("optimisers.safetensors"))?;
+        let (buffer, _) = store::read(&dir.join("replay.safetensors"))?;
+        Ok(Self {
+            nets,
+            opts,
+            meta,
+            buffer,
+        })
+    }
+
     pub fn get(&self, k: &str) -> Result<&String, RlError> {
         self.meta
             .get(k)
@@ -320,47 +296,223 @@ impl Loaded {
             .parse()
             .map_err(|_| RlError::Format(format!("checkpoint metadata {k}")))
     }
+
+    /// The network saved as `name` by [`save_net`] (`sizes` its widths).
+    pub fn net(&self, name: &str, sizes: &[usize]) -> Result<Mlp, RlError> {
+        Mlp::import(sizes, &part(&self.nets, &format!("{name}.")))
+    }
+
+    /// The Adam state saved with network `name` by [`save_net`].
+    pub fn adam(&self, name: &str, net: &Mlp, betas: [f32; 2], eps: f32) -> Result<Adam, RlError> {
+        Adam::import(
+            net.layers(),
+            betas,
+            eps,
+            &part(&self.opts, &format!("{name}.")),
+            self.num(&format!("{name}_adam_step"))?,
+        )
+    }
 }
 
-/// Writes networks, optimiser moments (with `meta`), the replay buffer,
-/// the random stream and the update count into `dir`.
-pub(crate) fn save_state(
-    dir: &Path,
-    nets: &NamedTensors,
-    opts: &NamedTensors,
-    mut meta: HashMap<String, String>,
-    replay: &Replay,
-    rng: &ChaCha8Rng,
-    updates: u64,
-) -> Result<(), RlError> {
-    std::fs::create_dir_all(dir).map_err(|source| RlError::Io {
-        path: dir.display().to_string(),
-        source,
-    })?;
-    store::write(&dir.join("networks.safetensors"), nets, None)?;
-    let (buffer, pos) = replay.export();
-    meta.insert("pos".to_string(), pos.to_string());
-    meta.insert("seed_state".to_string(), rng_state(rng));
-    meta.insert("updates".to_string(), updates.to_string());
-    store::write(&dir.join("optimisers.safetensors"), opts, Some(meta))?;
-    store::write(&dir.join("replay.safetensors"), &buffer, None)
+/// A checkpoint being written: networks, optimiser moments, metadata.
+#[derive(Default)]
+pub(crate) struct Saved {
+    pub nets: NamedTensors,
+    pub opts: NamedTensors,
+    pub meta: HashMap<String, String>,
 }
 
-/// Reads what [`save_state`] wrote.
-pub(crate) fn load_state(dir: &Path, capacity: usize, obs_dim: usize) -> Result<Loaded, RlError> {
-    let (nets, _) = store::read(&dir.join("networks.safetensors"))?;
-    let (opts, meta) = store::read(&dir.join("optimisers.safetensors"))?;
-    let (buffer, _) = store::read(&dir.join("replay.safetensors"))?;
-    let mut l = Loaded {
-        nets,
-        opts,
-        meta,
-        replay: Replay::new(1),
-        rng: rand::SeedableRng::seed_from_u64(0),
-    };
-    l.replay = Replay::import_dims(&buffer, l.num("pos")? as usize, capacity, obs_dim, ACT_DIM)?;
-    l.rng = rng_from_state(l.get("seed_state")?)?;
-    Ok(l)
+impl Saved {
+    /// Adds network `name` and, with `opt`, its Adam state.
+    pub fn net(&mut self, name: &str, net: &Mlp, opt: Option<&Adam>) {
+        put(&mut self.nets, &format!("{name}."), net.export());
+        if let Some(opt) = opt {
+            let (m, step) = opt.export();
+            put(&mut self.opts, &format!("{name}."), m);
+            self.meta
+                .insert(format!("{name}_adam_step"), step.to_string());
+        }
+    }
+}
+
+/// What every off-policy learner keeps besides its networks: the
+/// observation width and normaliser, replay and its random stream, the
+/// batch, the thread pool and the update count.
+pub(crate) struct Core {
+    pub obs_dim: usize,
+    pub norm: Option<ObsNorm>,
+    pub replay: Replay,
+    pub rng: ChaCha8Rng,
+    pub batch: Batch,
+    pub pool: Option<Arc<rayon::ThreadPool>>,
+    pub updates: u64,
+    batch_size: usize,
+    random_steps: usize,
+    obs: Vec<f32>,
+}
+
+/// The settings [`Core`] reads from a learner's configuration.
+pub(crate) struct CoreSpec<'a> {
+    pub name: &'a str,
+    pub obs_dim: usize,
+    pub replay_capacity: usize,
+    pub batch_size: usize,
+    pub random_steps: usize,
+    pub obs_norm: bool,
+    pub threads: usize,
+}
+
+impl Core {
+    /// A fresh core drawing from `rng`.
+    pub fn new(spec: &CoreSpec<'_>, rng: ChaCha8Rng) -> Result<Self, RlError> {
+        Ok(Self {
+            obs_dim: spec.obs_dim,
+            norm: spec.obs_norm.then(|| ObsNorm::new(spec.obs_dim)),
+            replay: Replay::with_dims(spec.replay_capacity, spec.obs_dim, ACT_DIM),
+            rng,
+            batch: Batch::default(),
+            pool: pool(spec.threads, spec.name)?,
+            updates: 0,
+            batch_size: spec.batch_size,
+            random_steps: spec.random_steps,
+            obs: Vec::new(),
+        })
+    }
+
+    /// The core saved in a checkpoint.
+    pub fn restore(spec: &CoreSpec<'_>, s: &Loaded) -> Result<Self, RlError> {
+        let rng = rng_from_state(s.get("seed_state")?)?;
+        let mut c = Self::new(spec, rng)?;
+        c.replay = Replay::import_dims(
+            &s.buffer,
+            s.num("pos")? as usize,
+            spec.replay_capacity,
+            spec.obs_dim,
+            ACT_DIM,
+        )?;
+        c.updates = s.num("updates")?;
+        if spec.obs_norm {
+            let n: ObsNorm = serde_json::from_str(s.get("obs_norm")?)
+                .map_err(|_| RlError::Format("checkpoint obs_norm".into()))?;
+            if n.mean.len() != spec.obs_dim || n.m2.len() != spec.obs_dim {
+                return Err(RlError::Format("checkpoint obs_norm width".into()));
+            }
+            c.norm = Some(n);
+        }
+        Ok(c)
+    }
+
+    /// Checks `obs`; while exploring before `random_steps` transitions are
+    /// stored, a uniformly random action instead of the actor's.
+    pub fn start_act(
+        &mut self,
+        obs: &[f32],
+        explore: bool,
+    ) -> Result<Option<[f32; ACT_DIM]>, RlError> {
+        if obs.len() != self.obs_dim || obs.iter().any(|v| !v.is_finite()) {
+            return Err(RlError::Observation);
+        }
+        if explore && self.replay.len() < self.random_steps {
+            return Ok(Some(std::array::from_fn(|_| self.rng.random::<f32>())));
+        }
+        Ok(None)
+    }
+
+    /// `obs` as the networks see it (normalised, when the learner does).
+    pub fn input(&mut self, obs: &[f32]) -> &[f32] {
+        self.obs.clear();
+        self.obs.extend_from_slice(obs);
+        if let Some(n) = &self.norm {
+            n.apply(&mut self.obs);
+        }
+        &self.obs
+    }
+
+    /// Stores a transition and updates the normaliser.
+    pub fn observe(&mut self, obs: &[f32], action: &[f32], reward: f32, next: &[f32], term: bool) {
+        if let Some(n) = &mut self.norm {
+            n.update(obs);
+        }
+        self.replay.push(obs, action, reward, next, term);
+    }
+
+    /// True once the buffer holds a batch and the random steps are done.
+    pub fn ready(&self) -> bool {
+        self.replay.len() >= self.batch_size.max(self.random_steps)
+    }
+
+    /// Draws a batch into `self.batch` (normalised); returns its size.
+    pub fn sample(&mut self) -> usize {
+        let n = self.batch_size.min(self.replay.len());
+        self.replay.sample(n, &mut self.rng, &mut self.batch);
+        if let Some(norm) = &self.norm {
+            norm.apply(&mut self.batch.obs);
+            norm.apply(&mut self.batch.next_obs);
+        }
+        n
+    }
+
+    /// An actor's tensors with the normaliser's moments, for an actor file.
+    pub fn actor_tensors(&self, net: &Mlp) -> NamedTensors {
+        let mut t = net.export();
+        if let Some(n) = &self.norm {
+            let (mean, std) = n.moments();
+            let d = mean.len();
+            t.insert("obs_norm.mean".into(), (vec![d], mean));
+            t.insert("obs_norm.std".into(), (vec![d], std));
+        }
+        t
+    }
+
+    /// Writes `saved` with the replay, random stream, normaliser and
+    /// update count into `dir`.
+    pub fn save(&self, dir: &Path, mut saved: Saved) -> Result<(), RlError> {
+        std::fs::create_dir_all(dir).map_err(|source| RlError::Io {
+            path: dir.display().to_string(),
+            source,
+        })?;
+        store::write(&dir.join("networks.safetensors"), &saved.nets, None)?;
+        let (buffer, pos) = self.replay.export();
+        let meta = &mut saved.meta;
+        meta.insert("pos".to_string(), pos.to_string());
+        meta.insert("seed_state".to_string(), rng_state(&self.rng));
+        meta.insert("updates".to_string(), self.updates.to_string());
+        if let Some(n) = &self.norm {
+            meta.insert(
+                "obs_norm".into(),
+                serde_json::to_string(n).unwrap_or_default(),
+            );
+        }
+        store::write(
+            &dir.join("optimisers.safetensors"),
+            &saved.opts,
+            Some(saved.meta),
+        )?;
+        store::write(&dir.join("replay.safetensors"), &buffer, None)
+    }
+
+    /// Summary for a learner's `Debug`.
+    pub fn debug(
+        &self,
+        f: &mut std::fmt::Formatter<'_>,
+        name: &str,
+        config: &dyn std::fmt::Debug,
+    ) -> std::fmt::Result {
+        f.debug_struct(name)
+            .field("config", config)
+            .field("replay", &self.replay.len())
+            .field("updates", &self.updates)
+            .finish_non_exhaustive()
+    }
+}
+
+/// A network on `obs` (row-major, `net`'s input width per row).
+pub(crate) fn pass(net: &Mlp, tape: &mut Tape, obs: &[f32], threads: usize) {
+    let width = net.sizes()[0];
+    tape.prepare(net, obs.len() / width);
+    tape.set_threads(threads);
+    tape.set_input(0, width, obs);
+    net.forward(tape);
 }
 
 /// One critic: its network, target, optimiser and scratch.
@@ -611,18 +763,10 @@ impl Critics {
     }
 
     /// Adds the critics, targets and moments to a checkpoint.
-    pub(crate) fn save_into(
-        &self,
-        nets: &mut NamedTensors,
-        opts: &mut NamedTensors,
-        meta: &mut HashMap<String, String>,
-    ) {
+    pub(crate) fn save_into(&self, saved: &mut Saved) {
         for (k, c) in self.c.iter().enumerate() {
-            put(nets, &format!("q{}.", k + 1), c.q.export());
-            put(nets, &format!("q{}_target.", k + 1), c.target.export());
-            let (m, step) = c.opt.export();
-            put(opts, &format!("q{}.", k + 1), m);
-            meta.insert(format!("q{}_adam_step", k + 1), step.to_string());
+            saved.net(&format!("q{}", k + 1), &c.q, Some(&c.opt));
+            saved.net(&format!("q{}_target", k + 1), &c.target, None);
         }
     }
 
@@ -637,15 +781,9 @@ impl Critics {
     ) -> Result<Self, RlError> {
         let sizes = sizes(obs_dim + ACT_DIM, hidden, 1);
         let critic = |k: usize| -> Result<Critic, RlError> {
-            let q = Mlp::import(&sizes, &part(&s.nets, &format!("q{k}.")))?;
-            let target = Mlp::import(&sizes, &part(&s.nets, &format!("q{k}_target.")))?;
-            let opt = Adam::import(
-                q.layers(),
-                betas,
-                eps,
-                &part(&s.opts, &format!("q{k}.")),
-                s.num(&format!("q{k}_adam_step"))?,
-            )?;
+            let q = s.net(&format!("q{k}"), &sizes)?;
+            let target = s.net(&format!("q{k}_target"), &sizes)?;
+            let opt = s.adam(&format!("q{k}"), &q, betas, eps)?;
             Ok(Critic::new(q, target, opt))
         };
         Ok(Self {

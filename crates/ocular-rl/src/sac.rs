@@ -8,19 +8,18 @@
 
 use std::collections::HashMap;
 use std::path::Path;
-use std::sync::Arc;
 
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::mlp::{Adam, Mlp, Params, Tape};
 use crate::nets::{NamedTensors, ACT_DIM};
 use crate::offpolicy::{
-    self, init_uniform, sample_normals, Critics, ObsNorm, OffPolicyStats, ScalarAdam, LOG_STD_MAX,
-    LOG_STD_MIN,
+    self, init_uniform, sample_normals, Core, CoreSpec, Critics, Loaded, OffPolicyStats, Saved,
+    ScalarAdam, LOG_STD_MAX, LOG_STD_MIN,
 };
-use crate::replay::{Batch, Replay};
+use crate::replay::Replay;
 use crate::RlError;
 
 /// Every SAC hyperparameter. The defaults are Stable-Baselines3's (256×256
@@ -194,15 +193,6 @@ pub fn squash_backward(
     }
 }
 
-/// A network on `obs` (row-major, `net`'s input width per row).
-fn actor_pass(net: &Mlp, tape: &mut Tape, obs: &[f32], threads: usize) {
-    let width = net.sizes()[0];
-    tape.prepare(net, obs.len() / width);
-    tape.set_threads(threads);
-    tape.set_input(0, width, obs);
-    net.forward(tape);
-}
-
 /// SAC's TD target of one transition: r + γ(1 − done)(min(q₁′, q₂′) − α·log π′).
 pub fn td_target(reward: f32, done: f32, gamma: f32, q_min: f32, alpha: f32, logp: f32) -> f32 {
     reward + gamma * (1.0 - done) * (q_min - alpha * logp)
@@ -226,34 +216,23 @@ fn softplus(x: f32) -> f32 {
 /// temperature, replay and its random stream.
 pub struct Sac {
     config: SacConfig,
-    obs_dim: usize,
     actor: Mlp,
     actor_opt: Adam,
     critics: Critics,
     log_alpha: f32,
     alpha_opt: ScalarAdam,
-    norm: Option<ObsNorm>,
-    replay: Replay,
-    rng: ChaCha8Rng,
-    batch: Batch,
+    core: Core,
     scratch: Scratch,
-    pool: Option<Arc<rayon::ThreadPool>>,
-    updates: u64,
 }
 
 impl std::fmt::Debug for Sac {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Sac")
-            .field("config", &self.config)
-            .field("replay", &self.replay.len())
-            .field("updates", &self.updates)
-            .finish_non_exhaustive()
+        self.core.debug(f, "Sac", &self.config)
     }
 }
 
 #[derive(Debug, Clone, Default)]
 struct Scratch {
-    obs: Vec<f32>,
     act_tape: Tape,
     next_tape: Tape,
     pi_tape: Tape,
@@ -267,6 +246,20 @@ struct Scratch {
     y: Vec<f32>,
     dz: Vec<f32>,
     g_a: Vec<f32>,
+}
+
+impl SacConfig {
+    fn core(&self, obs_dim: usize) -> CoreSpec<'static> {
+        CoreSpec {
+            name: "sac",
+            obs_dim,
+            replay_capacity: self.replay_capacity,
+            batch_size: self.batch_size,
+            random_steps: self.random_steps,
+            obs_norm: self.obs_norm,
+            threads: self.threads,
+        }
+    }
 }
 
 impl Sac {
@@ -291,14 +284,8 @@ impl Sac {
             critics,
             log_alpha: config.init_alpha.ln(),
             alpha_opt: ScalarAdam::new(config.adam_betas, config.adam_eps),
-            norm: config.obs_norm.then(|| ObsNorm::new(obs_dim)),
-            replay: Replay::with_dims(config.replay_capacity, obs_dim, ACT_DIM),
-            rng,
-            batch: Batch::default(),
+            core: Core::new(&config.core(obs_dim), rng)?,
             scratch: Scratch::default(),
-            pool: offpolicy::pool(config.threads, "sac")?,
-            updates: 0,
-            obs_dim,
             config,
         })
     }
@@ -315,12 +302,12 @@ impl Sac {
 
     /// The replay buffer.
     pub fn replay(&self) -> &Replay {
-        &self.replay
+        &self.core.replay
     }
 
     /// Gradient updates done.
     pub fn updates(&self) -> u64 {
-        self.updates
+        self.core.updates
     }
 
     /// The temperature α.
@@ -333,37 +320,21 @@ impl Sac {
     /// then with `explore` a draw of the policy, without it its mode
     /// (tanh of the mean), each mapped to (a + 1)/2.
     pub fn act(&mut self, obs: &[f32], explore: bool) -> Result<[f32; ACT_DIM], RlError> {
-        if obs.len() != self.obs_dim || obs.iter().any(|v| !v.is_finite()) {
-            return Err(RlError::Observation);
+        if let Some(a) = self.core.start_act(obs, explore)? {
+            return Ok(a);
         }
-        let mut out = [0.0; ACT_DIM];
-        if explore && self.replay.len() < self.config.random_steps {
-            out.iter_mut().for_each(|x| *x = self.rng.random::<f32>());
-            return Ok(out);
-        }
-        let sc = &mut self.scratch;
-        sc.obs.clear();
-        sc.obs.extend_from_slice(obs);
-        if let Some(n) = &self.norm {
-            n.apply(&mut sc.obs);
-        }
-        let obs = &sc.obs;
-        let tape = &mut sc.act_tape;
-        tape.prepare(&self.actor, 1);
-        tape.set_threads(1);
-        tape.set_input(0, self.obs_dim, obs);
-        self.actor.forward(tape);
+        let tape = &mut self.scratch.act_tape;
+        offpolicy::pass(&self.actor, tape, self.core.input(obs), 1);
         let z = tape.output();
-        for (j, x) in out.iter_mut().enumerate() {
+        Ok(std::array::from_fn(|j| {
             let u = if explore {
                 let ls = z[ACT_DIM + j].clamp(LOG_STD_MIN, LOG_STD_MAX);
-                z[j] + ls.exp() * offpolicy::normal(&mut self.rng)
+                z[j] + ls.exp() * offpolicy::normal(&mut self.core.rng)
             } else {
                 z[j]
             };
-            *x = 0.5 * (u.tanh() + 1.0);
-        }
-        Ok(out)
+            0.5 * (u.tanh() + 1.0)
+        }))
     }
 
     /// Stores a transition (`action`: the excitations taken); `terminated`
@@ -376,42 +347,33 @@ impl Sac {
         next_obs: &[f32],
         terminated: bool,
     ) {
-        if let Some(n) = &mut self.norm {
-            n.update(obs);
-        }
-        self.replay.push(obs, action, reward, next_obs, terminated);
+        self.core.observe(obs, action, reward, next_obs, terminated);
     }
 
     /// True once the buffer holds a batch and the random steps are done.
     pub fn ready(&self) -> bool {
-        self.replay.len() >= self.config.batch_size.max(self.config.random_steps)
+        self.core.ready()
     }
 
     /// One gradient update: critics, actor, temperature, target critics.
     pub fn update(&mut self) -> OffPolicyStats {
-        match self.pool.clone() {
+        match self.core.pool.clone() {
             Some(pool) => pool.install(|| self.update_here()),
             None => self.update_here(),
         }
     }
 
     fn update_here(&mut self) -> OffPolicyStats {
-        let n = self.config.batch_size.min(self.replay.len());
-        self.replay.sample(n, &mut self.rng, &mut self.batch);
-        if let Some(norm) = &self.norm {
-            norm.apply(&mut self.batch.obs);
-            norm.apply(&mut self.batch.next_obs);
-        }
+        let n = self.core.sample();
         let sc = &mut self.scratch;
-        sample_normals(&mut self.rng, ACT_DIM * n, &mut sc.eps_next);
-        sample_normals(&mut self.rng, ACT_DIM * n, &mut sc.eps_pi);
+        sample_normals(&mut self.core.rng, ACT_DIM * n, &mut sc.eps_next);
+        sample_normals(&mut self.core.rng, ACT_DIM * n, &mut sc.eps_pi);
         let alpha = self.log_alpha.exp();
         let threads = self.config.threads;
-        let b = &self.batch;
+        let b = &self.core.batch;
 
         // TD target: y = r + γ(1 − done)(min Q′(s′, a′) − α log π(a′|s′)).
-        let sc = &mut self.scratch;
-        actor_pass(&self.actor, &mut sc.next_tape, &b.next_obs, threads);
+        offpolicy::pass(&self.actor, &mut sc.next_tape, &b.next_obs, threads);
         squash(
             sc.next_tape.output(),
             &sc.eps_next,
@@ -441,7 +403,7 @@ impl Sac {
         );
 
         // Actor: minimise mean(α log π(a|s) − min Q(s, a)), a = tanh(μ + σε).
-        actor_pass(&self.actor, &mut sc.pi_tape, &b.obs, threads);
+        offpolicy::pass(&self.actor, &mut sc.pi_tape, &b.obs, threads);
         squash(
             sc.pi_tape.output(),
             &sc.eps_pi,
@@ -480,7 +442,7 @@ impl Sac {
             temperature_grad(mean_logp, target),
             self.config.alpha_lr,
         );
-        self.updates += 1;
+        self.core.updates += 1;
         OffPolicyStats {
             critic_loss,
             actor_loss: Some(actor_loss),
@@ -489,83 +451,64 @@ impl Sac {
         }
     }
 
-    /// The actor's parameters by PyTorch `nn.Sequential` names, and the
-    /// metadata that [`crate::Policy`] reads.
+    /// The actor's parameters by PyTorch `nn.Sequential` names (with the
+    /// normaliser's `obs_norm.mean`/`.std`), and the metadata that
+    /// [`crate::Policy`] reads.
     pub fn export_actor(&self) -> (NamedTensors, HashMap<String, String>) {
         (
-            offpolicy::actor_tensors(&self.actor, self.norm.as_ref()),
+            self.core.actor_tensors(&self.actor),
             offpolicy::actor_meta("sac", self.actor.sizes()),
         )
     }
 
     /// Saves everything needed to continue exactly.
     pub fn save(&self, dir: &Path) -> Result<(), RlError> {
-        let mut nets = NamedTensors::new();
-        offpolicy::put(&mut nets, "actor.", self.actor.export());
-        let mut opts = NamedTensors::new();
-        let (m, step) = self.actor_opt.export();
-        offpolicy::put(&mut opts, "actor.", m);
-        let mut meta = HashMap::from([
-            ("actor_adam_step".to_string(), step.to_string()),
-            ("log_alpha".to_string(), self.log_alpha.to_string()),
-            ("alpha_adam".to_string(), self.alpha_opt.export()),
-        ]);
-        self.critics.save_into(&mut nets, &mut opts, &mut meta);
-        offpolicy::save_norm(&mut meta, self.norm.as_ref());
-        offpolicy::save_state(
-            dir,
-            &nets,
-            &opts,
-            meta,
-            &self.replay,
-            &self.rng,
-            self.updates,
-        )
+        let mut saved = Saved::default();
+        saved.net("actor", &self.actor, Some(&self.actor_opt));
+        self.critics.save_into(&mut saved);
+        saved
+            .meta
+            .insert("log_alpha".into(), self.log_alpha.to_string());
+        saved
+            .meta
+            .insert("alpha_adam".into(), self.alpha_opt.export());
+        self.core.save(dir, saved)
     }
 
     /// Restores a learner saved by [`Sac::save`] with the same config and
     /// observation width.
     pub fn load(config: SacConfig, obs_dim: usize, dir: &Path) -> Result<Self, RlError> {
         config.validate()?;
-        let s = offpolicy::load_state(dir, config.replay_capacity, obs_dim)?;
-        let sizes = offpolicy::sizes(obs_dim, &config.hidden, 2 * ACT_DIM);
-        let actor = Mlp::import(&sizes, &offpolicy::part(&s.nets, "actor."))?;
-        let mut actor_opt = Adam::import(
-            actor.layers(),
-            config.adam_betas,
-            config.adam_eps,
-            &offpolicy::part(&s.opts, "actor."),
-            s.num("actor_adam_step")?,
+        let s = Loaded::read(dir)?;
+        let actor = s.net(
+            "actor",
+            &offpolicy::sizes(obs_dim, &config.hidden, 2 * ACT_DIM),
         )?;
+        let mut actor_opt = s.adam("actor", &actor, config.adam_betas, config.adam_eps)?;
         actor_opt.set_threads(config.threads);
-        let critics = Critics::load(
-            obs_dim,
-            &config.hidden,
-            config.adam_betas,
-            config.adam_eps,
-            config.threads,
-            &s,
-        )?;
         let log_alpha: f32 = s
             .get("log_alpha")?
             .parse()
             .map_err(|_| RlError::Format("checkpoint log_alpha".into()))?;
-        let alpha_opt =
-            ScalarAdam::import(config.adam_betas, config.adam_eps, s.get("alpha_adam")?)?;
         Ok(Self {
-            norm: offpolicy::load_norm(&s, config.obs_norm, obs_dim)?,
-            pool: offpolicy::pool(config.threads, "sac")?,
+            critics: Critics::load(
+                obs_dim,
+                &config.hidden,
+                config.adam_betas,
+                config.adam_eps,
+                config.threads,
+                &s,
+            )?,
+            alpha_opt: ScalarAdam::import(
+                config.adam_betas,
+                config.adam_eps,
+                s.get("alpha_adam")?,
+            )?,
+            core: Core::restore(&config.core(obs_dim), &s)?,
             actor,
             actor_opt,
-            critics,
             log_alpha,
-            alpha_opt,
-            updates: s.num("updates")?,
-            replay: s.replay,
-            rng: s.rng,
-            batch: Batch::default(),
             scratch: Scratch::default(),
-            obs_dim,
             config,
         })
     }

@@ -5,16 +5,17 @@
 
 use std::collections::HashMap;
 use std::path::Path;
-use std::sync::Arc;
 
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::mlp::{Adam, Mlp, Params, Tape};
 use crate::nets::{NamedTensors, ACT_DIM};
-use crate::offpolicy::{self, init_uniform, normal, Critics, ObsNorm, OffPolicyStats};
-use crate::replay::{Batch, Replay};
+use crate::offpolicy::{
+    self, init_uniform, normal, Core, CoreSpec, Critics, Loaded, OffPolicyStats, Saved,
+};
+use crate::replay::Replay;
 use crate::RlError;
 
 /// Every TD3 hyperparameter. The defaults are the TD3 paper's and
@@ -145,33 +146,22 @@ pub fn smoothed_action(z: f32, eps: f32, sigma: f32, clip: f32) -> f32 {
 /// optimisers, replay and its random stream.
 pub struct Td3 {
     config: Td3Config,
-    obs_dim: usize,
     actor: Mlp,
     actor_target: Mlp,
     actor_opt: Adam,
     critics: Critics,
-    norm: Option<ObsNorm>,
-    replay: Replay,
-    rng: ChaCha8Rng,
-    batch: Batch,
+    core: Core,
     scratch: Scratch,
-    pool: Option<Arc<rayon::ThreadPool>>,
-    updates: u64,
 }
 
 impl std::fmt::Debug for Td3 {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Td3")
-            .field("config", &self.config)
-            .field("replay", &self.replay.len())
-            .field("updates", &self.updates)
-            .finish_non_exhaustive()
+        self.core.debug(f, "Td3", &self.config)
     }
 }
 
 #[derive(Debug, Clone, Default)]
 struct Scratch {
-    obs: Vec<f32>,
     act_tape: Tape,
     next_tape: Tape,
     pi_tape: Tape,
@@ -184,13 +174,18 @@ struct Scratch {
     g_a: Vec<f32>,
 }
 
-/// A network on `obs` (row-major, `net`'s input width per row).
-fn pass(net: &Mlp, tape: &mut Tape, obs: &[f32], threads: usize) {
-    let width = net.sizes()[0];
-    tape.prepare(net, obs.len() / width);
-    tape.set_threads(threads);
-    tape.set_input(0, width, obs);
-    net.forward(tape);
+impl Td3Config {
+    fn core(&self, obs_dim: usize) -> CoreSpec<'static> {
+        CoreSpec {
+            name: "td3",
+            obs_dim,
+            replay_capacity: self.replay_capacity,
+            batch_size: self.batch_size,
+            random_steps: self.random_steps,
+            obs_norm: self.obs_norm,
+            threads: self.threads,
+        }
+    }
 }
 
 impl Td3 {
@@ -216,14 +211,8 @@ impl Td3 {
             actor_opt,
             actor,
             critics,
-            norm: config.obs_norm.then(|| ObsNorm::new(obs_dim)),
-            replay: Replay::with_dims(config.replay_capacity, obs_dim, ACT_DIM),
-            rng,
-            batch: Batch::default(),
+            core: Core::new(&config.core(obs_dim), rng)?,
             scratch: Scratch::default(),
-            pool: offpolicy::pool(config.threads, "td3")?,
-            updates: 0,
-            obs_dim,
             config,
         })
     }
@@ -240,12 +229,12 @@ impl Td3 {
 
     /// The replay buffer.
     pub fn replay(&self) -> &Replay {
-        &self.replay
+        &self.core.replay
     }
 
     /// Gradient updates done (critic updates).
     pub fn updates(&self) -> u64 {
-        self.updates
+        self.core.updates
     }
 
     /// Excitations for one observation: while the buffer holds fewer than
@@ -253,31 +242,20 @@ impl Td3 {
     /// then the actor's, with `explore` plus Gaussian noise (clipped to
     /// the range), each mapped to (a + 1)/2.
     pub fn act(&mut self, obs: &[f32], explore: bool) -> Result<[f32; ACT_DIM], RlError> {
-        if obs.len() != self.obs_dim || obs.iter().any(|v| !v.is_finite()) {
-            return Err(RlError::Observation);
+        if let Some(a) = self.core.start_act(obs, explore)? {
+            return Ok(a);
         }
-        let mut out = [0.0; ACT_DIM];
-        if explore && self.replay.len() < self.config.random_steps {
-            out.iter_mut().for_each(|x| *x = self.rng.random::<f32>());
-            return Ok(out);
-        }
-        let sc = &mut self.scratch;
-        sc.obs.clear();
-        sc.obs.extend_from_slice(obs);
-        if let Some(n) = &self.norm {
-            n.apply(&mut sc.obs);
-        }
-        let obs = &sc.obs;
-        let tape = &mut sc.act_tape;
-        pass(&self.actor, tape, obs, 1);
-        for (x, z) in out.iter_mut().zip(tape.output()) {
-            let mut a = z.tanh();
+        let tape = &mut self.scratch.act_tape;
+        offpolicy::pass(&self.actor, tape, self.core.input(obs), 1);
+        let sigma = self.config.exploration_noise;
+        let z = tape.output();
+        Ok(std::array::from_fn(|j| {
+            let mut a = z[j].tanh();
             if explore {
-                a = (a + self.config.exploration_noise * normal(&mut self.rng)).clamp(-1.0, 1.0);
+                a = (a + sigma * normal(&mut self.core.rng)).clamp(-1.0, 1.0);
             }
-            *x = 0.5 * (a + 1.0);
-        }
-        Ok(out)
+            0.5 * (a + 1.0)
+        }))
     }
 
     /// Stores a transition (`action`: the excitations taken); `terminated`
@@ -290,39 +268,31 @@ impl Td3 {
         next_obs: &[f32],
         terminated: bool,
     ) {
-        if let Some(n) = &mut self.norm {
-            n.update(obs);
-        }
-        self.replay.push(obs, action, reward, next_obs, terminated);
+        self.core.observe(obs, action, reward, next_obs, terminated);
     }
 
     /// True once the buffer holds a batch and the random steps are done.
     pub fn ready(&self) -> bool {
-        self.replay.len() >= self.config.batch_size.max(self.config.random_steps)
+        self.core.ready()
     }
 
     /// One critic update, and every `policy_delay`-th an actor update and
     /// the targets' soft updates.
     pub fn update(&mut self) -> OffPolicyStats {
-        match self.pool.clone() {
+        match self.core.pool.clone() {
             Some(pool) => pool.install(|| self.update_here()),
             None => self.update_here(),
         }
     }
 
     fn update_here(&mut self) -> OffPolicyStats {
-        let n = self.config.batch_size.min(self.replay.len());
-        self.replay.sample(n, &mut self.rng, &mut self.batch);
-        if let Some(norm) = &self.norm {
-            norm.apply(&mut self.batch.obs);
-            norm.apply(&mut self.batch.next_obs);
-        }
+        let n = self.core.sample();
         let c = &self.config;
         let threads = c.threads;
         let sc = &mut self.scratch;
-        offpolicy::sample_normals(&mut self.rng, ACT_DIM * n, &mut sc.eps);
-        let b = &self.batch;
-        pass(&self.actor_target, &mut sc.next_tape, &b.next_obs, threads);
+        offpolicy::sample_normals(&mut self.core.rng, ACT_DIM * n, &mut sc.eps);
+        let b = &self.core.batch;
+        offpolicy::pass(&self.actor_target, &mut sc.next_tape, &b.next_obs, threads);
         sc.a_next.clear();
         sc.a_next.extend(
             sc.next_tape
@@ -334,8 +304,8 @@ impl Td3 {
         let q_next = self.critics.target_min(&b.next_obs, &sc.a_next, n);
         sc.y.clear();
         sc.y.extend((0..n).map(|i| td_target(b.reward[i], b.done[i], c.gamma, q_next[i])));
-        self.updates += 1;
-        let actor_step = self.updates.is_multiple_of(c.policy_delay as u64);
+        self.core.updates += 1;
+        let actor_step = self.core.updates.is_multiple_of(c.policy_delay as u64);
         // The critics' targets move with the actor's, every policy_delay-th update.
         let tau = if actor_step { c.tau } else { 0.0 };
         let critic_loss = self.critics.fit(&b.obs, &b.action, &sc.y, c.critic_lr, tau);
@@ -346,7 +316,7 @@ impl Td3 {
             };
         }
         // Actor: maximise Q₁(s, tanh(z(s))).
-        pass(&self.actor, &mut sc.pi_tape, &b.obs, threads);
+        offpolicy::pass(&self.actor, &mut sc.pi_tape, &b.obs, threads);
         sc.a_pi.clear();
         sc.a_pi.extend(sc.pi_tape.output().iter().map(|z| z.tanh()));
         let q = self.critics.action_grad(&sc.a_pi, n, Some(0), &mut sc.g_a);
@@ -378,74 +348,48 @@ impl Td3 {
         }
     }
 
-    /// The actor's parameters by PyTorch `nn.Sequential` names, and the
-    /// metadata that [`crate::Policy`] reads.
+    /// The actor's parameters by PyTorch `nn.Sequential` names (with the
+    /// normaliser's `obs_norm.mean`/`.std`), and the metadata that
+    /// [`crate::Policy`] reads.
     pub fn export_actor(&self) -> (NamedTensors, HashMap<String, String>) {
         (
-            offpolicy::actor_tensors(&self.actor, self.norm.as_ref()),
+            self.core.actor_tensors(&self.actor),
             offpolicy::actor_meta("td3", self.actor.sizes()),
         )
     }
 
     /// Saves everything needed to continue exactly.
     pub fn save(&self, dir: &Path) -> Result<(), RlError> {
-        let mut nets = NamedTensors::new();
-        offpolicy::put(&mut nets, "actor.", self.actor.export());
-        offpolicy::put(&mut nets, "actor_target.", self.actor_target.export());
-        let mut opts = NamedTensors::new();
-        let (m, step) = self.actor_opt.export();
-        offpolicy::put(&mut opts, "actor.", m);
-        let mut meta = HashMap::from([("actor_adam_step".to_string(), step.to_string())]);
-        self.critics.save_into(&mut nets, &mut opts, &mut meta);
-        offpolicy::save_norm(&mut meta, self.norm.as_ref());
-        offpolicy::save_state(
-            dir,
-            &nets,
-            &opts,
-            meta,
-            &self.replay,
-            &self.rng,
-            self.updates,
-        )
+        let mut saved = Saved::default();
+        saved.net("actor", &self.actor, Some(&self.actor_opt));
+        saved.net("actor_target", &self.actor_target, None);
+        self.critics.save_into(&mut saved);
+        self.core.save(dir, saved)
     }
 
     /// Restores a learner saved by [`Td3::save`] with the same config and
     /// observation width.
     pub fn load(config: Td3Config, obs_dim: usize, dir: &Path) -> Result<Self, RlError> {
         config.validate()?;
-        let s = offpolicy::load_state(dir, config.replay_capacity, obs_dim)?;
+        let s = Loaded::read(dir)?;
         let sizes = offpolicy::sizes(obs_dim, &config.hidden, ACT_DIM);
-        let actor = Mlp::import(&sizes, &offpolicy::part(&s.nets, "actor."))?;
-        let actor_target = Mlp::import(&sizes, &offpolicy::part(&s.nets, "actor_target."))?;
-        let mut actor_opt = Adam::import(
-            actor.layers(),
-            config.adam_betas,
-            config.adam_eps,
-            &offpolicy::part(&s.opts, "actor."),
-            s.num("actor_adam_step")?,
-        )?;
+        let actor = s.net("actor", &sizes)?;
+        let mut actor_opt = s.adam("actor", &actor, config.adam_betas, config.adam_eps)?;
         actor_opt.set_threads(config.threads);
-        let critics = Critics::load(
-            obs_dim,
-            &config.hidden,
-            config.adam_betas,
-            config.adam_eps,
-            config.threads,
-            &s,
-        )?;
         Ok(Self {
-            norm: offpolicy::load_norm(&s, config.obs_norm, obs_dim)?,
-            pool: offpolicy::pool(config.threads, "td3")?,
+            actor_target: s.net("actor_target", &sizes)?,
+            critics: Critics::load(
+                obs_dim,
+                &config.hidden,
+                config.adam_betas,
+                config.adam_eps,
+                config.threads,
+                &s,
+            )?,
+            core: Core::restore(&config.core(obs_dim), &s)?,
             actor,
-            actor_target,
             actor_opt,
-            critics,
-            updates: s.num("updates")?,
-            replay: s.replay,
-            rng: s.rng,
-            batch: Batch::default(),
             scratch: Scratch::default(),
-            obs_dim,
             config,
         })
     }

@@ -340,6 +340,21 @@ impl TrainConfig {
             .unwrap_or_default()
     }
 
+    /// The configuration a command starts from: the file when given (with
+    /// `agent` replacing its learner), else `agent`'s preset, else the
+    /// paper's defaults.
+    pub fn choose(file: Option<&Path>, agent: Option<AgentKind>) -> Result<Self, RlError> {
+        let mut c = match (file, agent) {
+            (Some(p), _) => Self::load(p)?,
+            (None, Some(k)) => Self::preset(k),
+            (None, None) => Self::default(),
+        };
+        if let Some(k) = agent {
+            c.agent = k;
+        }
+        Ok(c)
+    }
+
     /// Parses TOML; unknown keys are errors.
     pub fn from_toml(text: &str) -> Result<Self, RlError> {
         let c: Self = toml::from_str(text).map_err(|e| RlError::Config(e.to_string()))?;

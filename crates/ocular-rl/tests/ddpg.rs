@@ -14,6 +14,8 @@ use rand_chacha::ChaCha8Rng;
 
 mod support;
 
+use support::bandit_reward;
+
 fn paper_actor() -> Actor {
     let (t, _) = store::from_bytes(JEYERL_ACTOR_SAFETENSORS).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
@@ -159,12 +161,6 @@ fn replay_sampling_is_reproducible_and_without_replacement() {
         assert_eq!(a.next_obs[k * 27], v + 1.0);
         assert_eq!(a.done[k], f32::from(u8::from((v as i32) % 7 == 0)));
     }
-}
-
-/// A one-step task: reward −‖a − a*(s)‖², a*ᵢ = 0.8 + 0.1·s₀.
-fn bandit_reward(obs: &[f32], a: &[f32]) -> f32 {
-    let t = 0.8 + 0.1 * obs[0];
-    -a.iter().map(|x| (x - t) * (x - t)).sum::<f32>()
 }
 
 /// `n` exploring steps on the bandit task, updating once the replay is

@@ -3,14 +3,14 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
 
+mod support;
+
+use support::{bandit_training, drive, uniform};
+
 use ocular_rl::offpolicy::ScalarAdam;
 use ocular_rl::sac::{squash, squash_backward, td_target, temperature_grad, Sac, SacConfig};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-
-fn uniform(rng: &mut ChaCha8Rng, n: usize, lo: f32, hi: f32) -> Vec<f32> {
-    (0..n).map(|_| rng.random_range(lo..hi)).collect()
-}
 
 #[test]
 fn the_squashed_gaussian_density_equals_the_hand_computed_one() {
@@ -95,12 +95,6 @@ fn the_td_target_and_temperature_equal_hand_computed_values() {
     assert_eq!(x, y);
 }
 
-/// A one-step task: the best excitations are 0.8 + 0.1·obs[0] everywhere.
-fn bandit_reward(obs: &[f32], a: &[f32]) -> f32 {
-    let t = 0.8 + 0.1 * obs[0];
-    -a.iter().map(|x| (x - t) * (x - t)).sum::<f32>()
-}
-
 fn small() -> SacConfig {
     SacConfig {
         hidden: vec![64, 64],
@@ -114,38 +108,10 @@ fn small() -> SacConfig {
     }
 }
 
-/// `n` exploring bandit steps with updates once ready: every action and
-/// every update's losses, in order.
-fn drive(agent: &mut Sac, rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
-    let mut out = Vec::new();
-    for _ in 0..n {
-        let o = uniform(rng, 6, -1.0, 1.0);
-        let a = agent.act(&o, true).unwrap();
-        agent.observe(&o, &a, bandit_reward(&o, &a), &o, true);
-        if agent.ready() {
-            let s = agent.update();
-            out.extend([s.critic_loss, s.actor_loss.unwrap(), s.alpha.unwrap()]);
-        }
-        out.extend_from_slice(&a);
-    }
-    out
-}
-
 #[test]
 fn sac_learns_a_bandit() {
     let mut agent = Sac::new(small(), 6, 1).unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(2);
-    let tests: Vec<Vec<f32>> = (0..64).map(|_| uniform(&mut rng, 6, -1.0, 1.0)).collect();
-    let greedy = |agent: &mut Sac| {
-        tests
-            .iter()
-            .map(|o| bandit_reward(o, &agent.act(o, false).unwrap()))
-            .sum::<f32>()
-            / 64.0
-    };
-    let before = greedy(&mut agent);
-    drive(&mut agent, &mut rng, 800);
-    let after = greedy(&mut agent);
+    let (before, after) = bandit_training(&mut agent, 800);
     // Before: about −12·(0.8 − 0.5)²; an exact policy scores 0.
     assert!(
         after > 0.2 * before,

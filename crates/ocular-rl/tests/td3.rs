@@ -3,13 +3,13 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
 
-use ocular_rl::td3::{smoothed_action, td_target, Td3, Td3Config};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+mod support;
 
-fn uniform(rng: &mut ChaCha8Rng, n: usize, lo: f32, hi: f32) -> Vec<f32> {
-    (0..n).map(|_| rng.random_range(lo..hi)).collect()
-}
+use support::{bandit_training, drive, uniform};
+
+use ocular_rl::td3::{smoothed_action, td_target, Td3, Td3Config};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 
 #[test]
 fn the_target_and_its_smoothing_equal_hand_computed_values() {
@@ -20,11 +20,6 @@ fn the_target_and_its_smoothing_equal_hand_computed_values() {
     // The noise is clipped at ±0.5, the action at ±1.
     assert!((smoothed_action(0.0, -10.0, 0.2, 0.5) + 0.5).abs() < 1e-6);
     assert_eq!(smoothed_action(3.0, 2.0, 0.2, 0.5), 1.0);
-}
-
-fn bandit_reward(obs: &[f32], a: &[f32]) -> f32 {
-    let t = 0.8 + 0.1 * obs[0];
-    -a.iter().map(|x| (x - t) * (x - t)).sum::<f32>()
 }
 
 fn small() -> Td3Config {
@@ -38,36 +33,10 @@ fn small() -> Td3Config {
     }
 }
 
-fn drive(agent: &mut Td3, rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
-    let mut out = Vec::new();
-    for _ in 0..n {
-        let o = uniform(rng, 6, -1.0, 1.0);
-        let a = agent.act(&o, true).unwrap();
-        agent.observe(&o, &a, bandit_reward(&o, &a), &o, true);
-        if agent.ready() {
-            let s = agent.update();
-            out.extend([s.critic_loss, s.actor_loss.unwrap_or(f32::NAN)]);
-        }
-        out.extend_from_slice(&a);
-    }
-    out
-}
-
 #[test]
 fn td3_learns_a_bandit_and_updates_its_actor_every_second_step() {
     let mut agent = Td3::new(small(), 6, 1).unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(2);
-    let tests: Vec<Vec<f32>> = (0..64).map(|_| uniform(&mut rng, 6, -1.0, 1.0)).collect();
-    let greedy = |agent: &mut Td3| {
-        tests
-            .iter()
-            .map(|o| bandit_reward(o, &agent.act(o, false).unwrap()))
-            .sum::<f32>()
-            / 64.0
-    };
-    let before = greedy(&mut agent);
-    drive(&mut agent, &mut rng, 1500);
-    let after = greedy(&mut agent);
+    let (before, after) = bandit_training(&mut agent, 1500);
     assert!(
         after > 0.2 * before,
         "mean return before {before}, after {after}"
@@ -90,11 +59,7 @@ fn a_saved_td3_continues_exactly() {
     let mut rng_b = rng.clone();
     let xa = drive(&mut a, &mut rng, 5);
     let xb = drive(&mut b, &mut rng_b, 5);
-    assert_eq!(
-        format!("{xa:?}"),
-        format!("{xb:?}"),
-        "actions and losses after reload"
-    );
+    assert_eq!(xa, xb, "actions and losses after reload");
     assert_eq!(a.export_actor().0, b.export_actor().0);
     std::fs::remove_dir_all(&dir).ok();
 }
@@ -104,7 +69,7 @@ fn td3_numbers_do_not_depend_on_the_thread_count() {
     let run = |threads: usize| {
         let mut agent = Td3::new(Td3Config { threads, ..small() }, 6, 3).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(4);
-        format!("{:?}", drive(&mut agent, &mut rng, 140))
+        drive(&mut agent, &mut rng, 140)
     };
     assert_eq!(run(1), run(2));
 }
