@@ -12,7 +12,8 @@ deviation of both eyes after step 20), against training wall-clock time
 
 ``--table DIR…`` then reads several such run directories and prints the
 deviation each reached after 1, 5, 10, 20 and 30 minutes (the last
-evaluation at or before each), as a Markdown table, and draws the curves
+evaluation at or before each; on the grid, and on nine targets from the
+training distribution), as a Markdown table, and draws the curves
 into ``curves.png`` when matplotlib is installed.
 
 SB3 is a test dependency (``scripts/test`` installs it); its networks are
@@ -38,6 +39,34 @@ ROOT = Path(__file__).resolve().parents[1]
 TASK = {"reward": "precision", "observation": "egocentric", "normalized_actions": True}
 CELLS = [(dy, dz) for dy in (-0.1, 0.0, 0.1) for dz in (-0.1, 0.0, 0.1)]
 MARKS_MIN = (1, 5, 10, 20, 30)
+
+
+M64 = (1 << 64) - 1
+
+
+def episode_seed(seed: int, k: int) -> int:
+    """ocular_rl::train::episode_seed: SplitMix64 of the run seed and k."""
+    z = (seed ^ (k * 0x9E3779B97F4A7C15)) & M64
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & M64
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & M64
+    return z ^ (z >> 31)
+
+
+def random_deviation(env, act, seed: int, episodes: int = 9) -> float:
+    """Mean deviation after step 20 on training-distribution targets, as
+    ``curve.jsonl``'s ``random_deg`` (episode k reset with ``episode_seed(seed + 1, k)``)."""
+    import numpy as np
+
+    devs = []
+    for k in range(episodes):
+        obs, _ = env.reset(seed=episode_seed(seed + 1, k))
+        for step in range(100):
+            obs, _, terminated, truncated, info = env.step(act(obs))
+            if step >= 20:
+                devs.extend(info["deviation_deg"])
+            if terminated or truncated:
+                break
+    return float(np.mean(devs))
 
 
 def grid_deviation(env, act) -> tuple[float, float]:
@@ -94,10 +123,10 @@ def run_sb3(algo: str, minutes: float, seed: int, out: Path, every_s: float) -> 
             self.train_s += now - self.t
             if self.train_s >= self.next_eval or self.train_s >= 60 * minutes:
                 self.next_eval += every_s
-                mean, worst = grid_deviation(
-                    probe, lambda o: model.predict(o, deterministic=True)[0]
-                )
+                policy = lambda o: model.predict(o, deterministic=True)[0]  # noqa: E731
+                mean, worst = grid_deviation(probe, policy)
                 point = {
+                    "random_deg": random_deviation(probe, policy, seed),
                     "episodes": self.num_timesteps // 100,
                     "env_steps": self.num_timesteps,
                     "wall_s": self.train_s,
@@ -130,10 +159,16 @@ def table(dirs: list[Path]) -> None:
         for m in MARKS_MIN:
             before = [p for p in points if p["wall_s"] <= 60 * m]
             reached = points and points[-1]["wall_s"] >= 60 * m - 30
-            marks.append(f"{before[-1]['grid_deg']:.2f}" if before and reached else "")
+            if before and reached:
+                p = before[-1]
+                rnd = f" / {p['random_deg']:.2f}" if "random_deg" in p else ""
+                marks.append(f"{p['grid_deg']:.2f}{rnd}")
+            else:
+                marks.append("")
         rate = points[-1]["env_steps"] / max(points[-1]["wall_s"], 1e-9)
         rows.append((d.name, marks, rate))
         globals().setdefault("_curves", []).append((d.name, points))
+    print("grid / training-distribution targets, mean deviation (°)\n")
     print("| run | " + " | ".join(f"{m} min" for m in MARKS_MIN) + " | steps/s |")
     print("|---|" + "---|" * (len(MARKS_MIN) + 1))
     for name, marks, rate in rows:

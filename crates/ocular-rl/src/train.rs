@@ -28,7 +28,7 @@ use ocular_model::Model;
 use serde::{Deserialize, Serialize};
 
 use crate::ddpg::{Ddpg, DdpgConfig};
-use crate::eval::{grid, grid_table, Jitter};
+use crate::eval::{cell_stats, grid, grid_table, random_returns, Jitter};
 use crate::nets::NamedTensors;
 use crate::sac::{Sac, SacConfig};
 use crate::td3::{Td3, Td3Config};
@@ -451,7 +451,16 @@ pub struct CurvePoint {
     pub grid_deg: f64,
     /// The worst cell's mean deviation, degrees.
     pub worst_cell_deg: f64,
+    /// Mean deviation after step 20 over [`CURVE_RANDOM_EPISODES`] episodes
+    /// with targets from the training distribution (episode k's target
+    /// seed `episode_seed(seed + 1, k)`, as phase 1), degrees.
+    #[serde(default)]
+    pub random_deg: f64,
 }
+
+/// Episodes with targets from the training distribution in each point of
+/// the learning curve.
+pub const CURVE_RANDOM_EPISODES: usize = 9;
 
 /// A saved milestone.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -786,7 +795,15 @@ impl Trainer {
             self.config.seed,
         )?;
         let table = grid_table(&cells, 20);
+        let random = random_returns(
+            &self.model,
+            &policy,
+            CURVE_RANDOM_EPISODES,
+            self.config.task.max_steps,
+            self.config.seed.wrapping_add(1),
+        )?;
         let point = CurvePoint {
+            random_deg: cell_stats(f64::NAN, f64::NAN, &random, 20).dev_deg,
             episodes: self.progress.episodes_done,
             env_steps: self.progress.env_steps,
             wall_s: self.progress.wall_s,
