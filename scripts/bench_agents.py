@@ -52,6 +52,19 @@ def episode_seed(seed: int, k: int) -> int:
     return z ^ (z >> 31)
 
 
+def episode_deviations(env, act, **reset) -> list[float]:
+    """Both eyes' deviations (degrees) after step 20 of one episode of ``act``."""
+    obs, _ = env.reset(**reset)
+    devs = []
+    for step in range(100):
+        obs, _, terminated, truncated, info = env.step(act(obs))
+        if step >= 20:
+            devs.extend(info["deviation_deg"])
+        if terminated or truncated:
+            break
+    return devs
+
+
 def random_deviation(env, act, seed: int, episodes: int = 9) -> float:
     """Mean deviation after step 20 on training-distribution targets, as
     ``curve.jsonl``'s ``random_deg`` (episode k reset with ``episode_seed(seed + 1, k)``)."""
@@ -59,13 +72,7 @@ def random_deviation(env, act, seed: int, episodes: int = 9) -> float:
 
     devs = []
     for k in range(episodes):
-        obs, _ = env.reset(seed=episode_seed(seed + 1, k))
-        for step in range(100):
-            obs, _, terminated, truncated, info = env.step(act(obs))
-            if step >= 20:
-                devs.extend(info["deviation_deg"])
-            if terminated or truncated:
-                break
+        devs.extend(episode_deviations(env, act, seed=episode_seed(seed + 1, k)))
     return float(np.mean(devs))
 
 
@@ -73,17 +80,10 @@ def grid_deviation(env, act) -> tuple[float, float]:
     """Mean and worst-cell deviation (degrees) of ``act(obs)`` on the grid."""
     import numpy as np
 
-    cells = []
-    for dy, dz in CELLS:
-        obs, _ = env.reset(seed=0, options={"target": [1.0, dy, dz]})
-        devs = []
-        for step in range(100):
-            obs, _, terminated, truncated, info = env.step(act(obs))
-            if step >= 20:
-                devs.extend(info["deviation_deg"])
-            if terminated or truncated:
-                break
-        cells.append(float(np.mean(devs)))
+    cells = [
+        float(np.mean(episode_deviations(env, act, seed=0, options={"target": [1.0, dy, dz]})))
+        for dy, dz in CELLS
+    ]
     return float(np.mean(cells)), max(cells)
 
 
@@ -152,7 +152,7 @@ def run_ocular(agent: str, minutes: float, seed: int, out: Path) -> None:
 
 
 def table(dirs: list[Path]) -> None:
-    rows = []
+    rows, curves = [], []
     for d in dirs:
         points = [json.loads(l) for l in open(d / "curve.jsonl")]
         marks = []
@@ -167,7 +167,7 @@ def table(dirs: list[Path]) -> None:
                 marks.append("")
         rate = points[-1]["env_steps"] / max(points[-1]["wall_s"], 1e-9)
         rows.append((d.name, marks, rate))
-        globals().setdefault("_curves", []).append((d.name, points))
+        curves.append((d.name, points))
     print("grid / training-distribution targets, mean deviation (°)\n")
     print("| run | " + " | ".join(f"{m} min" for m in MARKS_MIN) + " | steps/s |")
     print("|---|" + "---|" * (len(MARKS_MIN) + 1))
@@ -181,7 +181,7 @@ def table(dirs: list[Path]) -> None:
     except ImportError:
         return
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for name, points in globals()["_curves"]:
+    for name, points in curves:
         axes[0].plot([p["wall_s"] / 60 for p in points], [p["grid_deg"] for p in points], label=name)
         axes[1].plot([p["env_steps"] for p in points], [p["grid_deg"] for p in points], label=name)
     for ax, xl in zip(axes, ["training time (min)", "environment steps"]):
