@@ -197,8 +197,83 @@ impl Params {
 pub struct Mlp {
     sizes: Vec<usize>,
     layers: Vec<LayerSpec>,
+    layer_norm: bool,
     /// The parameters.
     pub params: Params,
+}
+
+/// PyTorch's `LayerNorm` ε.
+const LN_EPS: f32 = 1e-5;
+
+/// Normalises each column of the `[o × b]` pre-activations `y` over its o
+/// features (LayerNorm without the affine parameters, which the next
+/// layer's weights and this layer's bias already provide up to the ReLU's
+/// threshold), keeps ẑ and 1/σ per column, and writes ReLU(ẑ) into `y`.
+fn layer_norm_relu(
+    y: &mut [f32],
+    b: usize,
+    zhat: &mut Vec<f32>,
+    inv: &mut Vec<f32>,
+    var: &mut Vec<f32>,
+) {
+    let o = y.len() / b.max(1);
+    inv.clear();
+    inv.resize(b, 0.0);
+    zhat.clear();
+    zhat.resize(y.len(), 0.0);
+    for row in y.chunks_exact(b) {
+        for (m, &v) in inv.iter_mut().zip(row) {
+            *m += v;
+        }
+    }
+    let scale = 1.0 / o as f32;
+    for m in inv.iter_mut() {
+        *m *= scale;
+    }
+    for (zr, row) in zhat.chunks_exact_mut(b).zip(y.chunks_exact(b)) {
+        for ((z, &v), &m) in zr.iter_mut().zip(row).zip(inv.iter()) {
+            *z = v - m;
+        }
+    }
+    // inv now becomes 1/σ: the variance summed from the centred values.
+    var.clear();
+    var.resize(b, 0.0);
+    for zr in zhat.chunks_exact(b) {
+        for (s, &z) in var.iter_mut().zip(zr) {
+            *s += z * z;
+        }
+    }
+    for (i, s) in inv.iter_mut().zip(var.iter()) {
+        *i = 1.0 / (s * scale + LN_EPS).sqrt();
+    }
+    for (zr, row) in zhat.chunks_exact_mut(b).zip(y.chunks_exact_mut(b)) {
+        for ((z, v), &i) in zr.iter_mut().zip(row.iter_mut()).zip(inv.iter()) {
+            *z *= i;
+            *v = z.max(0.0);
+        }
+    }
+}
+
+/// Back-propagates ∂loss/∂ẑ (`g`, `[o × b]`, in place) through
+/// [`layer_norm_relu`]'s normalisation to ∂loss/∂z:
+/// (g − mean(g) − ẑ·mean(g·ẑ))/σ per column.
+fn layer_norm_backward(g: &mut [f32], b: usize, zhat: &[f32], inv: &[f32], tmp: &mut Vec<f32>) {
+    let o = g.len() / b.max(1);
+    tmp.clear();
+    tmp.resize(2 * b, 0.0);
+    let (m1, m2) = tmp.split_at_mut(b);
+    for (gr, zr) in g.chunks_exact(b).zip(zhat.chunks_exact(b)) {
+        for s in 0..b {
+            m1[s] += gr[s];
+            m2[s] += gr[s] * zr[s];
+        }
+    }
+    let scale = 1.0 / o as f32;
+    for (gr, zr) in g.chunks_exact_mut(b).zip(zhat.chunks_exact(b)) {
+        for s in 0..b {
+            gr[s] = inv[s] * (gr[s] - m1[s] * scale - zr[s] * m2[s] * scale);
+        }
+    }
 }
 
 /// Activations of one forward pass and the scratch of the backward pass.
@@ -211,6 +286,12 @@ pub struct Tape {
     x: Vec<Vec<f32>>,
     /// Loss gradients with respect to each `x`.
     d: Vec<Vec<f32>>,
+    /// Per hidden layer with LayerNorm: the normalised pre-activations ẑ.
+    zhat: Vec<Vec<f32>>,
+    /// Per hidden layer with LayerNorm: 1/σ of each sample.
+    inv: Vec<Vec<f32>>,
+    /// LayerNorm scratch (per-sample sums).
+    ln_tmp: Vec<f32>,
 }
 
 impl Tape {
@@ -232,6 +313,11 @@ impl Tape {
             self.batch = batch;
             self.x = net.sizes.iter().map(|&s| vec![0.0; s * batch]).collect();
             self.d = net.sizes.iter().map(|&s| vec![0.0; s * batch]).collect();
+        }
+        let hidden = net.sizes.len().saturating_sub(2);
+        if net.layer_norm && self.zhat.len() != hidden {
+            self.zhat = vec![Vec::new(); hidden];
+            self.inv = vec![Vec::new(); hidden];
         }
     }
 
@@ -287,8 +373,23 @@ impl Mlp {
         Self {
             sizes: sizes.to_vec(),
             layers: chain(sizes),
+            layer_norm: false,
             params: Params::zeros(&chain(sizes)),
         }
+    }
+
+    /// The same network with (or without) a LayerNorm, without affine
+    /// parameters, between each hidden layer's linear map and its ReLU
+    /// (Ball et al. 2023, "Efficient Online RL with Offline Data"); it adds
+    /// no parameters, so files and optimiser states are unchanged.
+    pub fn with_layer_norm(mut self, on: bool) -> Self {
+        self.layer_norm = on;
+        self
+    }
+
+    /// True when the hidden layers are layer-normalised.
+    pub fn layer_norm(&self) -> bool {
+        self.layer_norm
     }
 
     /// Layer widths, input first.
@@ -335,11 +436,15 @@ impl Mlp {
                 ),
             }
             let hidden = l + 1 < layers;
+            let relu = hidden && !self.layer_norm;
             for (row, &bias) in y.chunks_exact_mut(b).zip(&self.params.b[l]) {
                 for v in row.iter_mut() {
                     let z = *v + bias;
-                    *v = if hidden { z.max(0.0) } else { z };
+                    *v = if relu { z.max(0.0) } else { z };
                 }
+            }
+            if hidden && self.layer_norm {
+                layer_norm_relu(y, b, &mut tape.zhat[l], &mut tape.inv[l], &mut tape.ln_tmp);
             }
         }
     }
@@ -411,6 +516,8 @@ impl Mlp {
                 }
             };
             let w = self.params.weight(l, &self.layers[l]).transposed();
+            let (layer_norm, zhat, inv) = (self.layer_norm, &tape.zhat, &tape.inv);
+            let ln_tmp = &mut tape.ln_tmp;
             let mut input_grads = || {
                 if l > 0 {
                     let dx = &mut d_in[l];
@@ -420,6 +527,9 @@ impl Mlp {
                         None => product(dx, b, w, d, inner, precision),
                     }
                     relu_mask(dx, x);
+                    if layer_norm {
+                        layer_norm_backward(dx, b, &zhat[l - 1], &inv[l - 1], ln_tmp);
+                    }
                 } else if let Some(rows) = input_rows.clone() {
                     // Only these rows of Wᵀ: its row r starts at element r.
                     let sub = View {
@@ -479,6 +589,7 @@ impl Mlp {
             sizes: sizes.to_vec(),
             params: Params::import(&layers, t, "")?,
             layers,
+            layer_norm: false,
         })
     }
 }

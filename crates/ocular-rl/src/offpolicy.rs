@@ -335,6 +335,35 @@ impl Saved {
     }
 }
 
+/// One environment step as a learner stores it.
+#[derive(Debug, Clone, Copy)]
+pub struct Transition<'a> {
+    /// Which of the environments feeding the learner took it (n-step
+    /// returns are summed per environment).
+    pub env: usize,
+    /// The observation acted on.
+    pub obs: &'a [f32],
+    /// The excitations taken, in [0, 1].
+    pub action: &'a [f32],
+    /// The reward received.
+    pub reward: f32,
+    /// The next observation.
+    pub next_obs: &'a [f32],
+    /// The episode ended in a terminal state (no bootstrapping from it).
+    pub terminated: bool,
+    /// The episode was cut by a time limit (bootstrapped from `next_obs`).
+    pub truncated: bool,
+}
+
+/// A step waiting for the rest of its n-step return.
+#[derive(Debug, Clone)]
+struct Pending {
+    obs: Vec<f32>,
+    action: Vec<f32>,
+    reward: f32,
+    next: Vec<f32>,
+}
+
 /// What every off-policy learner keeps besides its networks: the
 /// observation width and normaliser, replay and its random stream, the
 /// batch, the thread pool and the update count.
@@ -348,6 +377,9 @@ pub(crate) struct Core {
     pub updates: u64,
     batch_size: usize,
     random_steps: usize,
+    gamma: f32,
+    n_step: usize,
+    pending: Vec<std::collections::VecDeque<Pending>>,
     obs: Vec<f32>,
 }
 
@@ -360,6 +392,8 @@ pub(crate) struct CoreSpec<'a> {
     pub random_steps: usize,
     pub obs_norm: bool,
     pub threads: usize,
+    pub gamma: f32,
+    pub n_step: usize,
 }
 
 impl Core {
@@ -375,6 +409,9 @@ impl Core {
             updates: 0,
             batch_size: spec.batch_size,
             random_steps: spec.random_steps,
+            gamma: spec.gamma,
+            n_step: spec.n_step.max(1),
+            pending: Vec::new(),
             obs: Vec::new(),
         })
     }
@@ -428,12 +465,52 @@ impl Core {
         &self.obs
     }
 
-    /// Stores a transition and updates the normaliser.
-    pub fn observe(&mut self, obs: &[f32], action: &[f32], reward: f32, next: &[f32], term: bool) {
+    /// Updates the normaliser and stores a transition; with n-step
+    /// returns, the transition of n steps ago of the same environment,
+    /// with rewards r₀ + γr₁ + … + γⁿ⁻¹rₙ₋₁ and the observation after
+    /// them, and at the end of an episode every step still waiting, each
+    /// with the m ≤ n rewards left. The replay's `done` then holds
+    /// 1 − γᵐ⁻¹ (1 where the episode terminated), so that the learners'
+    /// r + γ(1 − done)·Q′ bootstraps with γᵐ. Steps are waiting only
+    /// within an episode: checkpoints, taken between episodes, hold none.
+    pub fn record(&mut self, t: &Transition<'_>) {
         if let Some(n) = &mut self.norm {
-            n.update(obs);
+            n.update(t.obs);
         }
-        self.replay.push(obs, action, reward, next, term);
+        if self.n_step == 1 {
+            self.replay
+                .push(t.obs, t.action, t.reward, t.next_obs, t.terminated);
+            return;
+        }
+        if self.pending.len() <= t.env {
+            self.pending
+                .resize_with(t.env + 1, std::collections::VecDeque::new);
+        }
+        let q = &mut self.pending[t.env];
+        q.push_back(Pending {
+            obs: t.obs.to_vec(),
+            action: t.action.to_vec(),
+            reward: t.reward,
+            next: t.next_obs.to_vec(),
+        });
+        let end = t.terminated || t.truncated;
+        while q.len() == self.n_step || (end && !q.is_empty()) {
+            let (mut ret, mut w) = (0.0f32, 1.0f32);
+            for p in q.iter() {
+                ret += w * p.reward;
+                w *= self.gamma;
+            }
+            let done = if t.terminated {
+                1.0
+            } else {
+                1.0 - w / self.gamma
+            };
+            let next = &q[q.len() - 1].next;
+            let head = &q[0];
+            self.replay
+                .push_value(&head.obs, &head.action, ret, next, done);
+            q.pop_front();
+        }
     }
 
     /// True once the buffer holds a batch and the random steps are done.
@@ -620,6 +697,23 @@ fn both<A: FnOnce() -> RA + Send, B: FnOnce() -> RB + Send, RA: Send, RB: Send>(
     }
 }
 
+/// The shape and optimiser settings of [`Critics`].
+#[derive(Debug, Clone, Copy)]
+pub struct CriticSpec<'a> {
+    /// Observation width.
+    pub obs_dim: usize,
+    /// Hidden widths.
+    pub hidden: &'a [usize],
+    /// Adam β₁, β₂.
+    pub betas: [f32; 2],
+    /// Adam ε.
+    pub eps: f32,
+    /// Threads (the numbers do not depend on it).
+    pub threads: usize,
+    /// LayerNorm in the hidden layers ([`Mlp::with_layer_norm`]).
+    pub layer_norm: bool,
+}
+
 /// Twin Q critics Q₁, Q₂ on (observation, a) with a ∈ [−1, 1]ᴬ the
 /// tanh-space action (excitation e = (a + 1)/2), their Polyak-averaged
 /// targets and Adam optimisers. The two run side by side on two threads;
@@ -636,17 +730,18 @@ pub struct Critics {
 impl Critics {
     /// Two critics of `hidden` widths initialised from `rng` (Q₁ first),
     /// targets equal to them.
-    pub fn new(
-        obs_dim: usize,
-        hidden: &[usize],
-        betas: [f32; 2],
-        eps: f32,
-        threads: usize,
-        rng: &mut ChaCha8Rng,
-    ) -> Self {
+    pub fn new(spec: &CriticSpec<'_>, rng: &mut ChaCha8Rng) -> Self {
+        let CriticSpec {
+            obs_dim,
+            hidden,
+            betas,
+            eps,
+            threads,
+            layer_norm,
+        } = *spec;
         let sizes = sizes(obs_dim + ACT_DIM, hidden, 1);
         let c = [0, 1].map(|_| {
-            let mut m = Mlp::zeros(&sizes);
+            let mut m = Mlp::zeros(&sizes).with_layer_norm(layer_norm);
             init_uniform(&mut m, rng);
             let opt = Adam::new(m.layers(), betas, eps);
             Critic::new(m.clone(), m, opt)
@@ -771,18 +866,21 @@ impl Critics {
     }
 
     /// Restores critics saved by [`Critics::save_into`].
-    pub(crate) fn load(
-        obs_dim: usize,
-        hidden: &[usize],
-        betas: [f32; 2],
-        eps: f32,
-        threads: usize,
-        s: &Loaded,
-    ) -> Result<Self, RlError> {
+    pub(crate) fn load(spec: &CriticSpec<'_>, s: &Loaded) -> Result<Self, RlError> {
+        let CriticSpec {
+            obs_dim,
+            hidden,
+            betas,
+            eps,
+            threads,
+            layer_norm,
+        } = *spec;
         let sizes = sizes(obs_dim + ACT_DIM, hidden, 1);
         let critic = |k: usize| -> Result<Critic, RlError> {
-            let q = s.net(&format!("q{k}"), &sizes)?;
-            let target = s.net(&format!("q{k}_target"), &sizes)?;
+            let q = s.net(&format!("q{k}"), &sizes)?.with_layer_norm(layer_norm);
+            let target = s
+                .net(&format!("q{k}_target"), &sizes)?
+                .with_layer_norm(layer_norm);
             let opt = s.adam(&format!("q{k}"), &q, betas, eps)?;
             Ok(Critic::new(q, target, opt))
         };

@@ -16,7 +16,9 @@ pub struct Batch {
     pub reward: Vec<f32>,
     /// Next observations `[n, obs_dim]`.
     pub next_obs: Vec<f32>,
-    /// 1 where the episode terminated at this transition (masks bootstrapping), else 0.
+    /// 1 where the episode terminated at this transition (masks
+    /// bootstrapping), else 0; for an m-step return, 1 − γᵐ⁻¹ where it did
+    /// not terminate.
     pub done: Vec<f32>,
 }
 
@@ -70,7 +72,18 @@ impl Replay {
     /// Adds a transition (slices of the observation, action and
     /// observation widths).
     pub fn push(&mut self, obs: &[f32], action: &[f32], reward: f32, next_obs: &[f32], done: bool) {
-        let d = if done { 1.0 } else { 0.0 };
+        self.push_value(obs, action, reward, next_obs, if done { 1.0 } else { 0.0 });
+    }
+
+    /// [`Replay::push`] with the `done` column's value given (see [`Batch::done`]).
+    pub fn push_value(
+        &mut self,
+        obs: &[f32],
+        action: &[f32],
+        reward: f32,
+        next_obs: &[f32],
+        d: f32,
+    ) {
         if self.len() < self.capacity {
             self.obs.extend_from_slice(obs);
             self.action.extend_from_slice(action);

@@ -13,7 +13,8 @@ use serde::{Deserialize, Serialize};
 use crate::mlp::{Adam, Mlp, Params, Tape};
 use crate::nets::{NamedTensors, ACT_DIM};
 use crate::offpolicy::{
-    self, init_uniform, normal, Core, CoreSpec, Critics, Loaded, OffPolicyStats, Saved,
+    self, init_uniform, normal, Core, CoreSpec, CriticSpec, Critics, Loaded, OffPolicyStats, Saved,
+    Transition,
 };
 use crate::replay::Replay;
 use crate::RlError;
@@ -57,6 +58,11 @@ pub struct Td3Config {
     /// Transitions taken with uniformly random excitations before the
     /// actor acts (and before the first update).
     pub random_steps: usize,
+    /// Steps summed into each stored return (n-step returns; 1: the
+    /// one-step TD target). The sums run within each environment's episode.
+    pub n_step: usize,
+    /// LayerNorm in the critics' hidden layers ([`crate::mlp::Mlp::with_layer_norm`]).
+    pub critic_layer_norm: bool,
     /// Normalise the networks' inputs by the running mean and standard
     /// deviation of the observations seen ([`offpolicy::ObsNorm`]; the
     /// actor file carries them).
@@ -83,6 +89,8 @@ impl Default for Td3Config {
             policy_delay: 2,
             updates_per_step: 1,
             random_steps: 1000,
+            n_step: 1,
+            critic_layer_norm: false,
             obs_norm: true,
             threads: 2,
         }
@@ -127,6 +135,9 @@ impl Td3Config {
         }
         if self.updates_per_step == 0 {
             return bad("updates_per_step", "must be at least 1");
+        }
+        if !(1..=64).contains(&self.n_step) {
+            return bad("n_step", "must be in 1..=64");
         }
         Ok(())
     }
@@ -184,6 +195,19 @@ impl Td3Config {
             random_steps: self.random_steps,
             obs_norm: self.obs_norm,
             threads: self.threads,
+            gamma: self.gamma,
+            n_step: self.n_step,
+        }
+    }
+
+    fn critics(&self, obs_dim: usize) -> CriticSpec<'_> {
+        CriticSpec {
+            obs_dim,
+            hidden: &self.hidden,
+            betas: self.adam_betas,
+            eps: self.adam_eps,
+            threads: self.threads,
+            layer_norm: self.critic_layer_norm,
         }
     }
 }
@@ -196,14 +220,7 @@ impl Td3 {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut actor = Mlp::zeros(&offpolicy::sizes(obs_dim, &config.hidden, ACT_DIM));
         init_uniform(&mut actor, &mut rng);
-        let critics = Critics::new(
-            obs_dim,
-            &config.hidden,
-            config.adam_betas,
-            config.adam_eps,
-            config.threads,
-            &mut rng,
-        );
+        let critics = Critics::new(&config.critics(obs_dim), &mut rng);
         let mut actor_opt = Adam::new(actor.layers(), config.adam_betas, config.adam_eps);
         actor_opt.set_threads(config.threads);
         Ok(Self {
@@ -258,8 +275,9 @@ impl Td3 {
         }))
     }
 
-    /// Stores a transition (`action`: the excitations taken); `terminated`
-    /// stops bootstrapping, a time limit does not.
+    /// Stores a transition of one environment whose episodes end only by
+    /// termination (`action`: the excitations taken; `terminated` stops
+    /// bootstrapping): [`Self::record`] for environment 0, never truncated.
     pub fn observe(
         &mut self,
         obs: &[f32],
@@ -268,7 +286,22 @@ impl Td3 {
         next_obs: &[f32],
         terminated: bool,
     ) {
-        self.core.observe(obs, action, reward, next_obs, terminated);
+        self.record(&Transition {
+            env: 0,
+            obs,
+            action,
+            reward,
+            next_obs,
+            terminated,
+            truncated: false,
+        });
+    }
+
+    /// Stores a transition. With `n_step` > 1 the replay receives each
+    /// step once the environment's next n − 1 rewards are known, and the
+    /// episode's end (terminated or truncated) flushes the steps waiting.
+    pub fn record(&mut self, t: &Transition<'_>) {
+        self.core.record(t);
     }
 
     /// True once the buffer holds a batch and the random steps are done.
@@ -378,14 +411,7 @@ impl Td3 {
         actor_opt.set_threads(config.threads);
         Ok(Self {
             actor_target: s.net("actor_target", &sizes)?,
-            critics: Critics::load(
-                obs_dim,
-                &config.hidden,
-                config.adam_betas,
-                config.adam_eps,
-                config.threads,
-                &s,
-            )?,
+            critics: Critics::load(&config.critics(obs_dim), &s)?,
             core: Core::restore(&config.core(obs_dim), &s)?,
             actor,
             actor_opt,

@@ -30,6 +30,7 @@ use serde::{Deserialize, Serialize};
 use crate::ddpg::{Ddpg, DdpgConfig};
 use crate::eval::{cell_stats, grid, grid_table, random_returns, Jitter};
 use crate::nets::NamedTensors;
+use crate::offpolicy::Transition;
 use crate::sac::{Sac, SacConfig};
 use crate::td3::{Td3, Td3Config};
 use crate::{store, Policy, RlError};
@@ -122,11 +123,11 @@ impl Agent {
         }
     }
 
-    fn observe(&mut self, obs: &[f32], action: &[f32], reward: f32, next: &[f32], term: bool) {
+    fn record(&mut self, t: &Transition<'_>) {
         match self {
-            Agent::Ddpg(a) => a.observe(obs, action, reward, next, term),
-            Agent::Sac(a) => a.observe(obs, action, reward, next, term),
-            Agent::Td3(a) => a.observe(obs, action, reward, next, term),
+            Agent::Ddpg(a) => a.observe(t.obs, t.action, t.reward, t.next_obs, t.terminated),
+            Agent::Sac(a) => a.record(t),
+            Agent::Td3(a) => a.record(t),
         }
     }
 
@@ -699,8 +700,15 @@ impl Trainer {
                 total[i] += s.reward;
                 steps += 1;
                 stored += 1;
-                self.agent
-                    .observe(&obs[i], &a, s.reward as f32, &s.obs, s.terminated);
+                self.agent.record(&Transition {
+                    env: i,
+                    obs: &obs[i],
+                    action: &a,
+                    reward: s.reward as f32,
+                    next_obs: &s.obs,
+                    terminated: s.terminated,
+                    truncated: s.truncated,
+                });
                 if s.terminated || s.truncated {
                     dev[i] = Some(0.5 * (s.info.deviation_deg[0] + s.info.deviation_deg[1]));
                 }

@@ -259,3 +259,133 @@ fn actor_matches_burn_autodiff() {
         }
     }
 }
+
+/// A LayerNorm network: the forward pass equals the formula written out in
+/// f64, every parameter and input gradient equals central differences, and
+/// one and two threads give the same bits.
+#[test]
+fn layer_norm_network_matches_the_formula_and_central_differences() {
+    let mut rng = ChaCha8Rng::seed_from_u64(18);
+    let sizes = [5, 7, 6, 1];
+    let mut mlp = Mlp::zeros(&sizes).with_layer_norm(true);
+    assert!(mlp.layer_norm());
+    for p in mlp.params.w.iter_mut().chain(mlp.params.b.iter_mut()) {
+        p.iter_mut().for_each(|v| *v = rng.random_range(-0.8..0.8));
+    }
+    let n = 3;
+    let x = batch(&mut rng, n, 5);
+    let by_hand = |mlp: &Mlp, x: &[f32]| -> Vec<f64> {
+        let w =
+            |l: usize, o: usize, i: usize| f64::from(mlp.params.w[l][o * mlp.params.stride(l) + i]);
+        (0..n)
+            .map(|s| {
+                let mut h: Vec<f64> = x[s * 5..(s + 1) * 5]
+                    .iter()
+                    .map(|&v| f64::from(v))
+                    .collect();
+                for l in 0..3 {
+                    let (i, o) = (sizes[l], sizes[l + 1]);
+                    let z: Vec<f64> = (0..o)
+                        .map(|r| {
+                            f64::from(mlp.params.b[l][r])
+                                + (0..i).map(|c| w(l, r, c) * h[c]).sum::<f64>()
+                        })
+                        .collect();
+                    h = if l < 2 {
+                        let mean = z.iter().sum::<f64>() / o as f64;
+                        let var = z.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / o as f64;
+                        z.iter()
+                            .map(|v| ((v - mean) / (var + 1e-5).sqrt()).max(0.0))
+                            .collect()
+                    } else {
+                        z
+                    };
+                }
+                h[0]
+            })
+            .collect()
+    };
+    let q = |mlp: &Mlp, x: &[f32]| -> f64 {
+        let mut t = Tape::default();
+        t.prepare(mlp, n);
+        t.set_input(0, 5, x);
+        mlp.forward(&mut t);
+        t.output().iter().map(|&v| f64::from(v)).sum()
+    };
+    let mut t = Tape::default();
+    t.prepare(&mlp, n);
+    t.set_input(0, 5, &x);
+    mlp.forward(&mut t);
+    for (ours, want) in t.output().iter().zip(by_hand(&mlp, &x)) {
+        assert!((f64::from(*ours) - want).abs() < 1e-5, "{ours} vs {want}");
+    }
+    let mut g = grads_for(&sizes);
+    mlp.backward(&mut t, &[1.0; 3], Some(&mut g), Some(0..5));
+    let mut gx = Vec::new();
+    t.input_grad(0..5, &mut gx);
+    let h = 1e-2f32;
+    for k in 0..x.len() {
+        let (mut xp, mut xm) = (x.clone(), x.clone());
+        xp[k] += h;
+        xm[k] -= h;
+        let fd = (q(&mlp, &xp) - q(&mlp, &xm)) / (2.0 * f64::from(h));
+        assert!(
+            (f64::from(gx[k]) - fd).abs() < 3e-3,
+            "x[{k}]: {} vs {fd}",
+            gx[k]
+        );
+    }
+    for l in 0..3 {
+        let s = mlp.params.stride(l);
+        for (idx, is_w) in (0..sizes[l + 1] * sizes[l])
+            .map(|k| ((k / sizes[l]) * s + k % sizes[l], true))
+            .chain((0..sizes[l + 1]).map(|k| (k, false)))
+        {
+            let (mut p, mut m) = (mlp.clone(), mlp.clone());
+            let (vp, vm) = if is_w {
+                (&mut p.params.w[l][idx], &mut m.params.w[l][idx])
+            } else {
+                (&mut p.params.b[l][idx], &mut m.params.b[l][idx])
+            };
+            *vp += h;
+            *vm -= h;
+            let fd = (q(&p, &x) - q(&m, &x)) / (2.0 * f64::from(h));
+            let ours = if is_w { g.w[l][idx] } else { g.b[l][idx] };
+            assert!(
+                (f64::from(ours) - fd).abs() < 3e-3,
+                "layer {l} {} {idx}: {ours} vs {fd}",
+                if is_w { "weight" } else { "bias" }
+            );
+        }
+    }
+    // Thread invariance at a critic's width.
+    let wide = [39, 64, 64, 1];
+    let mut net = Mlp::zeros(&wide).with_layer_norm(true);
+    for p in net.params.w.iter_mut().chain(net.params.b.iter_mut()) {
+        p.iter_mut().for_each(|v| *v = rng.random_range(-0.3..0.3));
+    }
+    let n = 64;
+    let x = batch(&mut rng, n, 39);
+    let dout = batch(&mut rng, n, 1);
+    let run = |threads: usize| {
+        let mut t = Tape::default();
+        t.set_threads(threads);
+        t.prepare(&net, n);
+        t.set_input(0, 39, &x);
+        net.forward(&mut t);
+        let q = t.output().to_vec();
+        let mut g = grads_for(&wide);
+        net.backward(&mut t, &dout, Some(&mut g), Some(27..39));
+        let mut da = Vec::new();
+        t.input_grad(27..39, &mut da);
+        (q, g, da)
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    assert!(
+        run(1) == pool.install(|| run(2)),
+        "one and two threads differ"
+    );
+}

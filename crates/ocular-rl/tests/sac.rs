@@ -7,7 +7,7 @@ mod support;
 
 use support::{bandit_training, drive, uniform};
 
-use ocular_rl::offpolicy::ScalarAdam;
+use ocular_rl::offpolicy::{ScalarAdam, Transition};
 use ocular_rl::sac::{squash, squash_backward, td_target, temperature_grad, Sac, SacConfig};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -124,35 +124,137 @@ fn sac_learns_a_bandit() {
     );
 }
 
+/// [`small`] with every option that changes the update: LayerNorm
+/// critics, 3-step returns, two updates per step.
+fn options() -> SacConfig {
+    SacConfig {
+        critic_layer_norm: true,
+        n_step: 3,
+        updates_per_step: 2,
+        ..small()
+    }
+}
+
+#[test]
+fn sac_with_layer_norm_critics_learns_a_bandit() {
+    let mut agent = Sac::new(options(), 6, 1).unwrap();
+    let (before, after) = bandit_training(&mut agent, 800);
+    assert!(
+        after > 0.2 * before,
+        "mean return before {before}, after {after}"
+    );
+}
+
 #[test]
 fn a_saved_sac_continues_exactly() {
-    let dir = std::env::temp_dir().join(format!("ocular-sac-save-{}", std::process::id()));
-    let mut a = Sac::new(small(), 6, 21).unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(22);
-    drive(&mut a, &mut rng, 150);
-    a.save(&dir).unwrap();
-    let mut b = Sac::load(small(), 6, &dir).unwrap();
-    let mut rng_b = rng.clone();
-    let xa = drive(&mut a, &mut rng, 5);
-    let xb = drive(&mut b, &mut rng_b, 5);
-    assert_eq!(xa, xb, "actions and losses after reload");
-    assert_eq!(a.export_actor().0, b.export_actor().0);
-    assert!(
-        Sac::load(small(), 7, &dir).is_err(),
-        "another observation width"
-    );
-    std::fs::remove_dir_all(&dir).ok();
+    for (k, config) in [small(), options()].into_iter().enumerate() {
+        let dir = std::env::temp_dir().join(format!("ocular-sac-save-{}-{k}", std::process::id()));
+        let mut a = Sac::new(config.clone(), 6, 21).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(22);
+        drive(&mut a, &mut rng, 150);
+        a.save(&dir).unwrap();
+        let mut b = Sac::load(config.clone(), 6, &dir).unwrap();
+        let mut rng_b = rng.clone();
+        let xa = drive(&mut a, &mut rng, 5);
+        let xb = drive(&mut b, &mut rng_b, 5);
+        assert_eq!(xa, xb, "actions and losses after reload");
+        assert_eq!(a.export_actor().0, b.export_actor().0);
+        assert!(
+            Sac::load(config, 7, &dir).is_err(),
+            "another observation width"
+        );
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }
 
 #[test]
 fn sac_numbers_do_not_depend_on_the_thread_count() {
-    let run = |threads: usize| {
-        let config = SacConfig { threads, ..small() };
-        let mut agent = Sac::new(config, 6, 3).unwrap();
-        let mut rng = ChaCha8Rng::seed_from_u64(4);
-        drive(&mut agent, &mut rng, 140)
+    for config in [small(), options()] {
+        let run = |threads: usize| {
+            let config = SacConfig {
+                threads,
+                ..config.clone()
+            };
+            let mut agent = Sac::new(config, 6, 3).unwrap();
+            let mut rng = ChaCha8Rng::seed_from_u64(4);
+            drive(&mut agent, &mut rng, 140)
+        };
+        assert_eq!(run(1), run(2));
+    }
+}
+
+/// Two environments' steps interleaved: each stored return sums its own
+/// environment's next rewards (r₀ + γr₁ + γ²r₂), the episode's end flushes
+/// the shorter tails, and `done` carries the bootstrap's γᵐ.
+#[test]
+fn n_step_returns_are_summed_per_environment_and_flushed_at_episode_ends() {
+    let gamma = 0.9f32;
+    let config = SacConfig {
+        n_step: 3,
+        gamma,
+        random_steps: 1000,
+        ..small()
     };
-    assert_eq!(run(1), run(2));
+    let mut agent = Sac::new(config, 6, 0).unwrap();
+    let obs = |env: usize, t: usize| vec![(100 * env + t) as f32; 6];
+    let a = [0.5f32; 12];
+    // (env, t, reward, terminated, truncated)
+    let steps = [
+        (0, 0, 1.0, false, false),
+        (1, 0, 10.0, false, false),
+        (0, 1, 2.0, false, false),
+        (1, 1, 20.0, true, false),
+        (0, 2, 3.0, false, false),
+        (0, 3, 4.0, false, true),
+    ];
+    for &(env, t, reward, terminated, truncated) in &steps {
+        let (o, next) = (obs(env, t), obs(env, t + 1));
+        agent.record(&Transition {
+            env,
+            obs: &o,
+            action: &a,
+            reward,
+            next_obs: &next,
+            terminated,
+            truncated,
+        });
+    }
+    // (env, t of the observation, return, t of the next observation, done)
+    let g = gamma;
+    let want = [
+        (1, 0, 10.0 + g * 20.0, 2, 1.0),
+        (1, 1, 20.0, 2, 1.0),
+        (0, 0, 1.0 + g * 2.0 + g * g * 3.0, 3, 1.0 - g * g),
+        (0, 1, 2.0 + g * 3.0 + g * g * 4.0, 4, 1.0 - g * g),
+        (0, 2, 3.0 + g * 4.0, 4, 1.0 - g),
+        (0, 3, 4.0, 4, 0.0),
+    ];
+    let (t, _) = agent.replay().export();
+    let col = |name: &str| t[name].1.clone();
+    let (o, r, next, done) = (col("obs"), col("reward"), col("next_obs"), col("done"));
+    assert_eq!(r.len(), want.len(), "every step stored once");
+    for (i, &(env, t0, ret, t1, d)) in want.iter().enumerate() {
+        assert_eq!(o[6 * i], (100 * env + t0) as f32, "row {i}: observation");
+        assert_eq!(
+            next[6 * i],
+            (100 * env + t1) as f32,
+            "row {i}: next observation"
+        );
+        assert!(
+            (r[i] - ret).abs() < 1e-5,
+            "row {i}: return {} vs {ret}",
+            r[i]
+        );
+        assert!(
+            (done[i] - d).abs() < 1e-6,
+            "row {i}: done {} vs {d}",
+            done[i]
+        );
+        // The learner's bootstrap weight γ(1 − done) is γᵐ.
+        if d < 1.0 {
+            assert!((g * (1.0 - done[i]) - g.powi(t1 - t0)).abs() < 1e-6);
+        }
+    }
 }
 
 #[test]
@@ -185,6 +287,13 @@ fn bad_sac_settings_name_the_key() {
                 ..small()
             },
             "sac.updates_per_step",
+        ),
+        (
+            SacConfig {
+                n_step: 0,
+                ..small()
+            },
+            "sac.n_step",
         ),
     ] {
         let err = Sac::new(config, 6, 0).unwrap_err().to_string();

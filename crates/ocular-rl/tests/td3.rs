@@ -50,18 +50,25 @@ fn td3_learns_a_bandit_and_updates_its_actor_every_second_step() {
 
 #[test]
 fn a_saved_td3_continues_exactly() {
-    let dir = std::env::temp_dir().join(format!("ocular-td3-save-{}", std::process::id()));
-    let mut a = Td3::new(small(), 6, 21).unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(22);
-    drive(&mut a, &mut rng, 151);
-    a.save(&dir).unwrap();
-    let mut b = Td3::load(small(), 6, &dir).unwrap();
-    let mut rng_b = rng.clone();
-    let xa = drive(&mut a, &mut rng, 5);
-    let xb = drive(&mut b, &mut rng_b, 5);
-    assert_eq!(xa, xb, "actions and losses after reload");
-    assert_eq!(a.export_actor().0, b.export_actor().0);
-    std::fs::remove_dir_all(&dir).ok();
+    let options = Td3Config {
+        critic_layer_norm: true,
+        n_step: 3,
+        ..small()
+    };
+    for (k, config) in [small(), options].into_iter().enumerate() {
+        let dir = std::env::temp_dir().join(format!("ocular-td3-save-{}-{k}", std::process::id()));
+        let mut a = Td3::new(config.clone(), 6, 21).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(22);
+        drive(&mut a, &mut rng, 151);
+        a.save(&dir).unwrap();
+        let mut b = Td3::load(config, 6, &dir).unwrap();
+        let mut rng_b = rng.clone();
+        let xa = drive(&mut a, &mut rng, 5);
+        let xb = drive(&mut b, &mut rng_b, 5);
+        assert_eq!(xa, xb, "actions and losses after reload");
+        assert_eq!(a.export_actor().0, b.export_actor().0);
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }
 
 #[test]

@@ -222,6 +222,61 @@ fn a_vector_env_run_resumes_as_if_never_stopped() {
     std::fs::remove_dir_all(&b).ok();
 }
 
+/// SAC with 3-step returns and LayerNorm critics on two environments:
+/// stopped and resumed, it ends as the uninterrupted run (no step is left
+/// waiting for its return in a checkpoint).
+#[test]
+fn an_n_step_sac_run_resumes_as_if_never_stopped() {
+    let m = model();
+    let mut c = TrainConfig::from_toml(
+        r#"
+        agent = "sac"
+        episodes = 6
+        seed = 3
+        num_envs = 2
+        checkpoint_every = 2
+        [task]
+        max_steps = 12
+        observation = "egocentric"
+        reward = "precision"
+        [sac]
+        hidden = [32, 32]
+        batch_size = 16
+        random_steps = 20
+        n_step = 3
+        critic_layer_norm = true
+        "#,
+    )
+    .unwrap();
+    c.sac.replay_capacity = 1000;
+    let a = tmp("nstep-a");
+    let mut t = Trainer::start(c.clone(), m.clone(), &a).unwrap();
+    while !t.finished() {
+        t.run_round().unwrap();
+    }
+    drop(t);
+    let b = tmp("nstep-b");
+    let mut t = Trainer::start(c, m.clone(), &b).unwrap();
+    t.run_round().unwrap();
+    drop(t);
+    let mut t = Trainer::resume(m, &b, None).unwrap();
+    assert_eq!(t.episodes_done(), 2);
+    while !t.finished() {
+        t.run_round().unwrap();
+    }
+    let (la, lb) = (logs(&a), logs(&b));
+    assert_eq!(la.len(), 6);
+    assert!(la
+        .iter()
+        .all(|l| l.critic_loss.is_some_and(f64::is_finite) || l.episode == 0));
+    assert!(same_json(&la, &lb));
+    let (wa, _) = store::read(&a.join("actor.safetensors")).unwrap();
+    let (wb, _) = store::read(&b.join("actor.safetensors")).unwrap();
+    assert_eq!(wa, wb, "final actors differ");
+    std::fs::remove_dir_all(&a).ok();
+    std::fs::remove_dir_all(&b).ok();
+}
+
 #[test]
 fn vector_env_settings_are_checked() {
     let mut c = vector();
