@@ -13,6 +13,7 @@ pub mod figures;
 pub mod render;
 pub mod reproduce;
 pub mod simulate;
+pub mod statics;
 pub mod train;
 pub mod validate;
 

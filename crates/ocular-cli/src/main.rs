@@ -2,7 +2,7 @@
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-use ocular_cli::{bench, eval, render, reproduce, simulate, train, validate};
+use ocular_cli::{bench, eval, render, reproduce, simulate, statics, train, validate};
 
 #[derive(Parser)]
 #[command(
@@ -23,7 +23,7 @@ enum Command {
     Validate(validate::Args),
     /// Measure plant, environment and vector-environment speed (and DDPG with --agent).
     Bench(bench::Args),
-    /// Train the paper's DDPG agent on the fixation task.
+    /// Train an agent (SAC, TD3 or the paper's DDPG) on the fixation task.
     Train(train::Args),
     /// Evaluate a policy: the paper's grid (Table 2) or random-target phase.
     Eval(eval::Args),
@@ -31,6 +31,8 @@ enum Command {
     Reproduce(reproduce::Args),
     /// Draw an episode as an animated GIF (or one frame as PNG).
     Render(render::Args),
+    /// Static optimisation: the least-effort activations holding the gaze on a target.
+    Statics(statics::Args),
 }
 
 fn main() -> Result<()> {
@@ -42,5 +44,6 @@ fn main() -> Result<()> {
         Command::Train(a) => train::run(&a).map(|_| ()),
         Command::Eval(a) => eval::run(&a),
         Command::Reproduce(a) => reproduce::run(&a),
+        Command::Statics(a) => statics::run(&a),
     }
 }

@@ -397,6 +397,18 @@ impl Fixation {
         &self.config
     }
 
+    /// The target's ground position, m, when offset by (dy, dz) m from the
+    /// nominal target, as `reset` with that offset places it.
+    pub fn target_at_offset(&self, [dy, dz]: [f64; 2]) -> DVec3 {
+        let c = self.config.nominal_target;
+        self.target_origin + DVec3::new(c[0], c[1] + dy, c[2] + dz)
+    }
+
+    /// The episode's target, ground position, m.
+    pub fn target_position(&self) -> DVec3 {
+        self.target_ground()
+    }
+
     /// The target in ground, m.
     fn target_ground(&self) -> DVec3 {
         self.target_origin + DVec3::from(self.target)

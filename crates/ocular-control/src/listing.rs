@@ -1,0 +1,171 @@
+//! The pose that fixates a target, with torsion by Listing's law.
+
+use glam::{DMat3, DQuat, DVec3};
+use ocular_model::Model;
+
+use crate::ControlError;
+
+/// Both globes' pose fixating a target.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GazePose {
+    /// Every DoF's angle in the plant's layout ([`ocular_sim::Data::q`]), rad.
+    pub q: Vec<f64>,
+    /// Per eye (right, left): the rotation from primary position as a
+    /// rotation vector in ground, rad (perpendicular to the primary line
+    /// of sight: Listing's law).
+    pub rotation_vector: [DVec3; 2],
+    /// Per eye: the angle between its line of sight and the target, rad
+    /// (zero up to the solve's tolerance).
+    pub gaze_error_rad: [f64; 2],
+}
+
+/// Markers of an eye's line of sight in the paper's model: centre, point of gaze.
+const EYES: [(&str, &str); 2] = [("REye", "RPOG"), ("LEye", "LPOG")];
+
+/// The pose of both eyes fixating `target` (ground, m): each eye's line of
+/// sight (from its centre marker to its point-of-gaze marker: `REye` →
+/// `RPOG`, `LEye` → `LPOG`) through the target, reached from the primary
+/// position (every coordinate at zero) by a rotation about an axis
+/// perpendicular to the primary line of sight. Every other DoF stays at
+/// its coordinate's default value.
+pub fn gaze_pose(model: &Model, target: DVec3) -> Result<GazePose, ControlError> {
+    if !target.is_finite() {
+        return Err(ControlError::Target("the target is not finite".into()));
+    }
+    let mut q = vec![0.0; model.dof_count()];
+    for c in &model.coordinates {
+        if let Some(k) = c.dof {
+            q[k] = c.default_value;
+        }
+    }
+    let mut rotation_vector = [DVec3::ZERO; 2];
+    let mut gaze_error_rad = [0.0; 2];
+    for (e, (centre, pog)) in EYES.iter().enumerate() {
+        let marker = |n: &str| {
+            model
+                .marker_index(n)
+                .map(|i| &model.markers[i])
+                .ok_or_else(|| ControlError::Model(format!("marker {n}")))
+        };
+        let (c, p) = (marker(centre)?, marker(pog)?);
+        if c.body != p.body {
+            return Err(ControlError::Model(format!(
+                "markers {centre} and {pog} on one body"
+            )));
+        }
+        let j = model
+            .joints
+            .iter()
+            .position(|j| j.body == c.body)
+            .ok_or_else(|| ControlError::Model(format!("rotating joint for marker {centre}")))?;
+        let joint = &model.joints[j];
+        let pose = |q: DVec3| joint.body_pose(q);
+        let rest = pose(DVec3::ZERO);
+        let (c0, p0) = (rest.apply(c.location), rest.apply(p.location));
+        let f0 = (p0 - c0).normalize_or_zero();
+        let to_target = target - c0;
+        if f0 == DVec3::ZERO || to_target.dot(f0) <= 0.0 {
+            return Err(ControlError::Target(format!(
+                "the target is not in front of {centre}"
+            )));
+        }
+        // Listing: the shortest rotation from the primary line of sight to
+        // the target's direction, about f0 × t̂. With the centre marker at
+        // the pivot this is exact; otherwise the centre moves with the eye
+        // and a few fixed-point passes re-aim from where it lands.
+        let mut rot = DQuat::IDENTITY;
+        for _ in 0..20 {
+            let centre_now = pose_from_rotation(joint, rest, rot).apply(c.location);
+            let t = (target - centre_now).normalize_or_zero();
+            rot = DQuat::from_rotation_arc(f0, t);
+        }
+        let want = DMat3::from_quat(rot) * rest.rotation;
+        let qe = solve_angles(joint, want)?;
+        for (k, &ci) in joint.rotation_coords.iter().enumerate() {
+            let coord = &model.coordinates[ci];
+            let (lo, hi) = (coord.range[0], coord.range[1]);
+            if !(lo..=hi).contains(&qe[k]) {
+                return Err(ControlError::Target(format!(
+                    "{} would be {:.2}°, outside its range [{:.2}°, {:.2}°]",
+                    coord.name,
+                    qe[k].to_degrees(),
+                    lo.to_degrees(),
+                    hi.to_degrees()
+                )));
+            }
+            if let Some(dof) = coord.dof {
+                q[dof] = qe[k];
+            }
+        }
+        let now = pose(qe);
+        let los = now.apply(p.location) - now.apply(c.location);
+        let t = target - now.apply(c.location);
+        gaze_error_rad[e] = angle(los, t);
+        let (axis, angle) =
+            DQuat::from_mat3(&(now.rotation * rest.rotation.transpose())).to_axis_angle();
+        rotation_vector[e] = axis * angle;
+    }
+    Ok(GazePose {
+        q,
+        rotation_vector,
+        gaze_error_rad,
+    })
+}
+
+/// The angle between two vectors, rad, accurate near zero (unlike acos).
+pub(crate) fn angle(a: DVec3, b: DVec3) -> f64 {
+    a.cross(b).length().atan2(a.dot(b))
+}
+
+/// The body pose after rotating the rest pose by `rot` about the pivot.
+fn pose_from_rotation(
+    joint: &ocular_model::RotatingJoint,
+    rest: ocular_model::Transform,
+    rot: DQuat,
+) -> ocular_model::Transform {
+    let pivot = joint.center();
+    let r = DMat3::from_quat(rot);
+    ocular_model::Transform {
+        rotation: r * rest.rotation,
+        translation: pivot + r * (rest.translation - pivot),
+    }
+}
+
+/// The joint angles whose body rotation is `want` (ground), by Newton's
+/// method on the rotation error with a central-difference Jacobian.
+fn solve_angles(joint: &ocular_model::RotatingJoint, want: DMat3) -> Result<DVec3, ControlError> {
+    let error = |q: DVec3| -> DVec3 {
+        let r = joint.body_pose(q).rotation * want.transpose();
+        let (axis, angle) = DQuat::from_mat3(&r).to_axis_angle();
+        axis * angle
+    };
+    let mut q = DVec3::ZERO;
+    for _ in 0..50 {
+        let e = error(q);
+        if e.length() < 1e-13 {
+            return Ok(q);
+        }
+        let h = 1e-7;
+        let cols: [DVec3; 3] = std::array::from_fn(|k| {
+            let mut dq = DVec3::ZERO;
+            dq[k] = h;
+            (error(q + dq) - error(q - dq)) / (2.0 * h)
+        });
+        let jac = DMat3::from_cols(cols[0], cols[1], cols[2]);
+        if jac.determinant().abs() < 1e-12 {
+            return Err(ControlError::Target(
+                "the joint's angles are singular (gimbal lock) at this gaze".into(),
+            ));
+        }
+        q -= jac.inverse() * e;
+    }
+    let e = error(q);
+    if e.length() < 1e-10 {
+        Ok(q)
+    } else {
+        Err(ControlError::Target(format!(
+            "the joint angles did not converge (rotation error {:.2e} rad)",
+            e.length()
+        )))
+    }
+}

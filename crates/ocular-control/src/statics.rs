@@ -1,0 +1,408 @@
+//! Static optimisation: the least-effort activations that hold a pose.
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
+use glam::DVec3;
+use ocular_model::Model;
+use ocular_sim::Data;
+
+use crate::ControlError;
+
+/// A static optimisation's result at one pose.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Statics {
+    /// The pose, every DoF ([`ocular_sim::Data::q`]'s layout), rad.
+    pub q: Vec<f64>,
+    /// Activation of each muscle, in model order, in [a_min, 1].
+    pub activations: Vec<f64>,
+    /// Each muscle's tendon force at those activations, N.
+    pub forces_n: Vec<f64>,
+    /// The net moment left on each DoF, N·m (about the axes of the joint's
+    /// parent frame, as the plant's generalised speeds).
+    pub residual_nm: Vec<f64>,
+    /// Σ aᵖ at the solution.
+    pub objective: f64,
+}
+
+/// Static optimisation on one model (OpenSim's Static Optimization, at
+/// rest): at a pose with zero speeds, the activations a ∈ [a_min, 1]
+/// minimising Σ aᵖ subject to a zero net moment on every rotating joint.
+///
+/// The moments are the plant's own ([`ocular_sim::Data::state_derivative`]
+/// with every speed zero, times the globe's inertia): rigid-tendon muscle
+/// forces at zero fibre velocity (whose active part is linear in
+/// activation), passive fibre forces, orbital tissue and gravity. With
+/// those linear in a, the problem is a quadratic program for p = 2 (solved
+/// by Clarabel's interior-point method, then polished on its active set to
+/// machine precision) and a power-cone program for other p ≥ 1.
+#[derive(Debug, Clone)]
+pub struct StaticOptimizer<'m> {
+    model: &'m Model,
+    exponent: f64,
+}
+
+impl<'m> StaticOptimizer<'m> {
+    /// The optimiser for `model`, exponent p = 2.
+    pub fn new(model: &'m Model) -> Self {
+        Self {
+            model,
+            exponent: 2.0,
+        }
+    }
+
+    /// With activation exponent `p` (OpenSim's `activation_exponent`;
+    /// p ≥ 1 keeps the problem convex).
+    pub fn with_exponent(mut self, p: f64) -> Result<Self, ControlError> {
+        if !(p >= 1.0 && p.is_finite()) {
+            return Err(ControlError::Pose(format!(
+                "activation exponent {p}: must be a finite number ≥ 1"
+            )));
+        }
+        self.exponent = p;
+        Ok(self)
+    }
+
+    /// Each muscle's activation bounds: [max(a_min, min_control),
+    /// min(1, max_control)], so that holding the excitations at the
+    /// activations keeps them there.
+    fn bounds(&self) -> Vec<(f64, f64)> {
+        self.model
+            .muscles
+            .iter()
+            .map(|m| {
+                (
+                    m.minimum_activation.max(m.min_control),
+                    m.max_control.min(1.0),
+                )
+            })
+            .collect()
+    }
+
+    /// The net moment on every DoF, N·m (about the axes of each joint's
+    /// parent frame), at pose `q` (rad), at rest, with activations `a`
+    /// (model order), as the plant computes it.
+    pub fn net_moments(&self, q: &[f64], a: &[f64]) -> Result<Vec<f64>, ControlError> {
+        let (nd, nm) = (self.model.dof_count(), self.model.muscles.len());
+        if q.len() != nd || a.len() != nm {
+            return Err(ControlError::Pose(format!(
+                "{} angles and {} activations for {nd} degrees of freedom and {nm} muscles",
+                q.len(),
+                a.len()
+            )));
+        }
+        let mut data = Data::new(self.model);
+        self.moments(&mut data, q, a)
+    }
+
+    fn moments(&self, data: &mut Data, q: &[f64], a: &[f64]) -> Result<Vec<f64>, ControlError> {
+        let model = self.model;
+        let nd = model.dof_count();
+        let mut s = data.state().to_vec();
+        s[..nd].copy_from_slice(q);
+        s[nd..2 * nd].iter_mut().for_each(|v| *v = 0.0);
+        s[2 * nd..2 * nd + a.len()].copy_from_slice(a);
+        data.set_state(&s)?;
+        data.set_excitations(model, a)?;
+        let d = data.state_derivative(model);
+        let mut tau = vec![0.0; nd];
+        for joint in &model.joints {
+            let b = joint.first_dof;
+            let r_fb = joint.ground_to_f.rotation.transpose() * data.body_pose(joint.body).0;
+            let inertia = r_fb * joint.pivot_inertia * r_fb.transpose();
+            let t = inertia * DVec3::new(d[nd + b], d[nd + b + 1], d[nd + b + 2]);
+            tau[b..b + 3].copy_from_slice(&t.to_array());
+        }
+        Ok(tau)
+    }
+
+    /// The least-effort activations holding pose `q` (rad, every DoF) at rest.
+    pub fn solve(&self, q: &[f64]) -> Result<Statics, ControlError> {
+        let model = self.model;
+        let nd = model.dof_count();
+        let nm = model.muscles.len();
+        if q.len() != nd {
+            return Err(ControlError::Pose(format!(
+                "{} angles for {nd} degrees of freedom",
+                q.len()
+            )));
+        }
+        if q.iter().any(|v| !v.is_finite()) {
+            return Err(ControlError::Pose("an angle is not finite".into()));
+        }
+        let bounds = self.bounds();
+        let lo: Vec<f64> = bounds.iter().map(|b| b.0).collect();
+        let mut data = Data::new(model);
+        // τ(a) = τ(lo) + G·(a − lo), exactly: the forces are affine in a.
+        let tau0 = self.moments(&mut data, q, &lo)?;
+        let mut g = vec![vec![0.0; nd]; nm];
+        for m in 0..nm {
+            let mut a = lo.clone();
+            a[m] = bounds[m].1;
+            let t = self.moments(&mut data, q, &a)?;
+            let span = bounds[m].1 - bounds[m].0;
+            for k in 0..nd {
+                g[m][k] = if span > 0.0 {
+                    (t[k] - tau0[k]) / span
+                } else {
+                    0.0
+                };
+            }
+        }
+        // Balance: Σₘ G[m]·a_m = G·lo − τ(lo) =: rhs.
+        let rhs: Vec<f64> = (0..nd)
+            .map(|k| (0..nm).map(|m| g[m][k] * lo[m]).sum::<f64>() - tau0[k])
+            .collect();
+        self.check_reachable(&g, &rhs, &bounds)?;
+        let a0 = self.interior_point(&g, &rhs, &bounds)?;
+        let a = if self.exponent == 2.0 {
+            polish(&g, &rhs, &bounds, &a0).unwrap_or(a0)
+        } else {
+            a0
+        };
+        let residual_nm = self.moments(&mut data, q, &a)?;
+        data.refresh(model);
+        let forces_n = (0..nm).map(|i| data.muscle(i).tendon_force).collect();
+        let objective = a.iter().map(|v| v.powf(self.exponent)).sum();
+        Ok(Statics {
+            q: q.to_vec(),
+            activations: a,
+            forces_n,
+            residual_nm,
+            objective,
+        })
+    }
+
+    /// A typed error for a coordinate whose moment no activations in the
+    /// bounds can cancel on their own.
+    fn check_reachable(
+        &self,
+        g: &[Vec<f64>],
+        rhs: &[f64],
+        bounds: &[(f64, f64)],
+    ) -> Result<(), ControlError> {
+        for (k, &r) in rhs.iter().enumerate() {
+            let (mut min, mut max) = (0.0, 0.0);
+            for (gm, &(lo, hi)) in g.iter().zip(bounds) {
+                let (x, y) = (gm[k] * lo, gm[k] * hi);
+                min += x.min(y);
+                max += x.max(y);
+            }
+            // Reached moment: Σ G a − rhs ∈ [min − r, max − r] must hold 0.
+            let tol = 1e-12 * (min.abs() + max.abs() + r.abs());
+            if r < min - tol || r > max + tol {
+                return Err(ControlError::Infeasible {
+                    coordinates: self.coordinate_name(k),
+                    range_nm: vec![min - r, max - r],
+                });
+            }
+        }
+        Ok(())
+    }
+
+    fn coordinate_name(&self, dof: usize) -> String {
+        self.model
+            .coordinates
+            .iter()
+            .find(|c| c.dof == Some(dof))
+            .map_or_else(|| format!("DoF {dof}"), |c| c.name.clone())
+    }
+
+    /// Clarabel on: min Σ aᵖ s.t. G·a = rhs, lo ≤ a ≤ hi. The equality rows
+    /// are scaled to unit size for the solver.
+    fn interior_point(
+        &self,
+        g: &[Vec<f64>],
+        rhs: &[f64],
+        bounds: &[(f64, f64)],
+    ) -> Result<Vec<f64>, ControlError> {
+        let nm = g.len();
+        let nd = rhs.len();
+        let scale: Vec<f64> = (0..nd)
+            .map(|k| {
+                let s = g.iter().map(|gm| gm[k].abs()).fold(0.0, f64::max);
+                if s > 0.0 {
+                    1.0 / s
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        // Rows kept: DoFs some muscle moves (the others are checked above).
+        let rows: Vec<usize> = (0..nd)
+            .filter(|&k| g.iter().any(|gm| gm[k] != 0.0))
+            .collect();
+        let quadratic = self.exponent == 2.0;
+        // Variables: a (nm), then with p ≠ 2 one epigraph t per muscle.
+        let nv = if quadratic { nm } else { 2 * nm };
+        let mut dense: Vec<Vec<f64>> = Vec::new();
+        let mut b = Vec::new();
+        for &k in &rows {
+            let mut row = vec![0.0; nv];
+            for m in 0..nm {
+                row[m] = g[m][k] * scale[k];
+            }
+            dense.push(row);
+            b.push(rhs[k] * scale[k]);
+        }
+        let mut cones = vec![SupportedConeT::ZeroConeT(rows.len())];
+        for (m, &(lo, hi)) in bounds.iter().enumerate() {
+            let mut up = vec![0.0; nv];
+            up[m] = 1.0;
+            dense.push(up);
+            b.push(hi);
+            let mut down = vec![0.0; nv];
+            down[m] = -1.0;
+            dense.push(down);
+            b.push(-lo);
+        }
+        cones.push(SupportedConeT::NonnegativeConeT(2 * nm));
+        let (p, q) = if quadratic {
+            let mut p = vec![vec![0.0; nv]; nv];
+            for (m, row) in p.iter_mut().enumerate() {
+                row[m] = 2.0;
+            }
+            (p, vec![0.0; nv])
+        } else {
+            // t_m ≥ a_m^p as (t_m, 1, a_m) in the power cone of α = 1/p:
+            // t^α·1^(1−α) ≥ |a|. The cone's rows: s = b − A·x = (t, 1, a).
+            for m in 0..nm {
+                for (col, sign, bias) in
+                    [(nm + m, -1.0, 0.0), (usize::MAX, 0.0, 1.0), (m, -1.0, 0.0)]
+                {
+                    let mut row = vec![0.0; nv];
+                    if col != usize::MAX {
+                        row[col] = sign;
+                    }
+                    dense.push(row);
+                    b.push(bias);
+                }
+                cones.push(SupportedConeT::PowerConeT(1.0 / self.exponent));
+            }
+            let mut q = vec![0.0; nv];
+            q[nm..].iter_mut().for_each(|v| *v = 1.0);
+            (vec![vec![0.0; nv]; nv], q)
+        };
+        let a_mat = csc(&dense, nv);
+        let p_mat = csc(&p, nv);
+        let settings = DefaultSettingsBuilder::default()
+            .verbose(false)
+            .tol_gap_abs(1e-12)
+            .tol_gap_rel(1e-12)
+            .tol_feas(1e-12)
+            .max_iter(200)
+            .build()
+            .map_err(|e| ControlError::Solver(format!("settings: {e:?}")))?;
+        let mut solver = DefaultSolver::new(&p_mat, &q, &a_mat, &b, &cones, settings)
+            .map_err(|e| ControlError::Solver(format!("{e:?}")))?;
+        solver.solve();
+        match solver.solution.status {
+            SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(solver.solution.x[..nm]
+                .iter()
+                .zip(bounds)
+                .map(|(&a, &(lo, hi))| a.clamp(lo, hi))
+                .collect()),
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
+                Err(ControlError::Infeasible {
+                    coordinates: rows
+                        .iter()
+                        .map(|&k| self.coordinate_name(k))
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                    range_nm: Vec::new(),
+                })
+            }
+            s => Err(ControlError::Solver(format!("{s:?}"))),
+        }
+    }
+}
+
+/// A dense row-major matrix of `cols` columns in compressed columns.
+fn csc(rows: &[Vec<f64>], cols: usize) -> CscMatrix<f64> {
+    let (mut colptr, mut rowval, mut nzval) = (vec![0], Vec::new(), Vec::new());
+    for c in 0..cols {
+        for (r, row) in rows.iter().enumerate() {
+            if row[c] != 0.0 {
+                rowval.push(r);
+                nzval.push(row[c]);
+            }
+        }
+        colptr.push(rowval.len());
+    }
+    CscMatrix::new(rows.len(), cols, colptr, rowval, nzval)
+}
+
+/// p = 2: the exact minimiser on the interior point's active set. With
+/// the muscles at a bound held there, the free ones solve min Σ a² s.t.
+/// G_F a_F = r, i.e. a_F = G_Fᵀ (G_F G_Fᵀ)⁻¹ r; `None` if that leaves the
+/// bounds or the system is singular (the interior point's answer stands).
+fn polish(g: &[Vec<f64>], rhs: &[f64], bounds: &[(f64, f64)], a0: &[f64]) -> Option<Vec<f64>> {
+    let nd = rhs.len();
+    let free: Vec<usize> = (0..a0.len())
+        .filter(|&m| a0[m] > bounds[m].0 + 1e-7 && a0[m] < bounds[m].1 - 1e-7)
+        .collect();
+    let rows: Vec<usize> = (0..nd)
+        .filter(|&k| free.iter().any(|&m| g[m][k] != 0.0))
+        .collect();
+    // The others exactly at the bound they sit on.
+    let fixed: Vec<f64> = a0
+        .iter()
+        .zip(bounds)
+        .map(|(&a, &(lo, hi))| if a - lo < hi - a { lo } else { hi })
+        .collect();
+    let mut r: Vec<f64> = rows.iter().map(|&k| rhs[k]).collect();
+    for (m, &a) in fixed.iter().enumerate() {
+        if !free.contains(&m) {
+            for (ri, &k) in r.iter_mut().zip(&rows) {
+                *ri -= g[m][k] * a;
+            }
+        }
+    }
+    let n = rows.len();
+    let mut gram = vec![vec![0.0; n]; n];
+    for (i, &ki) in rows.iter().enumerate() {
+        for (j, &kj) in rows.iter().enumerate() {
+            gram[i][j] = free.iter().map(|&m| g[m][ki] * g[m][kj]).sum();
+        }
+    }
+    let y = solve_dense(gram, r)?;
+    let mut a = fixed;
+    for &m in &free {
+        a[m] = rows.iter().zip(&y).map(|(&k, yk)| g[m][k] * yk).sum();
+        if !(a[m] >= bounds[m].0 && a[m] <= bounds[m].1) {
+            return None;
+        }
+    }
+    Some(a)
+}
+
+/// Gaussian elimination with partial pivoting on a small dense system
+/// (at most one row per DoF; a linear-algebra crate would outweigh it).
+fn solve_dense(mut m: Vec<Vec<f64>>, mut b: Vec<f64>) -> Option<Vec<f64>> {
+    let n = b.len();
+    let norm = m.iter().flatten().fold(0.0f64, |s, v| s.max(v.abs()));
+    for c in 0..n {
+        let p = (c..n).max_by(|&i, &j| m[i][c].abs().total_cmp(&m[j][c].abs()))?;
+        if m[p][c].abs() <= 1e-14 * norm {
+            return None;
+        }
+        m.swap(c, p);
+        b.swap(c, p);
+        for r in c + 1..n {
+            let (top, bottom) = m.split_at_mut(r);
+            let (pivot, row) = (&top[c], &mut bottom[0]);
+            let f = row[c] / pivot[c];
+            for (x, p) in row[c..].iter_mut().zip(&pivot[c..]) {
+                *x -= f * p;
+            }
+            b[r] -= f * b[c];
+        }
+    }
+    let mut x = vec![0.0; n];
+    for c in (0..n).rev() {
+        let s: f64 = (c + 1..n).map(|k| m[c][k] * x[k]).sum();
+        x[c] = (b[c] - s) / m[c][c];
+    }
+    Some(x)
+}
