@@ -277,12 +277,29 @@ pub fn run(a: &Args) -> Result<()> {
             let traces = eval::random_returns(&model, &policy, a.episodes, 100, a.seed)?;
             let returns: Vec<f64> = traces.iter().map(Trace::total_reward).collect();
             let s = eval::summary(&returns);
+            // Each episode's mean deviation of both eyes after step 20, as the grid's.
+            let deviation: Vec<f64> = traces
+                .iter()
+                .map(|t| {
+                    let after: Vec<f64> = t
+                        .deviation_deg
+                        .iter()
+                        .skip(20)
+                        .flat_map(|d| [d[0], d[1]])
+                        .collect();
+                    after.iter().sum::<f64>() / after.len().max(1) as f64
+                })
+                .collect();
+            let d = eval::summary(&deviation);
             let json = serde_json::json!({
                 "policy": policy.source,
                 "episodes": returns.len(),
                 "returns": returns,
                 "mean": s.mean,
                 "std": s.std,
+                "deviation_deg": deviation,
+                "deviation_mean_deg": d.mean,
+                "deviation_std_deg": d.std,
                 "targets": traces.iter().map(|t| t.target).collect::<Vec<_>>(),
             });
             std::fs::write(
@@ -300,9 +317,11 @@ pub fn run(a: &Args) -> Result<()> {
                 &format!("episode {}", k + 1),
             )?;
             println!(
-                "return {:.2} ± {:.2} over {} episodes -> {}",
+                "return {:.2} ± {:.2}, deviation after step 20 {:.3}° ± {:.3}° over {} episodes -> {}",
                 s.mean,
                 s.std,
+                d.mean,
+                d.std,
                 returns.len(),
                 a.out.display()
             );

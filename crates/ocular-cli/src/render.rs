@@ -77,7 +77,7 @@ pub fn run(a: &Args) -> Result<()> {
     let mut frames = Vec::with_capacity(rows.len());
     for r in &rows {
         let action: Vec<f32> = match &actor {
-            Some(p) => p.act(&obs)?.to_vec(),
+            Some(p) => p.act_env(&env, &obs)?.to_vec(),
             None => r.iter().map(|&v| v as f32).collect(),
         };
         obs = env.step(&action)?.obs;

@@ -7,6 +7,9 @@
 //!   rest, the activations in [a_min, 1] that make the net moment on every
 //!   globe zero at the least Σ aᵖ, from the plant's own forces (rigid
 //!   tendons at zero fibre velocity, passive fibres, orbital tissue).
+//! * [`FixationController`]: drives both eyes onto a target, each control
+//!   step a static optimisation at a commanded turning speed, through the
+//!   inverted activation dynamics.
 //!
 //! ```
 //! use ocular_control::{gaze_pose, StaticOptimizer, Statics};
@@ -24,9 +27,11 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+mod fixation;
 mod listing;
 mod statics;
 
+pub use fixation::FixationController;
 pub use listing::{gaze_pose, GazePose};
 pub use statics::{StaticOptimizer, Statics};
 

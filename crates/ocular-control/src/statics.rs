@@ -67,7 +67,7 @@ impl<'m> StaticOptimizer<'m> {
     /// Each muscle's activation bounds: [max(a_min, min_control),
     /// min(1, max_control)], so that holding the excitations at the
     /// activations keeps them there.
-    fn bounds(&self) -> Vec<(f64, f64)> {
+    pub(crate) fn bounds(&self) -> Vec<(f64, f64)> {
         self.model
             .muscles
             .iter()
@@ -97,11 +97,25 @@ impl<'m> StaticOptimizer<'m> {
     }
 
     fn moments(&self, data: &mut Data, q: &[f64], a: &[f64]) -> Result<Vec<f64>, ControlError> {
+        let zero = vec![0.0; q.len()];
+        self.moments_moving(data, q, &zero, a)
+    }
+
+    /// [`Self::moments`] at speeds `u` (rad/s, the plant's generalised
+    /// speeds): the moment left over once the globe's own I·u̇ + u × I·u
+    /// is accounted, i.e. what would accelerate it.
+    fn moments_moving(
+        &self,
+        data: &mut Data,
+        q: &[f64],
+        u: &[f64],
+        a: &[f64],
+    ) -> Result<Vec<f64>, ControlError> {
         let model = self.model;
         let nd = model.dof_count();
         let mut s = data.state().to_vec();
         s[..nd].copy_from_slice(q);
-        s[nd..2 * nd].iter_mut().for_each(|v| *v = 0.0);
+        s[nd..2 * nd].copy_from_slice(u);
         s[2 * nd..2 * nd + a.len()].copy_from_slice(a);
         data.set_state(&s)?;
         data.set_excitations(model, a)?;
@@ -111,7 +125,9 @@ impl<'m> StaticOptimizer<'m> {
             let b = joint.first_dof;
             let r_fb = joint.ground_to_f.rotation.transpose() * data.body_pose(joint.body).0;
             let inertia = r_fb * joint.pivot_inertia * r_fb.transpose();
-            let t = inertia * DVec3::new(d[nd + b], d[nd + b + 1], d[nd + b + 2]);
+            let w = DVec3::new(u[b], u[b + 1], u[b + 2]);
+            let t = inertia * DVec3::new(d[nd + b], d[nd + b + 1], d[nd + b + 2])
+                + w.cross(inertia * w);
             tau[b..b + 3].copy_from_slice(&t.to_array());
         }
         Ok(tau)
@@ -119,28 +135,43 @@ impl<'m> StaticOptimizer<'m> {
 
     /// The least-effort activations holding pose `q` (rad, every DoF) at rest.
     pub fn solve(&self, q: &[f64]) -> Result<Statics, ControlError> {
+        let mut data = Data::new(self.model);
+        self.solve_moving(&mut data, q, &vec![0.0; q.len()])
+    }
+
+    /// The least-effort activations that balance the moments at pose `q`
+    /// while the globes turn at speeds `u` (rad/s, the plant's generalised
+    /// speeds: fibre velocities, tissue damping and force–velocity at those
+    /// speeds), evaluated on `data` (its paths setting, e.g. a path table,
+    /// is used; its state is overwritten).
+    pub fn solve_moving(
+        &self,
+        data: &mut Data,
+        q: &[f64],
+        u: &[f64],
+    ) -> Result<Statics, ControlError> {
         let model = self.model;
         let nd = model.dof_count();
         let nm = model.muscles.len();
-        if q.len() != nd {
+        if q.len() != nd || u.len() != nd {
             return Err(ControlError::Pose(format!(
-                "{} angles for {nd} degrees of freedom",
-                q.len()
+                "{} angles and {} speeds for {nd} degrees of freedom",
+                q.len(),
+                u.len()
             )));
         }
-        if q.iter().any(|v| !v.is_finite()) {
-            return Err(ControlError::Pose("an angle is not finite".into()));
+        if q.iter().chain(u).any(|v| !v.is_finite()) {
+            return Err(ControlError::Pose("an angle or speed is not finite".into()));
         }
         let bounds = self.bounds();
         let lo: Vec<f64> = bounds.iter().map(|b| b.0).collect();
-        let mut data = Data::new(model);
         // τ(a) = τ(lo) + G·(a − lo), exactly: the forces are affine in a.
-        let tau0 = self.moments(&mut data, q, &lo)?;
+        let tau0 = self.moments_moving(data, q, u, &lo)?;
         let mut g = vec![vec![0.0; nd]; nm];
         for m in 0..nm {
             let mut a = lo.clone();
             a[m] = bounds[m].1;
-            let t = self.moments(&mut data, q, &a)?;
+            let t = self.moments_moving(data, q, u, &a)?;
             let span = bounds[m].1 - bounds[m].0;
             for k in 0..nd {
                 g[m][k] = if span > 0.0 {
@@ -161,7 +192,7 @@ impl<'m> StaticOptimizer<'m> {
         } else {
             a0
         };
-        let residual_nm = self.moments(&mut data, q, &a)?;
+        let residual_nm = self.moments_moving(data, q, u, &a)?;
         data.refresh(model);
         let forces_n = (0..nm).map(|i| data.muscle(i).tendon_force).collect();
         let objective = a.iter().map(|v| v.powf(self.exponent)).sum();

@@ -311,3 +311,39 @@ fn other_exponents_solve_the_power_cone_program() {
                 * (1.0 + 1e-6)
     );
 }
+
+/// The controller through the environment (its default `rk4:4` and
+/// tabulated paths): on the paper's 3 × 3 grid, mean deviation of both
+/// eyes after step 20, a looser form of the benchmark's 0.1°/0.2°.
+#[test]
+fn the_fixation_controller_fixates_the_grid() {
+    use ocular_control::FixationController;
+    use ocular_env::{Env, EyeEnv, FixationConfig, ResetOptions};
+    let m = std::sync::Arc::new(model());
+    let mut env = EyeEnv::new(m.clone(), FixationConfig::default()).unwrap();
+    let controller = FixationController::new(&m);
+    let mut cells = Vec::new();
+    for dy in [-0.1, 0.0, 0.1] {
+        for dz in [-0.1, 0.0, 0.1] {
+            let reset = ResetOptions {
+                offset: Some([dy, dz]),
+                ..Default::default()
+            };
+            env.reset(Some(0), Some(&reset)).unwrap();
+            let target = env.task().target_position();
+            let mut devs = Vec::new();
+            for k in 0..100 {
+                let u = controller.excitations(env.data(), target).unwrap();
+                let a: Vec<f32> = u.iter().map(|&v| v as f32).collect();
+                let s = env.step(&a).unwrap();
+                if k >= 20 {
+                    devs.extend(s.info.deviation_deg);
+                }
+            }
+            cells.push(devs.iter().sum::<f64>() / devs.len() as f64);
+        }
+    }
+    let mean = cells.iter().sum::<f64>() / cells.len() as f64;
+    let worst = cells.iter().fold(0.0f64, |w, c| w.max(*c));
+    assert!(mean <= 0.2 && worst <= 0.4, "mean {mean}°, cells {cells:?}");
+}

@@ -64,7 +64,7 @@ pub fn run_episode(
     };
     let n = env.model().muscles.len();
     loop {
-        let a = policy.act(&obs)?;
+        let a = policy.act_env(env, &obs)?;
         let s = env.step(&a).map_err(env_err)?;
         t.reward.push(s.reward);
         t.distance_m.push(s.info.distance_m);

@@ -25,6 +25,13 @@ pub enum PolicyNet {
         /// (clip((o − mean)/std, ±10)), when it was trained so.
         norm: Option<(Vec<f32>, Vec<f32>)>,
     },
+    /// The model-based fixation controller
+    /// ([`ocular_control::FixationController`]): it acts on the plant's
+    /// state and the task's target, not on the observation.
+    FixationController {
+        /// Speed gain k, 1/s.
+        gain: f64,
+    },
 }
 
 /// A deterministic policy: a network and the observation it was trained on.
@@ -46,8 +53,35 @@ impl Policy {
     /// * `jeyerl:FILE.safetensors` — a jEyeRL actor file, jEyeRL layout;
     /// * `FILE.safetensors` — an ocular actor (milestone or `actor.safetensors`),
     ///   layout from its metadata;
-    /// * `DIR` — a training run: its `actor.safetensors`.
+    /// * `DIR` — a training run: its `actor.safetensors`;
+    /// * `controller:fixation` — the model-based fixation controller
+    ///   (`controller:fixation:K` with speed gain K, 1/s).
     pub fn load(spec: &str) -> Result<Self, RlError> {
+        if let Some(rest) = spec.strip_prefix("controller:") {
+            let gain = match rest.strip_prefix("fixation") {
+                Some("") => ocular_control::FixationController::DEFAULT_GAIN,
+                Some(g) => g
+                    .strip_prefix(':')
+                    .and_then(|g| g.parse::<f64>().ok())
+                    .filter(|g| *g > 0.0 && *g <= 200.0)
+                    .ok_or_else(|| {
+                        RlError::Config(format!(
+                            "{spec}: expected controller:fixation or controller:fixation:K, K in (0, 200] 1/s"
+                        ))
+                    })?,
+                None => {
+                    return Err(RlError::Config(format!(
+                        "{spec}: unknown controller (there is controller:fixation)"
+                    )))
+                }
+            };
+            return Ok(Self {
+                net: PolicyNet::FixationController { gain },
+                layout: ObsLayout::Paper,
+                observation: ObservationKind::Egocentric,
+                source: spec.to_string(),
+            });
+        }
         if let Some(rest) = spec.strip_prefix("jeyerl:") {
             let actor = if rest == "paper" {
                 JEyeRLActor::from_safetensors(JEYERL_ACTOR_SAFETENSORS)?
@@ -134,12 +168,42 @@ impl Policy {
         match &self.net {
             PolicyNet::JEyeRL(_) => crate::nets::OBS_DIM,
             PolicyNet::MlpTanh { net, .. } => net.sizes()[0],
+            // The egocentric observation it asks for (it reads the plant instead).
+            PolicyNet::FixationController { .. } => 32,
         }
     }
 
-    /// Excitations for an observation in [`Policy::layout`].
+    /// Excitations for the environment's current state: the observation
+    /// for a network, the plant's state and the task's target for the
+    /// controller.
+    pub fn act_env(&self, env: &ocular_env::EyeEnv, obs: &[f32]) -> Result<[f32; 12], RlError> {
+        match &self.net {
+            PolicyNet::FixationController { gain } => {
+                let c = ocular_control::FixationController::new(env.model())
+                    .with_gain(*gain)
+                    .map_err(|e| RlError::Config(e.to_string()))?;
+                let u = c
+                    .excitations(env.data(), env.task().target_position())
+                    .map_err(|e| RlError::Config(format!("controller:fixation: {e}")))?;
+                if u.len() != ACT_DIM {
+                    return Err(RlError::Config(format!(
+                        "controller:fixation: {} muscles, not {ACT_DIM}",
+                        u.len()
+                    )));
+                }
+                Ok(std::array::from_fn(|i| u[i] as f32))
+            }
+            _ => self.act(obs),
+        }
+    }
+
+    /// Excitations for an observation in [`Policy::layout`] (the
+    /// controller needs the environment: [`Policy::act_env`]).
     pub fn act(&self, obs: &[f32]) -> Result<[f32; 12], RlError> {
         match &self.net {
+            PolicyNet::FixationController { .. } => Err(RlError::Config(
+                "controller:fixation acts on the plant's state: call act_env".into(),
+            )),
             PolicyNet::JEyeRL(a) => a.act(obs),
             PolicyNet::MlpTanh { net, norm } => {
                 if obs.len() != net.sizes()[0] || obs.iter().any(|v| !v.is_finite()) {

@@ -1,0 +1,145 @@
+//! A model-based fixation controller: static optimisation at a commanded
+//! turning speed, with the activation dynamics inverted.
+
+use glam::{DMat3, DQuat, DVec3};
+use ocular_model::Model;
+use ocular_sim::{activation_at, Data, CONTROL_STEP};
+
+use crate::{gaze_pose, ControlError, StaticOptimizer};
+
+/// Drives both eyes onto a target through their twelve excitations.
+///
+/// Each control step, from the plant's state (angles q, speeds u,
+/// activations):
+/// 1. the goal pose fixating the target, with Listing's torsion
+///    ([`gaze_pose`]);
+/// 2. a commanded angular velocity per globe, u* = k·e, with e the rotation
+///    vector from the current orientation to the goal's (in the joint's
+///    parent frame), so that the gaze error decays with time constant 1/k;
+/// 3. the least-effort activations a* that balance every moment at the
+///    current pose while the globes turn at u* ([`StaticOptimizer::solve_moving`]:
+///    the globes' inertia is tiny beside the muscles' and tissue's
+///    velocity dependence, so balancing at u* makes them turn at about u*;
+///    at the goal u* = 0 and a* is the static optimisation of the pose).
+///    Where no activations reach u*, u* is halved until they do;
+/// 4. the excitations whose activation dynamics bring each activation from
+///    its current value to a* half way through the step (OpenSim's
+///    first-order dynamics, solved exactly by [`activation_at`]).
+#[derive(Debug, Clone)]
+pub struct FixationController<'m> {
+    model: &'m Model,
+    statics: StaticOptimizer<'m>,
+    gain: f64,
+}
+
+impl<'m> FixationController<'m> {
+    /// Speed gain k (1/s) by default: the gaze error's time constant is 1/k.
+    pub const DEFAULT_GAIN: f64 = 100.0;
+
+    /// The controller for `model` (the paper's markers and joints: see
+    /// [`gaze_pose`]).
+    pub fn new(model: &'m Model) -> Self {
+        Self {
+            model,
+            statics: StaticOptimizer::new(model),
+            gain: Self::DEFAULT_GAIN,
+        }
+    }
+
+    /// With speed gain `k`, 1/s (0 < k ≤ 200: a loop that reached u* at
+    /// once would overshoot beyond k = 100 and diverge beyond 200 at the
+    /// 10 ms control step).
+    pub fn with_gain(mut self, k: f64) -> Result<Self, ControlError> {
+        if !(k > 0.0 && k <= 200.0) {
+            return Err(ControlError::Pose(format!(
+                "gain {k}: must be in (0, 200] 1/s"
+            )));
+        }
+        self.gain = k;
+        Ok(self)
+    }
+
+    /// The excitations (model order, within each muscle's control bounds)
+    /// to hold over the next control step of `data`'s plant so that both
+    /// eyes fixate `target` (ground, m).
+    pub fn excitations(&self, data: &Data, target: DVec3) -> Result<Vec<f64>, ControlError> {
+        let model = self.model;
+        let nd = model.dof_count();
+        let goal = gaze_pose(model, target)?;
+        let q = data.q().to_vec();
+        let u = data.u().to_vec();
+        if q.iter().chain(&u).any(|v| !v.is_finite()) {
+            return Err(ControlError::Pose("the plant's state is not finite".into()));
+        }
+        let mut command = vec![0.0; nd];
+        for joint in &model.joints {
+            let b = joint.first_dof;
+            let now = joint
+                .body_pose(DVec3::new(q[b], q[b + 1], q[b + 2]))
+                .rotation;
+            let want = joint
+                .body_pose(DVec3::new(goal.q[b], goal.q[b + 1], goal.q[b + 2]))
+                .rotation;
+            let e_ground = rotation_vector(want * now.transpose());
+            let e = joint.ground_to_f.rotation.transpose() * e_ground;
+            command[b..b + 3].copy_from_slice(&(self.gain * e).to_array());
+        }
+        let mut probe = data.clone();
+        let mut scale = 1.0;
+        let statics = loop {
+            let u_star: Vec<f64> = command.iter().map(|c| c * scale).collect();
+            match self.statics.solve_moving(&mut probe, &q, &u_star) {
+                Ok(s) => break s,
+                Err(ControlError::Infeasible { .. }) if scale > 1e-3 => scale *= 0.5,
+                Err(e) => return Err(e),
+            }
+        };
+        let bounds = self.statics.bounds();
+        let now = data.activation_state();
+        Ok(model
+            .muscles
+            .iter()
+            .enumerate()
+            .map(|(i, m)| {
+                let (lo, hi) = (m.min_control, m.max_control);
+                let want = statics.activations[i].clamp(bounds[i].0, bounds[i].1);
+                excitation_for(m, now[i], want, 0.5 * CONTROL_STEP, lo, hi)
+            })
+            .collect())
+    }
+}
+
+/// The rotation vector (axis × angle, rad) of a rotation matrix.
+fn rotation_vector(r: DMat3) -> DVec3 {
+    let (axis, angle) = DQuat::from_mat3(&r).to_axis_angle();
+    if angle > std::f64::consts::PI {
+        axis * (angle - 2.0 * std::f64::consts::PI)
+    } else {
+        axis * angle
+    }
+}
+
+/// The excitation in [lo, hi] whose activation dynamics take `a0` to
+/// `want` after `t` seconds (the nearest bound where none does), by
+/// bisection: the activation reached grows with the excitation.
+fn excitation_for(m: &ocular_model::Muscle, a0: f64, want: f64, t: f64, lo: f64, hi: f64) -> f64 {
+    if m.ignore_activation_dynamics {
+        return want.clamp(lo, hi);
+    }
+    if activation_at(m, a0, lo, t) >= want {
+        return lo;
+    }
+    if activation_at(m, a0, hi, t) <= want {
+        return hi;
+    }
+    let (mut a, mut b) = (lo, hi);
+    for _ in 0..60 {
+        let mid = 0.5 * (a + b);
+        if activation_at(m, a0, mid, t) < want {
+            a = mid;
+        } else {
+            b = mid;
+        }
+    }
+    0.5 * (a + b)
+}
