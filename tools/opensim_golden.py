@@ -14,6 +14,7 @@ set with setY, and each PoG marker is checked against the coordinates.
     python3 tools/opensim_golden.py --write-v4   # models/EyeSkullModel_1_v4.osim
     python3 tools/opensim_golden.py --compliant-suite crates/ocular-sim/tests/golden/compliant
     python3 tools/opensim_golden.py --family crates/ocular-sim/tests/golden/family --accuracy 1e-10 [--shard K/N]
+    python3 tools/opensim_golden.py --statics crates/ocular-control/tests/golden --ocular target/release/ocular
 
 The family is 48 sequences of 100-300 steps drawn from their names
 (FAMILY_KINDS x FAMILY_SEEDS: ou_00 ... mix_07; the name seeds the generator):
@@ -181,6 +182,61 @@ def equilibrium(model_path):
             rows.append([case, m.getName(), m.getActivation(state), m.getLength(state),
                          m.getFiberLength(state), m.getTendonForce(state)])
     return rows
+
+
+STATICS_TARGETS = [(0.0, 0.0), (0.1, -0.1), (-0.16, 0.32), (0.16, -0.32)]
+
+
+def posed_model(text, pose_deg, activations):
+    """The model text with each coordinate's default value at `pose_deg` and
+    each muscle's default activation at `activations` (name -> value)."""
+    import re
+
+    for name, deg in pose_deg.items():
+        pat = rf'(<Coordinate name="{name}">.*?<default_value>)[^<]*(</default_value>)'
+        text, n = re.subn(pat, lambda m: f"{m.group(1)}{math.radians(deg)!r}{m.group(2)}", text, flags=re.S)
+        if n != 1:
+            sys.exit(f"coordinate {name}: {n} default values")
+    for name, a in activations.items():
+        pat = rf'(<Millard2012EquilibriumMuscle name="{name}">.*?<default_activation>)[^<]*(</default_activation>)'
+        text, n = re.subn(pat, lambda m: f"{m.group(1)}{a!r}{m.group(2)}", text, flags=re.S)
+        if n != 1:
+            sys.exit(f"muscle {name}: {n} default activations")
+    return text
+
+
+def statics_cases(model_path, out_dir, ocular_bin, accuracy):
+    """For each of STATICS_TARGETS: ocular's static optimisation (`ocular statics
+    --json`), and OpenSim started at that pose at rest with those activations
+    and the same excitations held for 1 s."""
+    import json
+    import subprocess
+    import tempfile
+
+    os.makedirs(out_dir, exist_ok=True)
+    with open(model_path) as f:
+        text = f.read()
+    for dy, dz in STATICS_TARGETS:
+        name = f"statics_{dy:+.2f}_{dz:+.2f}"
+        js = subprocess.run([ocular_bin, "statics", "--target", f"{dy},{dz}", "--json"],
+                            check=True, capture_output=True, text=True).stdout
+        st = json.loads(js)
+        act = {m["name"]: m["activation"] for m in st["muscles"]}
+        with tempfile.NamedTemporaryFile("w", suffix=".osim", delete=False) as f:
+            f.write(posed_model(text, st["pose_deg"], act))
+            posed = f.name
+        try:
+            rows = [[act[n] for n in MUSCLES]] * 100
+            header, out = simulate(posed, rows, MUSCLES, accuracy)
+        finally:
+            os.unlink(posed)
+        keep = [i for i, h in enumerate(header) if h == "time" or "Eye." in h or "POG." in h
+                or (h in st["pose_deg"])]
+        with open(os.path.join(out_dir, f"{name}.json"), "w") as f:
+            json.dump({"dy": dy, "dz": dz, **st}, f, indent=1)
+        write_csv(os.path.join(out_dir, f"{name}.opensim.csv"), [header[i] for i in keep],
+                  [[r[i] for i in keep] for r in out])
+        print(name, flush=True)
 
 
 def read_excitations(path):
@@ -427,7 +483,13 @@ def main():
     ap.add_argument("--write-v4", action="store_true", help="write models/EyeSkullModel_1_v4.osim")
     ap.add_argument("--compliant-suite", metavar="DIR",
                     help="write the elastic-tendon variants, their suite and OpenSim outputs to DIR")
+    ap.add_argument("--statics", metavar="DIR",
+                    help="write static-optimisation holds (ocular statics, then OpenSim from that pose) to DIR")
+    ap.add_argument("--ocular", default=os.path.join(ROOT, "target", "release", "ocular"),
+                    help="the ocular binary --statics runs")
     a = ap.parse_args()
+    if a.statics:
+        statics_cases(a.model, a.statics, a.ocular, a.accuracy)
     if a.write_v4:
         m = osim.Model(a.model)
         m.initSystem()

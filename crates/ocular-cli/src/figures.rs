@@ -206,3 +206,118 @@ pub fn grid(path: &Path, title: &str, panels: &[Panel], rows: usize, cols: usize
     root.present().map_err(err)?;
     Ok(())
 }
+
+/// One heat map: values on a regular grid, `values[row][col]` at
+/// (x[col], y[row]).
+pub struct HeatMap {
+    /// Title.
+    pub title: String,
+    /// Cell centres along x.
+    pub x: Vec<f64>,
+    /// Cell centres along y.
+    pub y: Vec<f64>,
+    /// Values, one row per y.
+    pub values: Vec<Vec<f64>>,
+}
+
+/// A perceptually ordered colour for t ∈ [0, 1] (dark blue → yellow, after
+/// the viridis map's end points and midpoint).
+fn ramp(t: f64) -> RGBColor {
+    let t = t.clamp(0.0, 1.0);
+    let stops = [(68.0, 1.0, 84.0), (33.0, 145.0, 140.0), (253.0, 231.0, 37.0)];
+    let (a, b, f) = if t < 0.5 {
+        (stops[0], stops[1], t / 0.5)
+    } else {
+        (stops[1], stops[2], (t - 0.5) / 0.5)
+    };
+    let mix = |p: f64, q: f64| (p + (q - p) * f).round() as u8;
+    RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
+}
+
+/// Heat maps on a shared colour scale [`lo`, `hi`] in a `rows × cols`
+/// grid, with axis labels and a colour bar of `unit`.
+#[allow(clippy::too_many_arguments)]
+pub fn heat_maps(
+    path: &Path,
+    title: &str,
+    maps: &[HeatMap],
+    rows: usize,
+    cols: usize,
+    (x_label, y_label): (&str, &str),
+    (lo, hi): (f64, f64),
+    unit: &str,
+) -> Result<()> {
+    fonts();
+    let root = BitMapBackend::new(path, (cols as u32 * 330 + 120, rows as u32 * 280 + 50))
+        .into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let (top, rest) = root.split_vertically(40);
+    top.titled(title, ("sans-serif", 22)).map_err(err)?;
+    let (body, bar) = rest.split_horizontally(cols as u32 * 330);
+    let span = (hi - lo).max(1e-12);
+    for (area, m) in body.split_evenly((rows, cols)).iter().zip(maps) {
+        let half = |v: &[f64]| {
+            if v.len() > 1 {
+                0.5 * (v[1] - v[0])
+            } else {
+                0.5
+            }
+        };
+        let (hx, hy) = (half(&m.x), half(&m.y));
+        let (x0, x1) = (m.x[0] - hx, m.x[m.x.len() - 1] + hx);
+        let (y0, y1) = (m.y[0] - hy, m.y[m.y.len() - 1] + hy);
+        let mut chart = ChartBuilder::on(area)
+            .caption(&m.title, ("sans-serif", 16))
+            .margin(6)
+            .x_label_area_size(34)
+            .y_label_area_size(44)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .x_labels(5)
+            .y_labels(5)
+            .draw()
+            .map_err(err)?;
+        chart
+            .draw_series(m.y.iter().enumerate().flat_map(|(r, &y)| {
+                m.x.iter().enumerate().map(move |(c, &x)| {
+                    let v = m.values[r][c];
+                    Rectangle::new(
+                        [(x - hx, y - hy), (x + hx, y + hy)],
+                        ramp((v - lo) / span).filled(),
+                    )
+                })
+            }))
+            .map_err(err)?;
+    }
+    // Colour bar.
+    let mut chart = ChartBuilder::on(&bar)
+        .margin(10)
+        .margin_top(30)
+        .y_label_area_size(60)
+        .caption(unit, ("sans-serif", 14))
+        .build_cartesian_2d(0.0..1.0, lo..hi)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .y_labels(6)
+        .y_label_formatter(&|v| format!("{v:.2}"))
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(err)?;
+    let n = 100;
+    chart
+        .draw_series((0..n).map(|k| {
+            let (a, b) = (lo + span * k as f64 / n as f64, lo + span * (k + 1) as f64 / n as f64);
+            Rectangle::new([(0.0, a), (1.0, b)], ramp((k as f64 + 0.5) / n as f64).filled())
+        }))
+        .map_err(err)?;
+    root.present().map_err(err)?;
+    Ok(())
+}

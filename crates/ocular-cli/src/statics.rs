@@ -12,8 +12,14 @@ use ocular_env::{Fixation, FixationConfig};
 pub struct Args {
     /// Target offset from the nominal target 1 m ahead, "dy,dz" in metres,
     /// as the fixation task's (dy up, dz along the interocular axis).
-    #[arg(long, value_parser = parse_pair, allow_hyphen_values = true)]
-    pub target: [f64; 2],
+    #[arg(long, value_parser = parse_pair, allow_hyphen_values = true, required_unless_present = "map")]
+    pub target: Option<[f64; 2]>,
+    /// Instead of one target: the statics over the fixation task's whole
+    /// target range (dy ±0.16 m, dz ±0.32 m, a 17 × 33 grid) into this
+    /// directory: `statics_map.json` and `statics_map.png` (one heat map
+    /// of activation per muscle).
+    #[arg(long, conflicts_with = "target")]
+    pub map: Option<PathBuf>,
     /// Activation exponent p of the objective Σ aᵖ (OpenSim's
     /// `activation_exponent`; ≥ 1).
     #[arg(long, default_value_t = 2.0)]
@@ -49,7 +55,13 @@ pub fn run(args: &Args) -> Result<()> {
     let model = crate::load_model(args.model.as_deref())?;
     let task = Fixation::new(&model, &FixationConfig::default())
         .context("the model lacks the fixation task's markers and coordinates")?;
-    let target = task.target_at_offset(args.target);
+    if let Some(dir) = &args.map {
+        return map(&model, &task, args.exponent, dir);
+    }
+    let Some(offset) = args.target else {
+        anyhow::bail!("give --target dy,dz or --map DIR");
+    };
+    let target = task.target_at_offset(offset);
     let pose = gaze_pose(&model, target)?;
     let s = StaticOptimizer::new(&model)
         .with_exponent(args.exponent)?
@@ -107,6 +119,82 @@ pub fn run(args: &Args) -> Result<()> {
     println!(
         "Σ a^{} = {:.6}; largest residual moment {worst:.2e} N·m",
         args.exponent, s.objective
+    );
+    Ok(())
+}
+
+/// The statics over the task's target range: JSON and one heat map per muscle.
+fn map(model: &ocular_model::Model, task: &Fixation, exponent: f64, dir: &std::path::Path) -> Result<()> {
+    use rayon::prelude::*;
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let c = task.config();
+    let (ny, nz) = (17usize, 33usize);
+    let axis = |n: usize, half: f64| -> Vec<f64> {
+        (0..n).map(|k| -half + 2.0 * half * k as f64 / (n - 1) as f64).collect()
+    };
+    let (dys, dzs) = (axis(ny, c.dy_range), axis(nz, c.dz_range));
+    let opt = StaticOptimizer::new(model).with_exponent(exponent)?;
+    let t0 = std::time::Instant::now();
+    let cells: Vec<(f64, f64)> = dys.iter().flat_map(|&y| dzs.iter().map(move |&z| (y, z))).collect();
+    let solved: Vec<Result<ocular_control::Statics, String>> = cells
+        .par_iter()
+        .map(|&(dy, dz)| {
+            let pose = gaze_pose(model, task.target_at_offset([dy, dz])).map_err(|e| e.to_string())?;
+            opt.solve(&pose.q).map_err(|e| e.to_string())
+        })
+        .collect();
+    let elapsed = t0.elapsed().as_secs_f64();
+    let nm = model.muscles.len();
+    let mut values = vec![vec![vec![f64::NAN; nz]; ny]; nm];
+    let mut rows = Vec::new();
+    let mut worst = 0.0f64;
+    for (k, (&(dy, dz), s)) in cells.iter().zip(&solved).enumerate() {
+        let (r, col) = (k / nz, k % nz);
+        match s {
+            Ok(s) => {
+                for m in 0..nm {
+                    values[m][r][col] = s.activations[m];
+                }
+                worst = s.residual_nm.iter().fold(worst, |w, v| w.max(v.abs()));
+                rows.push(serde_json::json!({"dy": dy, "dz": dz, "activations": s.activations, "forces_n": s.forces_n, "objective": s.objective}));
+            }
+            Err(e) => rows.push(serde_json::json!({"dy": dy, "dz": dz, "error": e})),
+        }
+    }
+    let names: Vec<&str> = model.muscles.iter().map(|m| m.name.as_str()).collect();
+    let json = serde_json::json!({
+        "muscles": names,
+        "exponent": exponent,
+        "cells": rows,
+        "largest_residual_moment_nm": worst,
+    });
+    std::fs::write(dir.join("statics_map.json"), serde_json::to_string_pretty(&json)?)?;
+    let hi = values.iter().flatten().flatten().filter(|v| v.is_finite()).fold(0.0f64, |a, &b| a.max(b));
+    let maps: Vec<crate::figures::HeatMap> = (0..nm)
+        .map(|m| crate::figures::HeatMap {
+            title: names[m].to_string(),
+            x: dzs.clone(),
+            y: dys.clone(),
+            values: values[m].clone(),
+        })
+        .collect();
+    crate::figures::heat_maps(
+        &dir.join("statics_map.png"),
+        &format!("Static optimisation (Σ a^{exponent}): activation over the target range"),
+        &maps,
+        2,
+        6,
+        ("dz (m)", "dy (m)"),
+        (0.0, hi.max(1e-3)),
+        "activation",
+    )?;
+    let failed = solved.iter().filter(|s| s.is_err()).count();
+    println!(
+        "{} targets in {elapsed:.2} s ({:.2} ms each on {} threads), {failed} without a solution; largest residual moment {worst:.2e} N·m -> {}",
+        cells.len(),
+        1e3 * elapsed / cells.len() as f64 * rayon::current_num_threads() as f64,
+        rayon::current_num_threads(),
+        dir.display()
     );
     Ok(())
 }

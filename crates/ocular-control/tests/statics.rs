@@ -347,3 +347,49 @@ fn the_fixation_controller_fixates_the_grid() {
     let worst = cells.iter().fold(0.0f64, |w, c| w.max(*c));
     assert!(mean <= 0.2 && worst <= 0.4, "mean {mean}°, cells {cells:?}");
 }
+
+/// Golden cases from `tools/opensim_golden.py --statics` (OpenSim 4.6): the
+/// statics still give the activations the references started from, and
+/// OpenSim, started at the pose at rest with those activations and the
+/// same excitations held, keeps both lines of sight within 0.05° for 1 s.
+#[test]
+fn opensim_holds_the_static_pose_for_a_second() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden");
+    let m = model();
+    let opt = StaticOptimizer::new(&m);
+    let mut cases = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().and_then(|e| e.to_str()) != Some("json") {
+            continue;
+        }
+        cases += 1;
+        let case: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let (dy, dz) = (case["dy"].as_f64().unwrap(), case["dz"].as_f64().unwrap());
+        let s = opt.solve(&gaze_pose(&m, target(dy, dz)).unwrap().q).unwrap();
+        for (i, mu) in case["muscles"].as_array().unwrap().iter().enumerate() {
+            assert_eq!(mu["name"].as_str().unwrap(), m.muscles[i].name);
+            let want = mu["activation"].as_f64().unwrap();
+            assert!((s.activations[i] - want).abs() < 1e-9, "{}: {} vs {want}", path.display(), s.activations[i]);
+        }
+        let csv_path = path.with_extension("opensim.csv");
+        let mut rd = csv::Reader::from_path(&csv_path).unwrap();
+        let header: Vec<String> = rd.headers().unwrap().iter().map(String::from).collect();
+        let col = |n: &str| header.iter().position(|h| h == n).unwrap();
+        let point = |r: &csv::StringRecord, marker: &str| {
+            let v = |a: &str| r[col(&format!("{marker}.{a}"))].parse::<f64>().unwrap();
+            DVec3::new(v("x"), v("y"), v("z"))
+        };
+        let rows: Vec<csv::StringRecord> = rd.records().map(Result::unwrap).collect();
+        assert_eq!(rows.len(), 101, "{}", csv_path.display());
+        for (c, g) in [("REye", "RPOG"), ("LEye", "LPOG")] {
+            let start = point(&rows[0], g) - point(&rows[0], c);
+            let worst = rows
+                .iter()
+                .map(|r| angle(point(r, g) - point(r, c), start).to_degrees())
+                .fold(0.0f64, f64::max);
+            assert!(worst <= 0.05, "{}: OpenSim's {g} drifts {worst}°", csv_path.display());
+        }
+    }
+    assert_eq!(cases, 4, "golden cases in {}", dir.display());
+}

@@ -380,6 +380,30 @@ impl FixationEnv {
         ))
     }
 
+    /// The model-based fixation controller's action for the current state
+    /// and target, in this environment's action space: static optimisation
+    /// at a commanded turning speed of gain `gain` (1/s; default 100), the
+    /// activation dynamics inverted (docs/control.md).
+    #[pyo3(signature = (gain=None))]
+    fn fixation_controller<'py>(
+        &self,
+        py: Python<'py>,
+        gain: Option<f64>,
+    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let c = ocular_control::FixationController::new(self.inner.model())
+            .with_gain(gain.unwrap_or(ocular_control::FixationController::DEFAULT_GAIN))
+            .map_err(|e| ConfigError::new_err(e.to_string()))?;
+        let u = c
+            .excitations(self.inner.data(), self.inner.task().target_position())
+            .map_err(|e| SimulationError::new_err(format!("fixation controller: {e}")))?;
+        let normalized = self.spec.config.normalized_actions;
+        let a: Vec<f32> = u
+            .iter()
+            .map(|&e| if normalized { (2.0 * e - 1.0) as f32 } else { e as f32 })
+            .collect();
+        Ok(a.into_pyarray(py))
+    }
+
     /// The current state drawn as an RGB array of shape (height, width, 3), uint8.
     fn render<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         let img = self.inner.render();

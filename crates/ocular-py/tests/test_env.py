@@ -312,3 +312,24 @@ def test_precision_task_and_egocentric_observation_by_name() -> None:
         ocular.FixationEnv(observation="allocentric")
     with pytest.raises(ocular.ConfigError):
         ocular.FixationEnv(precision={"scale_deg": -1.0})
+
+
+def test_the_fixation_controller_acts_like_a_policy_through_gymnasium() -> None:
+    """The controller on a wrapped, normalised-action env fixates an off-centre
+    target: mean deviation after step 20 well under a degree."""
+    env = gym.make("ocular/Fixation-v0", normalized_actions=True, reward="precision")
+    controller = ocular.FixationController(env)
+    obs, info = env.reset(seed=0, options={"offset": (0.1, -0.1)})
+    devs = []
+    for step in range(60):
+        action = controller(obs, info)
+        assert action.shape == (12,) and action.dtype == np.float32
+        assert np.all(action >= -1.0) and np.all(action <= 1.0)
+        obs, _, terminated, truncated, info = env.step(action)
+        if step >= 20:
+            devs.extend(info["deviation_deg"])
+    assert np.mean(devs) < 0.2, np.mean(devs)
+    with pytest.raises(ocular.ConfigError):
+        ocular.FixationController(env, gain=0.0)
+    with pytest.raises(ocular.ConfigError):
+        ocular.FixationController(object())

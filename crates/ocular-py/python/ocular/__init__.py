@@ -7,6 +7,9 @@ Gymnasium. Importing it registers:
 * ``ocular/FixationJEyeRL-v0`` — the same with the observation order and reward
   of the paper's code (jEyeRL), so its trained actor can be run.
 
+``ocular.FixationController`` (``ocular.controllers``) is the model-based
+fixation controller, used like a policy on any of them.
+
 Both have a native vector entry point: ``gymnasium.make_vec(id, num_envs=N,
 vectorization_mode="vector_entry_point")``.
 """
@@ -22,10 +25,12 @@ from ._native import (
     ResetNeeded,
     SimulationError,
 )
+from .controllers import FixationController
 from .envs import FixationEnv, FixationVectorEnv
 
 __all__ = [
     "ConfigError",
+    "FixationController",
     "FixationEnv",
     "FixationVectorEnv",
     "InvalidActionError",
