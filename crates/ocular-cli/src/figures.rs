@@ -208,7 +208,7 @@ pub fn grid(path: &Path, title: &str, panels: &[Panel], rows: usize, cols: usize
 }
 
 /// One heat map: values on a regular grid, `values[row][col]` at
-/// (x[col], y[row]).
+/// (`x[col]`, `y[row]`).
 pub struct HeatMap {
     /// Title.
     pub title: String,
@@ -224,7 +224,11 @@ pub struct HeatMap {
 /// the viridis map's end points and midpoint).
 fn ramp(t: f64) -> RGBColor {
     let t = t.clamp(0.0, 1.0);
-    let stops = [(68.0, 1.0, 84.0), (33.0, 145.0, 140.0), (253.0, 231.0, 37.0)];
+    let stops = [
+        (68.0, 1.0, 84.0),
+        (33.0, 145.0, 140.0),
+        (253.0, 231.0, 37.0),
+    ];
     let (a, b, f) = if t < 0.5 {
         (stops[0], stops[1], t / 0.5)
     } else {
@@ -314,8 +318,14 @@ pub fn heat_maps(
     let n = 100;
     chart
         .draw_series((0..n).map(|k| {
-            let (a, b) = (lo + span * k as f64 / n as f64, lo + span * (k + 1) as f64 / n as f64);
-            Rectangle::new([(0.0, a), (1.0, b)], ramp((k as f64 + 0.5) / n as f64).filled())
+            let (a, b) = (
+                lo + span * k as f64 / n as f64,
+                lo + span * (k + 1) as f64 / n as f64,
+            );
+            Rectangle::new(
+                [(0.0, a), (1.0, b)],
+                ramp((k as f64 + 0.5) / n as f64).filled(),
+            )
         }))
         .map_err(err)?;
     root.present().map_err(err)?;

@@ -27,8 +27,9 @@ pub struct Args {
     /// Model file (.osim); default: the embedded paper model.
     #[arg(long)]
     pub model: Option<PathBuf>,
-    /// Print JSON: {"pose_deg", "muscles": [{"name", "activation",
-    /// "force_n"}], "residual_moment_nm"}.
+    /// Print JSON: `{"pose_deg": {coordinate: angle}, "muscles": [{"name",
+    /// "activation", "force_n"}], "coordinates": [names],
+    /// "residual_moment_nm": [one per coordinate, in that order]}`.
     #[arg(long)]
     pub json: bool,
 }
@@ -91,7 +92,8 @@ pub fn run(args: &Args) -> Result<()> {
         let out = serde_json::json!({
             "pose_deg": pose_deg,
             "muscles": muscles,
-            "residual_moment_nm": s.residual_nm,
+            "coordinates": coords.iter().map(|&(n, _)| n).collect::<Vec<_>>(),
+            "residual_moment_nm": coords.iter().map(|&(_, k)| s.residual_nm[k]).collect::<Vec<_>>(),
         });
         println!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
@@ -124,22 +126,33 @@ pub fn run(args: &Args) -> Result<()> {
 }
 
 /// The statics over the task's target range: JSON and one heat map per muscle.
-fn map(model: &ocular_model::Model, task: &Fixation, exponent: f64, dir: &std::path::Path) -> Result<()> {
+fn map(
+    model: &ocular_model::Model,
+    task: &Fixation,
+    exponent: f64,
+    dir: &std::path::Path,
+) -> Result<()> {
     use rayon::prelude::*;
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let c = task.config();
     let (ny, nz) = (17usize, 33usize);
     let axis = |n: usize, half: f64| -> Vec<f64> {
-        (0..n).map(|k| -half + 2.0 * half * k as f64 / (n - 1) as f64).collect()
+        (0..n)
+            .map(|k| -half + 2.0 * half * k as f64 / (n - 1) as f64)
+            .collect()
     };
     let (dys, dzs) = (axis(ny, c.dy_range), axis(nz, c.dz_range));
     let opt = StaticOptimizer::new(model).with_exponent(exponent)?;
     let t0 = std::time::Instant::now();
-    let cells: Vec<(f64, f64)> = dys.iter().flat_map(|&y| dzs.iter().map(move |&z| (y, z))).collect();
+    let cells: Vec<(f64, f64)> = dys
+        .iter()
+        .flat_map(|&y| dzs.iter().map(move |&z| (y, z)))
+        .collect();
     let solved: Vec<Result<ocular_control::Statics, String>> = cells
         .par_iter()
         .map(|&(dy, dz)| {
-            let pose = gaze_pose(model, task.target_at_offset([dy, dz])).map_err(|e| e.to_string())?;
+            let pose =
+                gaze_pose(model, task.target_at_offset([dy, dz])).map_err(|e| e.to_string())?;
             opt.solve(&pose.q).map_err(|e| e.to_string())
         })
         .collect();
@@ -152,8 +165,8 @@ fn map(model: &ocular_model::Model, task: &Fixation, exponent: f64, dir: &std::p
         let (r, col) = (k / nz, k % nz);
         match s {
             Ok(s) => {
-                for m in 0..nm {
-                    values[m][r][col] = s.activations[m];
+                for (v, a) in values.iter_mut().zip(&s.activations) {
+                    v[r][col] = *a;
                 }
                 worst = s.residual_nm.iter().fold(worst, |w, v| w.max(v.abs()));
                 rows.push(serde_json::json!({"dy": dy, "dz": dz, "activations": s.activations, "forces_n": s.forces_n, "objective": s.objective}));
@@ -168,8 +181,16 @@ fn map(model: &ocular_model::Model, task: &Fixation, exponent: f64, dir: &std::p
         "cells": rows,
         "largest_residual_moment_nm": worst,
     });
-    std::fs::write(dir.join("statics_map.json"), serde_json::to_string_pretty(&json)?)?;
-    let hi = values.iter().flatten().flatten().filter(|v| v.is_finite()).fold(0.0f64, |a, &b| a.max(b));
+    std::fs::write(
+        dir.join("statics_map.json"),
+        serde_json::to_string_pretty(&json)?,
+    )?;
+    let hi = values
+        .iter()
+        .flatten()
+        .flatten()
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, |a, &b| a.max(b));
     let maps: Vec<crate::figures::HeatMap> = (0..nm)
         .map(|m| crate::figures::HeatMap {
             title: names[m].to_string(),

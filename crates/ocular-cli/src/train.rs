@@ -12,8 +12,8 @@ use ocular_rl::train::{AgentKind, TrainConfig, Trainer};
 pub struct Args {
     /// TOML configuration (top-level `agent`, `episodes`, `seed`,
     /// `checkpoint_every`, `num_envs`, `eval_every`; tables `[task]`,
-    /// `[ddpg]`, `[sac]`); omitted keys take their defaults (the paper's
-    /// for the task and DDPG). Presets: `configs/`.
+    /// `[ddpg]`, `[sac]`, `[td3]`); omitted keys take their defaults (the
+    /// paper's for the task and DDPG). Presets: `crates/ocular-rl/presets/`.
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Learner: ddpg-paper (the paper's DDPG), sac or td3. Without --config

@@ -34,7 +34,11 @@ fn bench(c: &mut Criterion) {
         env.step(&a).expect("step");
     }
     c.bench_function("controller_step_env_plant", |b| {
-        b.iter(|| controller.excitations(black_box(env.data()), target).expect("control"))
+        b.iter(|| {
+            controller
+                .excitations(black_box(env.data()), target)
+                .expect("control")
+        })
     });
     let u = controller.excitations(env.data(), target).expect("control");
     let a: Vec<f32> = u.iter().map(|&v| v as f32).collect();

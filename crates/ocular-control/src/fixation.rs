@@ -41,7 +41,7 @@ impl<'m> FixationController<'m> {
     pub fn new(model: &'m Model) -> Self {
         Self {
             model,
-            statics: StaticOptimizer::new(model),
+            statics: StaticOptimizer::new(model).with_moment_arms(true),
             gain: Self::DEFAULT_GAIN,
         }
     }
@@ -133,7 +133,8 @@ fn excitation_for(m: &ocular_model::Muscle, a0: f64, want: f64, t: f64, lo: f64,
         return hi;
     }
     let (mut a, mut b) = (lo, hi);
-    for _ in 0..60 {
+    // 24 halvings: the excitation to 6·10⁻⁸, far below what moves the gaze.
+    for _ in 0..24 {
         let mid = 0.5 * (a + b);
         if activation_at(m, a0, mid, t) < want {
             a = mid;

@@ -41,6 +41,7 @@ pub struct Statics {
 pub struct StaticOptimizer<'m> {
     model: &'m Model,
     exponent: f64,
+    moment_arms: bool,
 }
 
 impl<'m> StaticOptimizer<'m> {
@@ -49,7 +50,21 @@ impl<'m> StaticOptimizer<'m> {
         Self {
             model,
             exponent: 2.0,
+            moment_arms: false,
         }
+    }
+
+    /// With `on`, the moment per unit activation comes from each muscle's
+    /// moment arms ([`ocular_sim::Data::moment_arms`], the exact geometry)
+    /// times its change of tendon force between two plant evaluations
+    /// (all muscles at their lower, then at their upper bound) instead of
+    /// one evaluation per muscle: 2 evaluations and 12 paths instead of 13
+    /// evaluations. The same numbers with exact paths (to round-off); with
+    /// tabulated paths the moment arms are the exact geometry's, the
+    /// forces the table's. The fixation controller uses it.
+    pub fn with_moment_arms(mut self, on: bool) -> Self {
+        self.moment_arms = on;
+        self
     }
 
     /// With activation exponent `p` (OpenSim's `activation_exponent`;
@@ -163,6 +178,45 @@ impl<'m> StaticOptimizer<'m> {
         if q.iter().chain(u).any(|v| !v.is_finite()) {
             return Err(ControlError::Pose("an angle or speed is not finite".into()));
         }
+        let (g, rhs, bounds) = self.problem(data, q, u)?;
+        self.check_reachable(&g, &rhs, &bounds)?;
+        let a = if self.exponent == 2.0 {
+            match active_set(&g, &rhs, &bounds) {
+                Some(a) => a,
+                None => {
+                    let a0 = self.interior_point(&g, &rhs, &bounds)?;
+                    polish(&g, &rhs, &bounds, &a0).unwrap_or(a0)
+                }
+            }
+        } else {
+            self.interior_point(&g, &rhs, &bounds)?
+        };
+        let residual_nm = self.moments_moving(data, q, u, &a)?;
+        data.refresh(model);
+        let forces_n = (0..nm).map(|i| data.muscle(i).tendon_force).collect();
+        let objective = a.iter().map(|v| v.powf(self.exponent)).sum();
+        Ok(Statics {
+            q: q.to_vec(),
+            activations: a,
+            forces_n,
+            residual_nm,
+            objective,
+        })
+    }
+
+    /// The balance as a linear system in the activations: G (per muscle,
+    /// the moment per unit activation on every DoF), the right-hand side of
+    /// G·a = rhs, and the bounds.
+    #[allow(clippy::type_complexity)]
+    fn problem(
+        &self,
+        data: &mut Data,
+        q: &[f64],
+        u: &[f64],
+    ) -> Result<(Vec<Vec<f64>>, Vec<f64>, Vec<(f64, f64)>), ControlError> {
+        let model = self.model;
+        let nd = model.dof_count();
+        let nm = model.muscles.len();
         let bounds = self.bounds();
         let lo: Vec<f64> = bounds.iter().map(|b| b.0).collect();
         // τ(a) = τ(lo) + G·(a − lo), exactly: the forces are affine in a.
@@ -185,24 +239,7 @@ impl<'m> StaticOptimizer<'m> {
         let rhs: Vec<f64> = (0..nd)
             .map(|k| (0..nm).map(|m| g[m][k] * lo[m]).sum::<f64>() - tau0[k])
             .collect();
-        self.check_reachable(&g, &rhs, &bounds)?;
-        let a0 = self.interior_point(&g, &rhs, &bounds)?;
-        let a = if self.exponent == 2.0 {
-            polish(&g, &rhs, &bounds, &a0).unwrap_or(a0)
-        } else {
-            a0
-        };
-        let residual_nm = self.moments_moving(data, q, u, &a)?;
-        data.refresh(model);
-        let forces_n = (0..nm).map(|i| data.muscle(i).tendon_force).collect();
-        let objective = a.iter().map(|v| v.powf(self.exponent)).sum();
-        Ok(Statics {
-            q: q.to_vec(),
-            activations: a,
-            forces_n,
-            residual_nm,
-            objective,
-        })
+        Ok((g, rhs, bounds))
     }
 
     /// A typed error for a coordinate whose moment no activations in the
@@ -364,6 +401,84 @@ fn csc(rows: &[Vec<f64>], cols: usize) -> CscMatrix<f64> {
     CscMatrix::new(rows.len(), cols, colptr, rowval, nzval)
 }
 
+/// p = 2 by a primal active-set method: the least-norm solution on the
+/// muscles not held at a bound, the worst bound violation held, the
+/// bound whose multiplier has the wrong sign released, until the
+/// Karush–Kuhn–Tucker conditions hold. A few 6 × 6 solves instead of an
+/// interior-point run (the controller's every step); `None` where it does
+/// not settle within its iterations or the system is singular, and the
+/// interior point decides.
+fn active_set(g: &[Vec<f64>], rhs: &[f64], bounds: &[(f64, f64)]) -> Option<Vec<f64>> {
+    let nm = bounds.len();
+    let nd = rhs.len();
+    // Held muscles: Some(bound value).
+    let mut held: Vec<Option<f64>> = vec![None; nm];
+    for _ in 0..4 * nm {
+        let free: Vec<usize> = (0..nm).filter(|&m| held[m].is_none()).collect();
+        let rows: Vec<usize> = (0..nd)
+            .filter(|&k| free.iter().any(|&m| g[m][k] != 0.0))
+            .collect();
+        // A moment no free muscle moves must already balance.
+        let mut r: Vec<f64> = rhs.to_vec();
+        for (m, h) in held.iter().enumerate() {
+            if let Some(v) = h {
+                for (rk, gk) in r.iter_mut().zip(&g[m]) {
+                    *rk -= gk * v;
+                }
+            }
+        }
+        let scale = rhs
+            .iter()
+            .chain(g.iter().flatten())
+            .fold(0.0f64, |w, v| w.max(v.abs()));
+        if (0..nd).any(|k| !rows.contains(&k) && r[k].abs() > 1e-12 * scale) {
+            return None;
+        }
+        let n = rows.len();
+        let mut gram = vec![vec![0.0; n]; n];
+        for (i, &ki) in rows.iter().enumerate() {
+            for (j, &kj) in rows.iter().enumerate() {
+                gram[i][j] = free.iter().map(|&m| g[m][ki] * g[m][kj]).sum();
+            }
+        }
+        let y = solve_dense(gram, rows.iter().map(|&k| r[k]).collect())?;
+        let dual = |m: usize| -> f64 { rows.iter().zip(&y).map(|(&k, yk)| g[m][k] * yk).sum() };
+        let a: Vec<f64> = (0..nm)
+            .map(|m| held[m].unwrap_or_else(|| dual(m)))
+            .collect();
+        // Primal: hold the free muscle furthest outside its bounds.
+        let worst = free
+            .iter()
+            .map(|&m| {
+                let (lo, hi) = bounds[m];
+                (m, (lo - a[m]).max(a[m] - hi))
+            })
+            .filter(|&(_, v)| v > 0.0)
+            .max_by(|x, y| x.1.total_cmp(&y.1));
+        if let Some((m, _)) = worst {
+            let (lo, hi) = bounds[m];
+            held[m] = Some(if a[m] < lo { lo } else { hi });
+            continue;
+        }
+        // Dual: the objective's slope 2a − Gᵀy must push a held muscle into
+        // its bound (≥ 0 at the lower, ≤ 0 at the upper); release the worst.
+        let wrong = (0..nm)
+            .filter_map(|m| {
+                let v = held[m]?;
+                let slope = 2.0 * v - 2.0 * dual(m);
+                let at_lo = v == bounds[m].0;
+                let bad = if at_lo { -slope } else { slope };
+                (bad > 1e-12 * (1.0 + v.abs())).then_some((m, bad))
+            })
+            .max_by(|x, y| x.1.total_cmp(&y.1));
+        match wrong {
+            Some((m, _)) => held[m] = None,
+            None => return Some(a),
+        }
+    }
+    None
+}
+
 /// p = 2: the exact minimiser on the interior point's active set. With
 /// the muscles at a bound held there, the free ones solve min Σ a² s.t.
 /// G_F a_F = r, i.e. a_F = G_Fᵀ (G_F G_Fᵀ)⁻¹ r; `None` if that leaves the
@@ -436,4 +551,106 @@ fn solve_dense(mut m: Vec<Vec<f64>>, mut b: Vec<f64>) -> Option<Vec<f64>> {
         x[c] = (b[c] - s) / m[c][c];
     }
     Some(x)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+
+    use super::*;
+
+    /// On the plant's own problems (25 targets over the training range, at
+    /// rest and turning) the active-set method settles and agrees with the
+    /// interior point (polished).
+    #[test]
+    fn the_active_set_method_solves_the_plants_problems() {
+        let model = ocular_model::default_model().unwrap();
+        let opt = StaticOptimizer::new(&model);
+        let task = targets_ahead(&model);
+        for dy in [-0.16, -0.08, 0.0, 0.08, 0.16] {
+            for dz in [-0.32, -0.16, 0.0, 0.16, 0.32] {
+                let pose = crate::gaze_pose(&model, task(dy, dz)).unwrap();
+                for speed in [0.0, 3.0] {
+                    let u: Vec<f64> = (0..model.dof_count())
+                        .map(|k| speed * ((k % 3) as f64 - 1.0))
+                        .collect();
+                    let mut data = Data::new(&model);
+                    let (g, rhs, bounds) = opt.problem(&mut data, &pose.q, &u).unwrap();
+                    if opt.check_reachable(&g, &rhs, &bounds).is_err() {
+                        continue;
+                    }
+                    let fast = active_set(&g, &rhs, &bounds)
+                        .unwrap_or_else(|| panic!("({dy}, {dz}), speed {speed}: no settle"));
+                    let a0 = opt.interior_point(&g, &rhs, &bounds).unwrap();
+                    let slow = polish(&g, &rhs, &bounds, &a0).unwrap_or(a0);
+                    for (x, y) in fast.iter().zip(&slow) {
+                        assert!((x - y).abs() < 1e-7, "{fast:?} vs {slow:?}");
+                    }
+                }
+            }
+        }
+    }
+
+    /// The fixation task's target for offset (dy, dz): 1 m ahead of the
+    /// point between the eye centres (as the `ball` body places it in the
+    /// paper's model, whose origin is there up to the ball's offset).
+    fn targets_ahead(model: &Model) -> impl Fn(f64, f64) -> DVec3 + '_ {
+        let mut d = Data::new(model);
+        d.refresh(model);
+        let at = |n: &str| d.marker_position(model, model.marker_index(n).unwrap());
+        let mid = 0.5 * (at("REye") + at("LEye"));
+        move |dy, dz| mid + DVec3::new(1.0, dy, dz)
+    }
+
+    /// The active-set method and the interior point (polished) agree
+    /// wherever the active set settles, on random feasible problems of the
+    /// plant's shape (two eyes, six muscles and three moments each; where
+    /// holding muscles leaves an eye fewer than three free ones the 6 × 6
+    /// system is singular and the interior point decides).
+    #[test]
+    fn the_active_set_method_agrees_with_the_interior_point() {
+        let model = ocular_model::default_model().unwrap();
+        let opt = StaticOptimizer::new(&model);
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut uniform = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut agreed = 0;
+        for _ in 0..200 {
+            let mut g = vec![vec![0.0; 6]; 12];
+            for (m, col) in g.iter_mut().enumerate() {
+                let eye = m / 6;
+                for k in 0..3 {
+                    col[3 * eye + k] = 0.02 * (2.0 * uniform() - 1.0);
+                }
+            }
+            let bounds = vec![(0.001, 1.0); 12];
+            // A feasible point, some muscles at their lower bound.
+            let a: Vec<f64> = (0..12)
+                .map(|_| {
+                    if uniform() < 0.3 {
+                        0.001
+                    } else {
+                        0.001 + 0.5 * uniform()
+                    }
+                })
+                .collect();
+            let rhs: Vec<f64> = (0..6)
+                .map(|k| (0..12).map(|m| g[m][k] * a[m]).sum())
+                .collect();
+            let fast = active_set(&g, &rhs, &bounds);
+            let a0 = opt.interior_point(&g, &rhs, &bounds).unwrap();
+            let slow = polish(&g, &rhs, &bounds, &a0).unwrap_or(a0);
+            if let Some(fast) = fast {
+                agreed += 1;
+                for (x, y) in fast.iter().zip(&slow) {
+                    assert!((x - y).abs() < 1e-7, "{fast:?} vs {slow:?}");
+                }
+            }
+        }
+        assert!(agreed > 0);
+    }
 }

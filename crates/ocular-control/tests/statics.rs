@@ -364,13 +364,21 @@ fn opensim_holds_the_static_pose_for_a_second() {
             continue;
         }
         cases += 1;
-        let case: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let case: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
         let (dy, dz) = (case["dy"].as_f64().unwrap(), case["dz"].as_f64().unwrap());
-        let s = opt.solve(&gaze_pose(&m, target(dy, dz)).unwrap().q).unwrap();
+        let s = opt
+            .solve(&gaze_pose(&m, target(dy, dz)).unwrap().q)
+            .unwrap();
         for (i, mu) in case["muscles"].as_array().unwrap().iter().enumerate() {
             assert_eq!(mu["name"].as_str().unwrap(), m.muscles[i].name);
             let want = mu["activation"].as_f64().unwrap();
-            assert!((s.activations[i] - want).abs() < 1e-9, "{}: {} vs {want}", path.display(), s.activations[i]);
+            assert!(
+                (s.activations[i] - want).abs() < 1e-9,
+                "{}: {} vs {want}",
+                path.display(),
+                s.activations[i]
+            );
         }
         let csv_path = path.with_extension("opensim.csv");
         let mut rd = csv::Reader::from_path(&csv_path).unwrap();
@@ -388,8 +396,34 @@ fn opensim_holds_the_static_pose_for_a_second() {
                 .iter()
                 .map(|r| angle(point(r, g) - point(r, c), start).to_degrees())
                 .fold(0.0f64, f64::max);
-            assert!(worst <= 0.05, "{}: OpenSim's {g} drifts {worst}°", csv_path.display());
+            assert!(
+                worst <= 0.05,
+                "{}: OpenSim's {g} drifts {worst}°",
+                csv_path.display()
+            );
         }
     }
     assert_eq!(cases, 4, "golden cases in {}", dir.display());
+}
+
+/// The moment-arm probing the controller uses gives the same statics as
+/// probing each muscle, with exact paths, at rest and turning.
+#[test]
+fn moment_arm_probing_equals_per_muscle_probing() {
+    let m = model();
+    let (slow, fast) = (
+        StaticOptimizer::new(&m),
+        StaticOptimizer::new(&m).with_moment_arms(true),
+    );
+    for (t, speed) in [(target(0.1, -0.1), 0.0), (target(-0.16, 0.32), 2.0)] {
+        let p = gaze_pose(&m, t).unwrap();
+        let u: Vec<f64> = (0..m.dof_count())
+            .map(|k| speed * ((k % 3) as f64 - 1.0))
+            .collect();
+        let a = slow.solve_moving(&mut Data::new(&m), &p.q, &u).unwrap();
+        let b = fast.solve_moving(&mut Data::new(&m), &p.q, &u).unwrap();
+        for (x, y) in a.activations.iter().zip(&b.activations) {
+            assert!((x - y).abs() < 1e-9, "{x} vs {y}");
+        }
+    }
 }
