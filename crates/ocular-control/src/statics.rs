@@ -35,8 +35,9 @@ pub struct Statics {
 /// forces at zero fibre velocity (whose active part is linear in
 /// activation), passive fibre forces, orbital tissue and gravity. With
 /// those linear in a, the problem is a quadratic program for p = 2 (solved
-/// by Clarabel's interior-point method, then polished on its active set to
-/// machine precision) and a power-cone program for other p ≥ 1.
+/// by a primal active-set method to machine precision, with Clarabel's
+/// interior point, polished on its active set, where that does not settle)
+/// and a power-cone program in Clarabel for other p ≥ 1.
 #[derive(Debug, Clone)]
 pub struct StaticOptimizer<'m> {
     model: &'m Model,

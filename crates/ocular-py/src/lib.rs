@@ -399,7 +399,13 @@ impl FixationEnv {
         let normalized = self.spec.config.normalized_actions;
         let a: Vec<f32> = u
             .iter()
-            .map(|&e| if normalized { (2.0 * e - 1.0) as f32 } else { e as f32 })
+            .map(|&e| {
+                if normalized {
+                    (2.0 * e - 1.0) as f32
+                } else {
+                    e as f32
+                }
+            })
             .collect();
         Ok(a.into_pyarray(py))
     }
