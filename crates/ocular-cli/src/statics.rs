@@ -21,7 +21,7 @@ pub struct Args {
     #[arg(long, conflicts_with = "target")]
     pub map: Option<PathBuf>,
     /// Activation exponent p of the objective Σ aᵖ (OpenSim's
-    /// `activation_exponent`; ≥ 1).
+    /// `activation_exponent`; > 1).
     #[arg(long, default_value_t = 2.0)]
     pub exponent: f64,
     /// Model file (.osim); default: the embedded paper model.

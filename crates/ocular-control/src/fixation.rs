@@ -1,9 +1,11 @@
 //! A model-based fixation controller: static optimisation at a commanded
 //! turning speed, with the activation dynamics inverted.
 
-use glam::{DMat3, DQuat, DVec3};
+use glam::DVec3;
 use ocular_model::Model;
 use ocular_sim::{activation_at, Data, CONTROL_STEP};
+
+use crate::listing::rotation_vector;
 
 use crate::{gaze_pose, ControlError, StaticOptimizer};
 
@@ -24,12 +26,14 @@ use crate::{gaze_pose, ControlError, StaticOptimizer};
 ///    Where no activations reach u*, u* is halved until they do;
 /// 4. the excitations whose activation dynamics bring each activation from
 ///    its current value to a* half way through the step (OpenSim's
-///    first-order dynamics, solved exactly by [`activation_at`]).
+///    first-order dynamics, solved exactly by [`activation_at`], inverted
+///    by regula falsi).
 #[derive(Debug, Clone)]
 pub struct FixationController<'m> {
     model: &'m Model,
     statics: StaticOptimizer<'m>,
     gain: f64,
+    control_step: f64,
 }
 
 impl<'m> FixationController<'m> {
@@ -43,7 +47,28 @@ impl<'m> FixationController<'m> {
             model,
             statics: StaticOptimizer::new(model).with_moment_arms(true),
             gain: Self::DEFAULT_GAIN,
+            control_step: CONTROL_STEP,
         }
+    }
+
+    /// For a plant stepped every `dt` seconds (the environment's
+    /// `control_step`; default 10 ms): the activation dynamics are
+    /// inverted over that step. With k·dt > 2 the loop would diverge, so
+    /// the gain must stay below 2/dt.
+    pub fn with_control_step(mut self, dt: f64) -> Result<Self, ControlError> {
+        if !(dt > 0.0 && dt.is_finite()) {
+            return Err(ControlError::Pose(format!(
+                "control step {dt} s: must be positive"
+            )));
+        }
+        if self.gain * dt > 2.0 {
+            return Err(ControlError::Pose(format!(
+                "gain {} 1/s with a control step of {dt} s: k·dt must stay at most 2",
+                self.gain
+            )));
+        }
+        self.control_step = dt;
+        Ok(self)
     }
 
     /// With speed gain `k`, 1/s (0 < k ≤ 200: a loop that reached u* at
@@ -66,6 +91,11 @@ impl<'m> FixationController<'m> {
         let model = self.model;
         let nd = model.dof_count();
         let goal = gaze_pose(model, target)?;
+        if data.q().len() != nd || data.activation_state().len() != model.muscles.len() {
+            return Err(ControlError::Pose(
+                "the plant's data belongs to another model".into(),
+            ));
+        }
         let q = data.q().to_vec();
         let u = data.u().to_vec();
         if q.iter().chain(&u).any(|v| !v.is_finite()) {
@@ -88,13 +118,13 @@ impl<'m> FixationController<'m> {
         let mut scale = 1.0;
         let statics = loop {
             let u_star: Vec<f64> = command.iter().map(|c| c * scale).collect();
-            match self.statics.solve_moving(&mut probe, &q, &u_star) {
-                Ok(s) => break s,
+            match self.statics.activations_moving(&mut probe, &q, &u_star) {
+                Ok(a) => break a,
                 Err(ControlError::Infeasible { .. }) if scale > 1e-3 => scale *= 0.5,
                 Err(e) => return Err(e),
             }
         };
-        let bounds = self.statics.bounds();
+        let bounds = self.statics.bounds()?;
         let now = data.activation_state();
         Ok(model
             .muscles
@@ -102,44 +132,52 @@ impl<'m> FixationController<'m> {
             .enumerate()
             .map(|(i, m)| {
                 let (lo, hi) = (m.min_control, m.max_control);
-                let want = statics.activations[i].clamp(bounds[i].0, bounds[i].1);
-                excitation_for(m, now[i], want, 0.5 * CONTROL_STEP, lo, hi)
+                let want = statics[i].clamp(bounds[i].0, bounds[i].1);
+                excitation_for(m, now[i], want, 0.5 * self.control_step, lo, hi)
             })
             .collect())
     }
 }
 
-/// The rotation vector (axis × angle, rad) of a rotation matrix.
-fn rotation_vector(r: DMat3) -> DVec3 {
-    let (axis, angle) = DQuat::from_mat3(&r).to_axis_angle();
-    if angle > std::f64::consts::PI {
-        axis * (angle - 2.0 * std::f64::consts::PI)
-    } else {
-        axis * angle
-    }
-}
-
 /// The excitation in [lo, hi] whose activation dynamics take `a0` to
-/// `want` after `t` seconds (the nearest bound where none does), by
-/// bisection: the activation reached grows with the excitation.
+/// `want` after `t` seconds (the nearest bound where none does). The
+/// activation reached grows with the excitation, so the Illinois
+/// variant of regula falsi on that bracket converges, to 10⁻¹² in
+/// activation, in a handful of evaluations.
 fn excitation_for(m: &ocular_model::Muscle, a0: f64, want: f64, t: f64, lo: f64, hi: f64) -> f64 {
     if m.ignore_activation_dynamics {
         return want.clamp(lo, hi);
     }
-    if activation_at(m, a0, lo, t) >= want {
+    let f = |e: f64| activation_at(m, a0, e, t) - want;
+    let (mut a, mut b) = (lo, hi);
+    let (mut fa, mut fb) = (f(a), f(b));
+    if fa >= 0.0 {
         return lo;
     }
-    if activation_at(m, a0, hi, t) <= want {
+    if fb <= 0.0 {
         return hi;
     }
-    let (mut a, mut b) = (lo, hi);
-    // 24 halvings: the excitation to 6·10⁻⁸, far below what moves the gaze.
-    for _ in 0..24 {
-        let mid = 0.5 * (a + b);
-        if activation_at(m, a0, mid, t) < want {
-            a = mid;
+    let mut side = 0i8;
+    for _ in 0..60 {
+        let c = (a * fb - b * fa) / (fb - fa);
+        let fc = f(c);
+        if fc.abs() <= 1e-12 || (b - a) <= 1e-12 {
+            return c;
+        }
+        if fc < 0.0 {
+            a = c;
+            fa = fc;
+            if side == -1 {
+                fb *= 0.5;
+            }
+            side = -1;
         } else {
-            b = mid;
+            b = c;
+            fb = fc;
+            if side == 1 {
+                fa *= 0.5;
+            }
+            side = 1;
         }
     }
     0.5 * (a + b)

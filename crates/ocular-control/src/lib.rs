@@ -17,7 +17,7 @@
 //!
 //! let model = ocular_model::default_model()?;
 //! // A target 1 m ahead of the right eye (+x), 5 cm up (+y), 10 cm
-//! // towards the right side (−z).
+//! // towards the left eye's side (−z).
 //! let mut rest = ocular_sim::Data::new(&model);
 //! rest.refresh(&model);
 //! let eye = rest.marker_position(&model, model.marker_index("REye").ok_or("no REye")?);

@@ -38,7 +38,7 @@ pub fn gaze_pose(model: &Model, target: DVec3) -> Result<GazePose, ControlError>
             q[k] = c.default_value;
         }
     }
-    let mut rotation_vector = [DVec3::ZERO; 2];
+    let mut rotations = [DVec3::ZERO; 2];
     let mut gaze_error_rad = [0.0; 2];
     for (e, (centre, pog)) in EYES.iter().enumerate() {
         let marker = |n: &str| {
@@ -74,9 +74,14 @@ pub fn gaze_pose(model: &Model, target: DVec3) -> Result<GazePose, ControlError>
         // the pivot this is exact; otherwise the centre moves with the eye
         // and a few fixed-point passes re-aim from where it lands.
         let mut rot = DQuat::IDENTITY;
+        let mut aim = DVec3::ZERO;
         for _ in 0..20 {
             let centre_now = pose_from_rotation(joint, rest, rot).apply(c.location);
             let t = (target - centre_now).normalize_or_zero();
+            if (t - aim).length() < 1e-15 {
+                break;
+            }
+            aim = t;
             rot = DQuat::from_rotation_arc(f0, t);
         }
         let want = DMat3::from_quat(rot) * rest.rotation;
@@ -101,15 +106,29 @@ pub fn gaze_pose(model: &Model, target: DVec3) -> Result<GazePose, ControlError>
         let los = now.apply(p.location) - now.apply(c.location);
         let t = target - now.apply(c.location);
         gaze_error_rad[e] = angle(los, t);
-        let (axis, angle) =
-            DQuat::from_mat3(&(now.rotation * rest.rotation.transpose())).to_axis_angle();
-        rotation_vector[e] = axis * angle;
+        rotations[e] = rotation_vector(now.rotation * rest.rotation.transpose());
     }
     Ok(GazePose {
         q,
-        rotation_vector,
+        rotation_vector: rotations,
         gaze_error_rad,
     })
+}
+
+/// The rotation vector (axis × angle, rad, angle in [0, π]) of a rotation
+/// matrix, accurate for small angles (2·atan2(|v|, w)·v/|v| of its unit
+/// quaternion, → 2v/w as |v| → 0).
+pub(crate) fn rotation_vector(r: DMat3) -> DVec3 {
+    let mut q = DQuat::from_mat3(&r).normalize();
+    if q.w < 0.0 {
+        q = -q;
+    }
+    let v = DVec3::new(q.x, q.y, q.z);
+    let s = v.length();
+    if s < 1e-300 {
+        return 2.0 * v / q.w.max(1e-300);
+    }
+    v * (2.0 * s.atan2(q.w) / s)
 }
 
 /// The angle between two vectors, rad, accurate near zero (unlike acos).
@@ -134,11 +153,8 @@ fn pose_from_rotation(
 /// The joint angles whose body rotation is `want` (ground), by Newton's
 /// method on the rotation error with a central-difference Jacobian.
 fn solve_angles(joint: &ocular_model::RotatingJoint, want: DMat3) -> Result<DVec3, ControlError> {
-    let error = |q: DVec3| -> DVec3 {
-        let r = joint.body_pose(q).rotation * want.transpose();
-        let (axis, angle) = DQuat::from_mat3(&r).to_axis_angle();
-        axis * angle
-    };
+    let error =
+        |q: DVec3| -> DVec3 { rotation_vector(joint.body_pose(q).rotation * want.transpose()) };
     let mut q = DVec3::ZERO;
     for _ in 0..50 {
         let e = error(q);

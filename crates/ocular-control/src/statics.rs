@@ -33,11 +33,14 @@ pub struct Statics {
 /// The moments are the plant's own ([`ocular_sim::Data::state_derivative`]
 /// with every speed zero, times the globe's inertia): rigid-tendon muscle
 /// forces at zero fibre velocity (whose active part is linear in
-/// activation), passive fibre forces, orbital tissue and gravity. With
+/// activation), passive fibre forces, orbital tissue and gravity. (Turning,
+/// in [`Self::solve_moving`], the forces stay affine unless fibre damping
+/// pulls a fibre's force to its floor of zero; the paper's model has no
+/// fibre damping.) With
 /// those linear in a, the problem is a quadratic program for p = 2 (solved
 /// by a primal active-set method to machine precision, with Clarabel's
 /// interior point, polished on its active set, where that does not settle)
-/// and a power-cone program in Clarabel for other p ≥ 1.
+/// and a power-cone program in Clarabel for other p > 1.
 #[derive(Debug, Clone)]
 pub struct StaticOptimizer<'m> {
     model: &'m Model,
@@ -69,11 +72,11 @@ impl<'m> StaticOptimizer<'m> {
     }
 
     /// With activation exponent `p` (OpenSim's `activation_exponent`;
-    /// p ≥ 1 keeps the problem convex).
+    /// p > 1: convex, and inside the power cone's range).
     pub fn with_exponent(mut self, p: f64) -> Result<Self, ControlError> {
-        if !(p >= 1.0 && p.is_finite()) {
+        if !(p > 1.0 && p.is_finite()) {
             return Err(ControlError::Pose(format!(
-                "activation exponent {p}: must be a finite number ≥ 1"
+                "activation exponent {p}: must be a finite number > 1"
             )));
         }
         self.exponent = p;
@@ -83,15 +86,23 @@ impl<'m> StaticOptimizer<'m> {
     /// Each muscle's activation bounds: [max(a_min, min_control),
     /// min(1, max_control)], so that holding the excitations at the
     /// activations keeps them there.
-    pub(crate) fn bounds(&self) -> Vec<(f64, f64)> {
+    pub(crate) fn bounds(&self) -> Result<Vec<(f64, f64)>, ControlError> {
         self.model
             .muscles
             .iter()
             .map(|m| {
-                (
+                let (lo, hi) = (
                     m.minimum_activation.max(m.min_control),
                     m.max_control.min(1.0),
-                )
+                );
+                if lo <= hi {
+                    Ok((lo, hi))
+                } else {
+                    Err(ControlError::Model(format!(
+                        "activation range in muscle {}: max(minimum_activation, min_control) = {lo} exceeds min(1, max_control) = {hi}",
+                        m.name
+                    )))
+                }
             })
             .collect()
     }
@@ -166,9 +177,36 @@ impl<'m> StaticOptimizer<'m> {
         q: &[f64],
         u: &[f64],
     ) -> Result<Statics, ControlError> {
+        let a = self.activations_moving(data, q, u)?;
+        let model = self.model;
+        let nm = model.muscles.len();
+        let residual_nm = self.moments_moving(data, q, u, &a)?;
+        data.refresh(model);
+        let forces_n = (0..nm).map(|i| data.muscle(i).tendon_force).collect();
+        let objective = a.iter().map(|v| v.powf(self.exponent)).sum();
+        Ok(Statics {
+            q: q.to_vec(),
+            activations: a,
+            forces_n,
+            residual_nm,
+            objective,
+        })
+    }
+
+    /// [`Self::solve_moving`]'s activations alone (no residual or forces).
+    pub(crate) fn activations_moving(
+        &self,
+        data: &mut Data,
+        q: &[f64],
+        u: &[f64],
+    ) -> Result<Vec<f64>, ControlError> {
         let model = self.model;
         let nd = model.dof_count();
-        let nm = model.muscles.len();
+        if data.q().len() != nd || data.activation_state().len() != model.muscles.len() {
+            return Err(ControlError::Pose(
+                "the plant's data belongs to another model".into(),
+            ));
+        }
         if q.len() != nd || u.len() != nd {
             return Err(ControlError::Pose(format!(
                 "{} angles and {} speeds for {nd} degrees of freedom",
@@ -178,6 +216,14 @@ impl<'m> StaticOptimizer<'m> {
         }
         if q.iter().chain(u).any(|v| !v.is_finite()) {
             return Err(ControlError::Pose("an angle or speed is not finite".into()));
+        }
+        // An elastic tendon's force is not affine in activation at a pose:
+        // its fibre length moves with it.
+        if let Some(m) = model.muscles.iter().find(|m| !m.ignore_tendon_compliance) {
+            return Err(ControlError::Model(format!(
+                "rigid tendon in muscle {} (static optimisation assumes rigid tendons, as the paper's model has)",
+                m.name
+            )));
         }
         let (g, rhs, bounds) = self.problem(data, q, u)?;
         self.check_reachable(&g, &rhs, &bounds)?;
@@ -192,17 +238,7 @@ impl<'m> StaticOptimizer<'m> {
         } else {
             self.interior_point(&g, &rhs, &bounds)?
         };
-        let residual_nm = self.moments_moving(data, q, u, &a)?;
-        data.refresh(model);
-        let forces_n = (0..nm).map(|i| data.muscle(i).tendon_force).collect();
-        let objective = a.iter().map(|v| v.powf(self.exponent)).sum();
-        Ok(Statics {
-            q: q.to_vec(),
-            activations: a,
-            forces_n,
-            residual_nm,
-            objective,
-        })
+        Ok(a)
     }
 
     /// The balance as a linear system in the activations: G (per muscle,
@@ -218,22 +254,40 @@ impl<'m> StaticOptimizer<'m> {
         let model = self.model;
         let nd = model.dof_count();
         let nm = model.muscles.len();
-        let bounds = self.bounds();
+        let bounds = self.bounds()?;
         let lo: Vec<f64> = bounds.iter().map(|b| b.0).collect();
         // τ(a) = τ(lo) + G·(a − lo), exactly: the forces are affine in a.
         let tau0 = self.moments_moving(data, q, u, &lo)?;
         let mut g = vec![vec![0.0; nd]; nm];
-        for m in 0..nm {
-            let mut a = lo.clone();
-            a[m] = bounds[m].1;
-            let t = self.moments_moving(data, q, u, &a)?;
-            let span = bounds[m].1 - bounds[m].0;
-            for k in 0..nd {
-                g[m][k] = if span > 0.0 {
-                    (t[k] - tau0[k]) / span
-                } else {
-                    0.0
-                };
+        if self.moment_arms {
+            let f_lo: Vec<f64> = (0..nm).map(|i| data.muscle(i).tendon_force).collect();
+            let arms: Vec<Vec<f64>> = (0..nm).map(|i| data.moment_arms(model, i)).collect();
+            let hi: Vec<f64> = bounds.iter().map(|b| b.1).collect();
+            self.moments_moving(data, q, u, &hi)?;
+            for m in 0..nm {
+                let span = bounds[m].1 - bounds[m].0;
+                let df = data.muscle(m).tendon_force - f_lo[m];
+                for k in 0..nd {
+                    g[m][k] = if span > 0.0 {
+                        arms[m][k] * df / span
+                    } else {
+                        0.0
+                    };
+                }
+            }
+        } else {
+            for m in 0..nm {
+                let mut a = lo.clone();
+                a[m] = bounds[m].1;
+                let t = self.moments_moving(data, q, u, &a)?;
+                let span = bounds[m].1 - bounds[m].0;
+                for k in 0..nd {
+                    g[m][k] = if span > 0.0 {
+                        (t[k] - tau0[k]) / span
+                    } else {
+                        0.0
+                    };
+                }
             }
         }
         // Balance: Σₘ G[m]·a_m = G·lo − τ(lo) =: rhs.
@@ -474,7 +528,15 @@ fn active_set(g: &[Vec<f64>], rhs: &[f64], bounds: &[(f64, f64)]) -> Option<Vec<
             .max_by(|x, y| x.1.total_cmp(&y.1));
         match wrong {
             Some((m, _)) => held[m] = None,
-            None => return Some(a),
+            None => {
+                // A nearly singular free set can return an inaccurate y:
+                // accept only a balance the interior point could not beat.
+                let ok = (0..nd).all(|k| {
+                    let got: f64 = (0..nm).map(|m| g[m][k] * a[m]).sum();
+                    (got - rhs[k]).abs() <= 1e-12 * scale
+                });
+                return ok.then_some(a);
+            }
         }
     }
     None
@@ -568,6 +630,7 @@ mod tests {
         let model = ocular_model::default_model().unwrap();
         let opt = StaticOptimizer::new(&model);
         let task = targets_ahead(&model);
+        let mut solved = 0;
         for dy in [-0.16, -0.08, 0.0, 0.08, 0.16] {
             for dz in [-0.32, -0.16, 0.0, 0.16, 0.32] {
                 let pose = crate::gaze_pose(&model, task(dy, dz)).unwrap();
@@ -587,9 +650,11 @@ mod tests {
                     for (x, y) in fast.iter().zip(&slow) {
                         assert!((x - y).abs() < 1e-7, "{fast:?} vs {slow:?}");
                     }
+                    solved += 1;
                 }
             }
         }
+        assert!(solved >= 45, "{solved} of 50 problems reachable");
     }
 
     /// The fixation task's target for offset (dy, dz): 1 m ahead of the

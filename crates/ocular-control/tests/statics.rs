@@ -114,8 +114,9 @@ fn statics_balance_every_moment_at_the_least_effort() {
                 t.iter().zip(&base).map(|(x, y)| (x - y) / 0.5).collect()
             })
             .collect();
+        let hi: Vec<f64> = m.muscles.iter().map(|mu| mu.max_control.min(1.0)).collect();
         let free: Vec<usize> = (0..m.muscles.len())
-            .filter(|&i| s.activations[i] > lo[i] + 1e-6)
+            .filter(|&i| s.activations[i] > lo[i] + 1e-6 && s.activations[i] < hi[i] - 1e-6)
             .collect();
         let nd = m.dof_count();
         // Least squares for λ on the free muscles: (G_F G_Fᵀ) λ = G_F·2a_F.
@@ -136,10 +137,15 @@ fn statics_balance_every_moment_at_the_least_effort() {
                     (grad - gl).abs() <= 1e-5 * scale,
                     "{t}: muscle {i}: 2a = {grad}, Gᵀλ = {gl}"
                 );
-            } else {
+            } else if s.activations[i] <= lo[i] + 1e-6 {
                 assert!(
                     grad >= gl - 1e-5 * scale,
-                    "{t}: muscle {i} at its bound: 2a = {grad} < Gᵀλ = {gl}"
+                    "{t}: muscle {i} at its lower bound: 2a = {grad} < Gᵀλ = {gl}"
+                );
+            } else {
+                assert!(
+                    grad <= gl + 1e-5 * scale,
+                    "{t}: muscle {i} at its upper bound: 2a = {grad} > Gᵀλ = {gl}"
                 );
             }
         }
@@ -277,12 +283,23 @@ fn unreachable_targets_and_unbalanceable_poses_give_typed_errors() {
         }
         e => panic!("expected Infeasible, got {e}"),
     }
+    // Elastic tendons are refused by name.
+    let mut elastic = m.clone();
+    elastic.muscles[3].ignore_tendon_compliance = false;
+    let err = StaticOptimizer::new(&elastic)
+        .solve(&gaze_pose(&m, target(0.0, 0.0)).unwrap().q)
+        .unwrap_err();
+    assert!(
+        matches!(err, ControlError::Model(_)) && err.to_string().contains(&m.muscles[3].name),
+        "{err}"
+    );
     // Bad inputs.
     assert!(StaticOptimizer::new(&m).solve(&[0.0; 2]).is_err());
     assert!(StaticOptimizer::new(&m)
         .solve(&vec![f64::NAN; m.dof_count()])
         .is_err());
     assert!(StaticOptimizer::new(&m).with_exponent(0.5).is_err());
+    assert!(StaticOptimizer::new(&m).with_exponent(1.0).is_err());
 }
 
 #[test]

@@ -392,6 +392,7 @@ impl FixationEnv {
     ) -> PyResult<Bound<'py, PyArray1<f32>>> {
         let c = ocular_control::FixationController::new(self.inner.model())
             .with_gain(gain.unwrap_or(ocular_control::FixationController::DEFAULT_GAIN))
+            .and_then(|c| c.with_control_step(self.inner.env_config().control_step))
             .map_err(|e| ConfigError::new_err(e.to_string()))?;
         let u = c
             .excitations(self.inner.data(), self.inner.task().target_position())

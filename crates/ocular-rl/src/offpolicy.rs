@@ -495,16 +495,15 @@ impl Core {
         });
         let end = t.terminated || t.truncated;
         while q.len() == self.n_step || (end && !q.is_empty()) {
+            // ret = Σₖ γᵏ rₖ; w ends at γᵐ⁻¹, the last reward's weight.
             let (mut ret, mut w) = (0.0f32, 1.0f32);
-            for p in q.iter() {
+            for (k, p) in q.iter().enumerate() {
+                if k > 0 {
+                    w *= self.gamma;
+                }
                 ret += w * p.reward;
-                w *= self.gamma;
             }
-            let done = if t.terminated {
-                1.0
-            } else {
-                1.0 - w / self.gamma
-            };
+            let done = if t.terminated { 1.0 } else { 1.0 - w };
             let next = &q[q.len() - 1].next;
             let head = &q[0];
             self.replay

@@ -181,6 +181,7 @@ impl Policy {
             PolicyNet::FixationController { gain } => {
                 let c = ocular_control::FixationController::new(env.model())
                     .with_gain(*gain)
+                    .and_then(|c| c.with_control_step(env.env_config().control_step))
                     .map_err(|e| RlError::Config(e.to_string()))?;
                 let u = c
                     .excitations(env.data(), env.task().target_position())

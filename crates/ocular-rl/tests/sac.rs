@@ -317,3 +317,33 @@ fn the_exported_actor_acts_as_the_learners_mode() {
     }
     assert!(policy.act(&[0.0; 5]).is_err(), "wrong width");
 }
+
+/// With γ = 0 the n-step return is the first reward, and nothing is NaN.
+#[test]
+fn n_step_returns_with_no_discount_are_the_first_reward() {
+    let config = SacConfig {
+        n_step: 3,
+        gamma: 0.0,
+        random_steps: 1000,
+        ..small()
+    };
+    let mut agent = Sac::new(config, 6, 0).unwrap();
+    let a = [0.5f32; 12];
+    for t in 0..4 {
+        let (o, next) = (vec![t as f32; 6], vec![(t + 1) as f32; 6]);
+        agent.record(&Transition {
+            env: 0,
+            obs: &o,
+            action: &a,
+            reward: 1.0 + t as f32,
+            next_obs: &next,
+            terminated: false,
+            truncated: t == 3,
+        });
+    }
+    let (t, _) = agent.replay().export();
+    assert_eq!(t["reward"].1, vec![1.0, 2.0, 3.0, 4.0]);
+    // Bootstrap weight γ(1 − done) = 0 for every stored return; the last
+    // (a one-step return) has done = 0, as without n-step returns.
+    assert_eq!(t["done"].1, vec![1.0, 1.0, 1.0, 0.0]);
+}
