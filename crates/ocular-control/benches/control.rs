@@ -12,6 +12,9 @@ fn bench(c: &mut Criterion) {
     let model = ocular_model::default_model().expect("embedded model");
     let task = ocular_env::Fixation::new(&model, &FixationConfig::default()).expect("task");
     let target = task.target_at_offset([0.1, -0.1]);
+    c.bench_function("gaze_pose", |b| {
+        b.iter(|| gaze_pose(&model, black_box(target)).expect("pose"))
+    });
     let opt = StaticOptimizer::new(&model);
     c.bench_function("statics_exact_paths", |b| {
         b.iter(|| {

@@ -150,38 +150,51 @@ fn pose_from_rotation(
     }
 }
 
-/// The joint angles whose body rotation is `want` (ground), by Newton's
-/// method on the rotation error with a central-difference Jacobian.
+/// The joint angles whose body rotation is `want` (ground), in closed
+/// form: the body's rotation is R_gf·Rx(q₁)·Ry(q₂)·Rz(q₃)·R_bmᵀ
+/// ([`ocular_model::RotatingJoint::body_pose`]), so the X-Y-Z angles are
+/// those of M = R_gfᵀ·want·R_bm, with M₀₂ = sin q₂, M₁₂ = −sin q₁ cos q₂,
+/// M₂₂ = cos q₁ cos q₂, M₀₁ = −cos q₂ sin q₃, M₀₀ = cos q₂ cos q₃.
 fn solve_angles(joint: &ocular_model::RotatingJoint, want: DMat3) -> Result<DVec3, ControlError> {
-    let error =
-        |q: DVec3| -> DVec3 { rotation_vector(joint.body_pose(q).rotation * want.transpose()) };
-    let mut q = DVec3::ZERO;
-    for _ in 0..50 {
-        let e = error(q);
-        if e.length() < 1e-13 {
-            return Ok(q);
-        }
-        let h = 1e-7;
-        let cols: [DVec3; 3] = std::array::from_fn(|k| {
-            let mut dq = DVec3::ZERO;
-            dq[k] = h;
-            (error(q + dq) - error(q - dq)) / (2.0 * h)
-        });
-        let jac = DMat3::from_cols(cols[0], cols[1], cols[2]);
-        if jac.determinant().abs() < 1e-12 {
-            return Err(ControlError::Target(
-                "the joint's angles are singular (gimbal lock) at this gaze".into(),
-            ));
-        }
-        q -= jac.inverse() * e;
+    let m = joint.ground_to_f.rotation.transpose() * want * joint.body_to_m.rotation;
+    // Element (row r, column c); glam's matrices are column-major.
+    let at = |r: usize, c: usize| m.col(c)[r];
+    let cos_q2 = at(1, 2).hypot(at(2, 2));
+    if cos_q2 < 1e-9 {
+        return Err(ControlError::Target(
+            "the joint's angles are singular (gimbal lock) at this gaze".into(),
+        ));
     }
-    let e = error(q);
-    if e.length() < 1e-10 {
-        Ok(q)
-    } else {
-        Err(ControlError::Target(format!(
-            "the joint angles did not converge (rotation error {:.2e} rad)",
-            e.length()
-        )))
+    Ok(DVec3::new(
+        (-at(1, 2)).atan2(at(2, 2)),
+        at(0, 2).atan2(cos_q2),
+        (-at(0, 1)).atan2(at(0, 0)),
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use super::*;
+
+    /// The closed form inverts the joint's kinematics on both globes, over
+    /// and beyond the coordinates' ranges.
+    #[test]
+    fn joint_angles_round_trip() {
+        let model = ocular_model::default_model().unwrap();
+        for joint in &model.joints {
+            for i in 0..=8 {
+                for j in 0..=8 {
+                    let q = DVec3::new(
+                        (i as f64 - 4.0) * 0.2,
+                        (j as f64 - 4.0) * 0.3,
+                        (i as f64 - j as f64) * 0.15,
+                    );
+                    let got = solve_angles(joint, joint.body_pose(q).rotation).unwrap();
+                    assert!((got - q).abs().max_element() < 1e-13, "{q} → {got}");
+                }
+            }
+        }
     }
 }

@@ -59,13 +59,13 @@ impl<'m> StaticOptimizer<'m> {
     }
 
     /// With `on`, the moment per unit activation comes from each muscle's
-    /// moment arms ([`ocular_sim::Data::moment_arms`], the exact geometry)
-    /// times its change of tendon force between two plant evaluations
-    /// (all muscles at their lower, then at their upper bound) instead of
-    /// one evaluation per muscle: 2 evaluations and 12 paths instead of 13
-    /// evaluations. The same numbers with exact paths (to round-off); with
-    /// tabulated paths the moment arms are the exact geometry's, the
-    /// forces the table's. The fixation controller uses it.
+    /// moment arms times its change of tendon force between two plant
+    /// evaluations (all muscles at their lower, then at their upper bound)
+    /// instead of one evaluation per muscle: 2 evaluations (and with exact
+    /// paths 12 more paths) instead of 13 evaluations. The same numbers (to round-off) with exact paths and
+    /// with a path table alike: the moment arms are those the plant
+    /// applies ([`ocular_sim::Data::applied_moment_arms`]). The fixation
+    /// controller uses it.
     pub fn with_moment_arms(mut self, on: bool) -> Self {
         self.moment_arms = on;
         self
@@ -261,7 +261,7 @@ impl<'m> StaticOptimizer<'m> {
         let mut g = vec![vec![0.0; nd]; nm];
         if self.moment_arms {
             let f_lo: Vec<f64> = (0..nm).map(|i| data.muscle(i).tendon_force).collect();
-            let arms: Vec<Vec<f64>> = (0..nm).map(|i| data.moment_arms(model, i)).collect();
+            let arms = data.applied_moment_arms(model);
             let hi: Vec<f64> = bounds.iter().map(|b| b.1).collect();
             self.moments_moving(data, q, u, &hi)?;
             for m in 0..nm {

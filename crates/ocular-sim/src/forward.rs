@@ -112,6 +112,44 @@ impl Data {
         }
         out
     }
+
+    /// Every muscle's moment arms (model order; each as in
+    /// [`Data::moment_arms`]) as the plant applies them at the current
+    /// state: the path table's values where the table gives that muscle's
+    /// path, the exact geometry's elsewhere. With a path table the plant's
+    /// moment of muscle `i` is then exactly its tendon force times entry
+    /// `i`, which [`Data::moment_arms`] (always exact) matches only to the
+    /// table's interpolation error.
+    pub fn applied_moment_arms(&mut self, model: &Model) -> Vec<Vec<f64>> {
+        self.refresh(model);
+        let nd = self.c.n_dof;
+        let table = self.path_table.clone();
+        (0..model.muscles.len())
+            .map(|i| {
+                let tabulated = table.as_deref().and_then(|t| {
+                    let (ti, s) = t.slot[i]?;
+                    let cell = &self.table_cells[ti];
+                    (cell.smooth >> s & 1 == 1).then(|| {
+                        let jt = &t.joints[ti];
+                        let v = if cell.branched >> s & 1 == 1 {
+                            jt.branch_values(s, cell).0
+                        } else {
+                            jt.unpack(s, &self.table_values[t.offset[ti]..])
+                        };
+                        (jt.first_dof, v)
+                    })
+                });
+                match tabulated {
+                    Some((b, v)) => {
+                        let mut out = vec![0.0; nd];
+                        out[b..b + 3].copy_from_slice(&v[4..7]);
+                        out
+                    }
+                    None => self.moment_arms(model, i),
+                }
+            })
+            .collect()
+    }
 }
 
 /// Value and speed of coordinate `ci` for state slices `q`, `u` (locked

@@ -601,6 +601,65 @@ fn moment_arms_come_from_the_exact_geometry_with_a_path_table_too() {
     }
 }
 
+/// The plant's moment on each globe per unit activation of one muscle,
+/// I·Δu̇ at rest, against that muscle's applied moment arms times its
+/// change of tendon force: with a path table the arms are the table's and
+/// the balance is exact; the table's arms stay within its tolerance of the
+/// exact geometry's, and with exact paths they are the exact ones.
+#[test]
+fn applied_moment_arms_are_those_the_plant_applies() {
+    let model = default_model().unwrap();
+    let nd = model.dof_count();
+    let mut s = run(&model, &pattern(10)).state().to_vec();
+    s[nd..2 * nd].iter_mut().for_each(|v| *v = 0.0);
+    let mut exact = Data::new(&model);
+    exact.set_state(&s).unwrap();
+    let mut table = Data::new(&model);
+    table.set_paths(&model, Paths::TABLE).unwrap();
+    table.set_state(&s).unwrap();
+    let exact_arms = exact.applied_moment_arms(&model);
+    for (i, arms) in exact_arms.iter().enumerate() {
+        assert_eq!(*arms, exact.moment_arms(&model, i));
+    }
+    let arms = table.applied_moment_arms(&model);
+    assert_ne!(arms, exact_arms, "the table gives no path here");
+    let moment = |d: &mut Data, i: usize, a: f64| -> (Vec<f64>, f64) {
+        let mut st = s.clone();
+        st[2 * nd + i] = a;
+        d.set_state(&st).unwrap();
+        let acc = d.state_derivative(&model);
+        let mut tau = vec![0.0; nd];
+        for joint in &model.joints {
+            let b = joint.first_dof;
+            let r_fb = joint.ground_to_f.rotation.transpose() * d.body_pose(joint.body).0;
+            let inertia = r_fb * joint.pivot_inertia * r_fb.transpose();
+            let t = inertia * DVec3::new(acc[nd + b], acc[nd + b + 1], acc[nd + b + 2]);
+            tau[b..b + 3].copy_from_slice(&t.to_array());
+        }
+        (tau, d.muscle(i).tendon_force)
+    };
+    for i in 0..model.muscles.len() {
+        for k in 0..nd {
+            assert!(
+                (arms[i][k] - exact_arms[i][k]).abs() < 2e-5,
+                "muscle {i}, DoF {k}: table {} vs exact {}",
+                arms[i][k],
+                exact_arms[i][k]
+            );
+        }
+        let (t0, f0) = moment(&mut table, i, 0.05);
+        let (t1, f1) = moment(&mut table, i, 0.95);
+        for k in 0..nd {
+            let want = arms[i][k] * (f1 - f0);
+            let got = t1[k] - t0[k];
+            assert!(
+                (got - want).abs() <= 1e-10 * want.abs().max(1e-6),
+                "muscle {i}, DoF {k}: {got:e} vs {want:e}"
+            );
+        }
+    }
+}
+
 #[test]
 fn fixed_steps_hand_a_tumbling_eye_over_instead_of_spinning_it_up() {
     // The bench's stream (episodes of 100 steps from rest, uniform random
