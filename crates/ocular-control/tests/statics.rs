@@ -347,7 +347,7 @@ fn the_fixation_controller_fixates_the_grid() {
                 ..Default::default()
             };
             env.reset(Some(0), Some(&reset)).unwrap();
-            let target = env.task().target_position();
+            let target = env.task().target_at(env.data().time);
             let mut devs = Vec::new();
             for k in 0..100 {
                 let u = controller.excitations(env.data(), target).unwrap();

@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use ocular_model::Model;
-use ocular_sim::{step_for, Data, DataState};
+use ocular_sim::{output, step_for, Data, DataState};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -63,6 +63,15 @@ pub struct EyeEnv<T = Fixation> {
     excitation: Vec<f64>,
     obs_space: BoxSpace,
     act_space: BoxSpace,
+    /// The sub-step trajectory, when recording ([`EyeEnv::record`]).
+    recording: Option<Recording>,
+}
+
+/// A trajectory recorded every `pieces`-th of a control step.
+#[derive(Debug, Clone)]
+struct Recording {
+    pieces: usize,
+    rows: Vec<Vec<f64>>,
 }
 
 impl EyeEnv<Fixation> {
@@ -142,9 +151,87 @@ impl<T: Task> EyeEnv<T> {
             clipped_total: 0,
             obs_space,
             act_space,
+            recording: None,
             model,
             config,
         })
+    }
+
+    /// Records the episode's trajectory every `sample_ms` ms (`None`: stop
+    /// recording), in [`EyeEnv::trajectory_columns`]: a row at reset and
+    /// one per sample. `sample_ms` must divide the control step. Each
+    /// sample's piece of the step is integrated as its own interval with
+    /// the environment's integrator (excitations held over the whole
+    /// control step, as always), so a fixed-step integrator takes its
+    /// substeps per piece: finer, and so at least as accurate as the
+    /// unrecorded step, but not bit for bit the same.
+    pub fn record(&mut self, sample_ms: Option<u32>) -> Result<(), EnvError> {
+        self.recording = match sample_ms {
+            None => None,
+            Some(k) => {
+                let pieces = self.config.control_step / (f64::from(k) * 1e-3);
+                let whole = pieces.round();
+                if k == 0 || whole < 1.0 || (pieces - whole).abs() > 1e-9 * whole {
+                    return Err(EnvError::InvalidConfig {
+                        field: "sample_ms",
+                        why: format!(
+                            "{k} ms does not divide the control step of {} ms",
+                            self.config.control_step * 1e3
+                        ),
+                    });
+                }
+                Some(Recording {
+                    pieces: whole as usize,
+                    rows: Vec::new(),
+                })
+            }
+        };
+        Ok(())
+    }
+
+    /// The recorded trajectory's columns: `ocular simulate`'s
+    /// ([`ocular_sim::output::columns`]) and the target's `target.x`,
+    /// `target.y`, `target.z` (m, ground).
+    pub fn trajectory_columns(&self) -> Vec<String> {
+        let mut c = output::columns(&self.model);
+        c.extend(["target.x", "target.y", "target.z"].map(String::from));
+        c
+    }
+
+    /// The rows recorded since the last reset (empty when not recording).
+    pub fn trajectory(&self) -> &[Vec<f64>] {
+        self.recording.as_ref().map_or(&[], |r| &r.rows)
+    }
+
+    fn record_row(&mut self) {
+        if self.recording.is_none() {
+            return;
+        }
+        let mut row = output::row(&self.model, &mut self.data);
+        let target = self
+            .task
+            .target_at_time(self.data.time)
+            .unwrap_or([f64::NAN; 3]);
+        row.extend(target);
+        if let Some(r) = self.recording.as_mut() {
+            r.rows.push(row);
+        }
+    }
+
+    /// One control step of the plant, in recorded pieces when recording.
+    fn advance(&mut self) -> Result<(), ocular_sim::SimError> {
+        let pieces = self.recording.as_ref().map_or(1, |r| r.pieces);
+        if pieces == 1 {
+            step_for(&self.model, &mut self.data, self.config.control_step)?;
+            self.record_row();
+            return Ok(());
+        }
+        let piece = self.config.control_step / pieces as f64;
+        for _ in 0..pieces {
+            step_for(&self.model, &mut self.data, piece)?;
+            self.record_row();
+        }
+        Ok(())
     }
 
     /// The model.
@@ -277,6 +364,10 @@ impl<T: Task> Env for EyeEnv<T> {
         self.steps = 0;
         self.clipped_total = 0;
         self.running = true;
+        if let Some(r) = self.recording.as_mut() {
+            r.rows.clear();
+        }
+        self.record_row();
         let mut info = Info::default();
         let obs = self.observe(&mut info);
         Ok((obs, info))
@@ -322,8 +413,12 @@ impl<T: Task> Env for EyeEnv<T> {
         );
         self.data.set_excitations(&self.model, &self.excitation)?;
         let mut plant_error = None;
-        if let Err(e) = step_for(&self.model, &mut self.data, self.config.control_step) {
+        let recorded = self.trajectory().len();
+        if let Err(e) = self.advance() {
             // The plant as it was, caches and counters included.
+            if let Some(r) = self.recording.as_mut() {
+                r.rows.truncate(recorded);
+            }
             self.data.rewind(&self.before)?;
             self.data.refresh(&self.model);
             (

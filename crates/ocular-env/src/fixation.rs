@@ -10,6 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{EnvConfig, PlantFailure, ENV_INTEGRATOR};
+use crate::motion::{Motion, MotionConfig, Schedule};
 use crate::task::{Info, ResetOptions, RewardTerms, Task};
 use crate::{BoxSpace, EnvError};
 
@@ -210,6 +211,12 @@ pub struct FixationConfig {
     /// model's own dynamics can run away in a tumbling globe). Default
     /// [`PlantFailure::Truncate`].
     pub plant_failure: PlantFailure,
+    /// How the target moves during the episode: the paper's fixed target,
+    /// or the saccade, pursuit and vergence tasks' schedules
+    /// ([`crate::motion`]). Default [`Motion::Fixed`].
+    pub motion: Motion,
+    /// The ranges the moving targets' schedules are drawn from.
+    pub movement: MotionConfig,
 }
 
 impl Default for FixationConfig {
@@ -229,11 +236,31 @@ impl Default for FixationConfig {
             integrator: ENV_INTEGRATOR,
             paths: Paths::TABLE,
             plant_failure: PlantFailure::default(),
+            motion: Motion::Fixed,
+            movement: MotionConfig::default(),
         }
     }
 }
 
 impl FixationConfig {
+    /// The defaults of the task with `motion`: the paper's for a fixed
+    /// target; for a moving one, 2 s episodes (3 s for pursuit, so that a
+    /// slow sinusoid shows its shape), the egocentric observation (it holds
+    /// the eyes' speeds) and the precision reward.
+    pub fn moving(motion: Motion) -> Self {
+        let base = Self::default();
+        match motion {
+            Motion::Fixed => base,
+            _ => Self {
+                motion,
+                max_steps: if motion == Motion::Pursuit { 300 } else { 200 },
+                observation: ObservationKind::Egocentric,
+                reward: RewardKind::Precision,
+                ..base
+            },
+        }
+    }
+
     /// The settings of the environment itself.
     pub fn env(&self) -> EnvConfig {
         EnvConfig {
@@ -262,9 +289,13 @@ pub struct Fixation {
     /// Per eye: its globe body and, in that body's frame, the line of sight
     /// (forward), up and right unit vectors at rest (egocentric observation).
     eye_frame: [(usize, [DVec3; 3]); 2],
+    /// The point midway between the eye centres at rest, in target
+    /// coordinates, m: where the moving targets' angles are taken.
+    cyclopean: [f64; 3],
     config: FixationConfig,
-    /// The episode's target coordinates (ball_tx, ball_ty, ball_tz), m.
-    target: [f64; 3],
+    /// The episode's target coordinates (ball_tx, ball_ty, ball_tz), m,
+    /// over time.
+    schedule: Schedule,
 }
 
 const COORD_BOUND: f32 = 2.0 * std::f32::consts::PI;
@@ -293,6 +324,7 @@ impl Fixation {
             });
         }
         config.precision.check()?;
+        config.movement.check()?;
         let marker = |n: &str| {
             model
                 .marker_index(n)
@@ -379,6 +411,13 @@ impl Fixation {
                 });
             }
         }
+        let cyclopean = {
+            let mut d = Data::new(model);
+            d.refresh(model);
+            let mid =
+                0.5 * (d.marker_position(model, centre[0]) + d.marker_position(model, centre[1]));
+            (mid - target_origin).to_array()
+        };
         Ok(Self {
             pog,
             centre,
@@ -387,8 +426,9 @@ impl Fixation {
             target_origin,
             target_range,
             eye_frame,
+            cyclopean,
             config: config.clone(),
-            target: config.nominal_target,
+            schedule: Schedule::Fixed(config.nominal_target),
         })
     }
 
@@ -404,14 +444,10 @@ impl Fixation {
         self.target_origin + DVec3::new(c[0], c[1] + dy, c[2] + dz)
     }
 
-    /// The episode's target, ground position, m.
-    pub fn target_position(&self) -> DVec3 {
-        self.target_ground()
-    }
-
-    /// The target in ground, m.
-    fn target_ground(&self) -> DVec3 {
-        self.target_origin + DVec3::from(self.target)
+    /// The episode's target at episode time `time` (s; the plant's
+    /// `Data::time`), ground position, m.
+    pub fn target_at(&self, time: f64) -> DVec3 {
+        self.target_origin + DVec3::from(self.schedule.at(time))
     }
 
     /// Ground positions of the PoG markers and eye-centre markers, (right,
@@ -429,15 +465,14 @@ impl Fixation {
     fn gaze_error(&self, model: &Model, data: &Data, e: usize) -> (f64, f64) {
         let (body, [forward, up, right]) = self.eye_frame[e];
         let centre = data.marker_position(model, self.centre[e]);
-        let t = data.body_pose(body).0.transpose() * (self.target_ground() - centre);
+        let t = data.body_pose(body).0.transpose() * (self.target_at(data.time) - centre);
         let (f, u, r) = (t.dot(forward), t.dot(up), t.dot(right));
         (r.atan2(f), u.atan2(f.hypot(r)))
     }
 
     /// The target's vergence, degrees: the angle between the directions
     /// from the eyes' centres to it, positive when in front.
-    fn target_vergence_deg(&self, centre: [DVec3; 2]) -> f64 {
-        let target = self.target_ground();
+    fn target_vergence_deg(&self, target: DVec3, centre: [DVec3; 2]) -> f64 {
         let azimuth = |g: DVec3| g.z.atan2(g.x);
         (azimuth(target - centre[1]) - azimuth(target - centre[0])).to_degrees()
     }
@@ -505,7 +540,7 @@ impl Fixation {
     /// Appends the paper's observation; returns the clipped count.
     fn observe_paper(&self, model: &Model, data: &Data, obs: &mut Vec<f32>) -> usize {
         let (pog, _) = self.eye_markers(model, data);
-        obs.extend(self.target_ground().to_array().map(|v| v as f32));
+        obs.extend(self.target_at(data.time).to_array().map(|v| v as f32));
         for p in pog {
             obs.extend(p.to_array().map(|v| v as f32));
         }
@@ -612,21 +647,37 @@ impl Task for Fixation {
                 ]
             }
         };
-        for (k, v) in target.iter().enumerate() {
-            let [lo, hi] = self.target_range[k];
-            if !(v.is_finite() && *v >= lo && *v <= hi) {
-                return Err(EnvError::InvalidConfig {
-                    field: "reset target",
-                    why: format!("coordinate {k} = {v} outside [{lo}, {hi}]"),
-                });
+        let start = match (c.motion, options.target, options.offset) {
+            // A pursuit's line is centred straight ahead unless asked.
+            (Motion::Pursuit, None, None) => c.nominal_target,
+            _ => target,
+        };
+        let schedule = Schedule::draw(
+            c.motion,
+            &c.movement,
+            rng,
+            start,
+            self.cyclopean,
+            c.max_steps as f64 * c.control_step,
+            c.control_step,
+        );
+        for coords in schedule.extremes(c.max_steps as f64 * c.control_step) {
+            for (k, v) in coords.iter().enumerate() {
+                let [lo, hi] = self.target_range[k];
+                if !(v.is_finite() && *v >= lo && *v <= hi) {
+                    return Err(EnvError::InvalidConfig {
+                        field: "reset target",
+                        why: format!("coordinate {k} = {v} outside [{lo}, {hi}]"),
+                    });
+                }
             }
         }
-        self.target = target;
+        self.schedule = schedule;
         Ok(())
     }
 
     fn observe(&self, model: &Model, data: &Data, obs: &mut Vec<f32>, info: &mut Info) -> usize {
-        let target = self.target_ground();
+        let target = self.target_at(data.time);
         let (pog, centre) = self.eye_markers(model, data);
         let obs_clipped = match self.config.observation {
             ObservationKind::Paper => self.observe_paper(model, data, obs),
@@ -649,7 +700,7 @@ impl Task for Fixation {
     }
 
     fn reward(&self, model: &Model, data: &Data) -> RewardTerms {
-        let target = self.target_ground();
+        let target = self.target_at(data.time);
         let (pog, centre) = self.eye_markers(model, data);
         let [r, l] = pog;
         let w = &self.config.weights;
@@ -680,7 +731,7 @@ impl Task for Fixation {
                 terms.crossed = (r.z < l.z) as u8 as f64;
                 let azimuth = |g: DVec3| g.z.atan2(g.x);
                 let vergence = (azimuth(l - centre[1]) - azimuth(r - centre[0])).to_degrees();
-                terms.vergence_error_deg = vergence - self.target_vergence_deg(centre);
+                terms.vergence_error_deg = vergence - self.target_vergence_deg(target, centre);
                 let p = &self.config.precision;
                 let eye = |d: f64| (d / p.scale_deg).ln_1p() + p.linear * d;
                 terms.total = -(p.deviation
@@ -702,7 +753,7 @@ impl Task for Fixation {
 
     fn frame_state(&self, model: &Model, data: &Data) -> FrameState {
         let body = |e: usize| model.markers[self.pog[e]].body;
-        let target = self.target_ground();
+        let target = self.target_at(data.time);
         let (pog, centre) = self.eye_markers(model, data);
         let deviation = |e: usize| {
             (pog[e] - centre[e])
@@ -726,17 +777,15 @@ impl Task for Fixation {
     }
 
     fn export(&self) -> Vec<f64> {
-        self.target.to_vec()
+        self.schedule.export()
     }
 
     fn import(&mut self, state: &[f64]) -> Result<(), EnvError> {
-        self.target = state.try_into().map_err(|_| EnvError::InvalidConfig {
-            field: "task state",
-            why: format!(
-                "the fixation task's state is its 3 target coordinates, got {} values",
-                state.len()
-            ),
-        })?;
+        self.schedule = Schedule::import(state)?;
         Ok(())
+    }
+
+    fn target_at_time(&self, time: f64) -> Option<[f64; 3]> {
+        Some(self.target_at(time).to_array())
     }
 }

@@ -69,6 +69,7 @@ macro_rules! setting_names {
 mod config;
 mod env;
 mod fixation;
+pub mod motion;
 mod spaces;
 mod task;
 mod vec_env;
@@ -79,6 +80,7 @@ pub use fixation::{
     Fixation, FixationConfig, ObsLayout, ObservationKind, PrecisionReward, RewardKind,
     RewardWeights,
 };
+pub use motion::{Motion, MotionConfig};
 pub use ocular_sim::{Integrator, Paths};
 pub use spaces::BoxSpace;
 pub use task::{Info, ResetOptions, RewardTerms, Step, Task};

@@ -116,4 +116,9 @@ pub trait Task: Clone + std::fmt::Debug + Send {
     fn export(&self) -> Vec<f64>;
     /// Restores a state from [`Task::export`]; on error nothing changes.
     fn import(&mut self, state: &[f64]) -> Result<(), EnvError>;
+    /// Where the eyes should look at episode time `time` (s), ground, m, if
+    /// the task has a target (recorded trajectories carry it). Default: none.
+    fn target_at_time(&self, _time: f64) -> Option<[f64; 3]> {
+        None
+    }
 }

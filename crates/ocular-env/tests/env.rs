@@ -629,3 +629,100 @@ fn setting_names_read_back_and_bad_ones_are_config_errors() {
         other => panic!("{other:?}"),
     }
 }
+
+/// The moving targets through the environment: the saccade target jumps
+/// on step boundaries and stays put between, a pursuit target moves every
+/// step, a vergence target changes depth; the task state carries the
+/// schedule, so an exported episode continues exactly elsewhere.
+#[test]
+fn moving_targets_follow_their_schedules_and_continue_after_export() {
+    use ocular_env::Motion;
+    for motion in [Motion::Saccade, Motion::Pursuit, Motion::Vergence] {
+        let config = FixationConfig::moving(motion);
+        let mut e = env(config.clone());
+        let (_, first) = e.reset(Some(3), None).unwrap();
+        let action = vec![0.2f32; 12];
+        let mut targets = vec![first.target];
+        let mut state = None;
+        let mut rest = Vec::new();
+        for k in 0..config.max_steps {
+            let s = e.step(&action).unwrap();
+            targets.push(s.info.target);
+            if k == 57 {
+                state = Some(e.export_state());
+            }
+            if k > 57 {
+                rest.push(s.obs);
+            }
+        }
+        let changes = targets.windows(2).filter(|w| w[0] != w[1]).count();
+        match motion {
+            Motion::Saccade | Motion::Vergence => assert!(
+                (2..=8).contains(&changes),
+                "{motion}: {changes} target changes in {} steps",
+                config.max_steps
+            ),
+            _ => assert_eq!(changes, config.max_steps, "{motion}"),
+        }
+        if motion == Motion::Vergence {
+            let depth = |t: &[f64; 3]| t[0] - 0.08;
+            assert!(targets
+                .iter()
+                .all(|t| (0.25 - 1e-9..=2.0 + 1e-9).contains(&depth(t))));
+        }
+        let mut other = env(config.clone());
+        other.import_state(&state.unwrap()).unwrap();
+        for want in rest {
+            assert_eq!(other.step(&action).unwrap().obs, want, "{motion}");
+        }
+    }
+    // The fixed target is the paper's task, unchanged.
+    assert_eq!(
+        FixationConfig::moving(Motion::Fixed),
+        FixationConfig::default()
+    );
+}
+
+/// Recording every millisecond: a row at reset and ten per step, at the
+/// sample times, with the target's columns; the rows at the control steps
+/// stay within the integrator's accuracy of an unrecorded run; a sample
+/// that does not divide the control step is refused.
+#[test]
+fn the_environment_records_sub_step_trajectories() {
+    let mut e = env(FixationConfig::default());
+    let mut plain = env(FixationConfig::default());
+    assert!(e.record(Some(3)).is_err());
+    e.record(Some(1)).unwrap();
+    let opts = ResetOptions {
+        offset: Some([0.1, 0.2]),
+        ..Default::default()
+    };
+    e.reset(Some(0), Some(&opts)).unwrap();
+    plain.reset(Some(0), Some(&opts)).unwrap();
+    let cols = e.trajectory_columns();
+    let (mut a, mut b) = (None, None);
+    for k in 0..20 {
+        let u: Vec<f32> = (0..12).map(|i| ((i * 7 + k) % 10) as f32 / 10.0).collect();
+        a = Some(e.step(&u).unwrap());
+        b = Some(plain.step(&u).unwrap());
+    }
+    let rows = e.trajectory();
+    assert_eq!(rows.len(), 1 + 20 * 10);
+    assert!(rows.iter().all(|r| r.len() == cols.len()));
+    for (i, r) in rows.iter().enumerate() {
+        assert!(
+            (r[0] - i as f64 * 1e-3).abs() < 1e-12,
+            "row {i}: t = {}",
+            r[0]
+        );
+    }
+    let tx = cols.iter().position(|c| c == "target.x").unwrap();
+    assert_eq!(&rows[200][tx..tx + 3], &a.as_ref().unwrap().info.target);
+    let (a, b) = (a.unwrap(), b.unwrap());
+    for e in 0..2 {
+        let d = (a.info.deviation_deg[e] - b.info.deviation_deg[e]).abs();
+        assert!(d < 0.01, "eye {e}: recorded and plain differ by {d}°");
+    }
+    e.reset(Some(0), None).unwrap();
+    assert_eq!(e.trajectory().len(), 1);
+}

@@ -395,7 +395,7 @@ impl FixationEnv {
             .and_then(|c| c.with_control_step(self.inner.env_config().control_step))
             .map_err(|e| ConfigError::new_err(e.to_string()))?;
         let u = c
-            .excitations(self.inner.data(), self.inner.task().target_position())
+            .excitations(self.inner.data(), self.inner.task().target_at(self.inner.data().time))
             .map_err(|e| SimulationError::new_err(format!("fixation controller: {e}")))?;
         let normalized = self.spec.config.normalized_actions;
         let a: Vec<f32> = u
