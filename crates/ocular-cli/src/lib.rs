@@ -87,3 +87,13 @@ impl PlantSetup {
         format!("{:?}, paths {}", self.integrator, self.paths)
     }
 }
+
+/// The task names of `--task`: "fixation" is the paper's fixed target,
+/// the others the moving targets of `ocular_env::Motion`.
+pub fn parse_task(name: &str) -> anyhow::Result<ocular_env::Motion> {
+    match name {
+        "fixation" => Ok(ocular_env::Motion::Fixed),
+        "saccade" | "pursuit" | "vergence" => Ok(name.parse()?),
+        other => anyhow::bail!("--task {other}: must be fixation, saccade, pursuit or vergence"),
+    }
+}

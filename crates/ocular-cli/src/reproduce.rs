@@ -198,6 +198,7 @@ pub fn run(a: &Args) -> Result<()> {
         integrator: None,
         precision: None,
         agent: None,
+        task: None,
         observation: None,
         reward: None,
         eval_every: None,

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use ocular_model::Model;
-use ocular_sim::{step, Data};
+use ocular_sim::{step_for, Data, CONTROL_STEP};
 
 /// Arguments of `ocular simulate`.
 #[derive(clap::Args)]
@@ -35,6 +35,13 @@ pub struct Args {
     /// default_fiber_length (initializeState); no effect on rigid tendons.
     #[arg(long)]
     equilibrate: bool,
+    /// Write a row every K ms (K dividing 10: 1, 2, 5 or 10), with the same
+    /// columns; the excitations are still held over each 10 ms step. Each
+    /// K ms piece is integrated as its own interval (fixed-step
+    /// integrators take their N substeps per piece), so the result stays
+    /// within the integrator's accuracy of the 10 ms run, not bit for bit.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=10))]
+    sample_ms: u32,
 }
 
 /// Reads an excitation file into rows ordered as the model's muscles.
@@ -130,12 +137,29 @@ pub fn row(model: &Model, d: &mut Data) -> Vec<f64> {
 
 /// Runs the excitations from the default state and returns all rows.
 pub fn simulate(model: &Model, d: &mut Data, rows: &[Vec<f64>]) -> Result<Vec<Vec<f64>>> {
-    let mut out = vec![row(model, d)];
+    simulate_sampled(model, d, rows, 1)
+}
+
+/// [`simulate`] with a row every 10/`pieces` ms: each control step
+/// integrated in `pieces` intervals.
+pub fn simulate_sampled(
+    model: &Model,
+    d: &mut Data,
+    rows: &[Vec<f64>],
+    pieces: usize,
+) -> Result<Vec<Vec<f64>>> {
+    let pieces = pieces.max(1);
+    let piece = CONTROL_STEP / pieces as f64;
+    let mut out = Vec::with_capacity(1 + rows.len() * pieces);
+    out.push(row(model, d));
     for (k, r) in rows.iter().enumerate() {
         d.set_excitations(model, r)
             .with_context(|| format!("excitation row {}", k + 2))?;
-        step(model, d).with_context(|| format!("step {} (t = {:.2} s)", k + 1, d.time))?;
-        out.push(row(model, d));
+        for _ in 0..pieces {
+            step_for(model, d, piece)
+                .with_context(|| format!("step {} (t = {:.3} s)", k + 1, d.time))?;
+            out.push(row(model, d));
+        }
     }
     Ok(out)
 }
@@ -149,7 +173,13 @@ pub fn run(a: &Args) -> Result<()> {
     if a.equilibrate {
         d.equilibrate_muscles(&model)?;
     }
-    let out = simulate(&model, &mut d, &rows)?;
+    if 10 % a.sample_ms != 0 {
+        bail!(
+            "--sample-ms {}: must divide the 10 ms control step (1, 2, 5 or 10)",
+            a.sample_ms
+        );
+    }
+    let out = simulate_sampled(&model, &mut d, &rows, (10 / a.sample_ms) as usize)?;
     let tmp = a.out.with_extension("csv.partial");
     {
         let f =

@@ -22,6 +22,11 @@ pub struct Args {
     /// this overrides the file's `agent`.
     #[arg(long)]
     pub agent: Option<String>,
+    /// Task: fixation (the paper's fixed target), saccade, pursuit or
+    /// vergence (overrides `task.motion`, and sets `task.max_steps` to the
+    /// task's episode: 100, 200, 300 and 200 steps).
+    #[arg(long)]
+    pub task: Option<String>,
     /// Observation: paper or egocentric (overrides `task.observation`).
     #[arg(long)]
     pub observation: Option<String>,
@@ -87,9 +92,10 @@ pub fn run(a: &Args) -> Result<Trainer> {
             || a.observation.is_some()
             || a.reward.is_some()
             || a.eval_every.is_some()
+            || a.task.is_some()
         {
             anyhow::bail!(
-                "--resume takes the run's own config.toml; drop --config, --seed, --num-envs, --paths, --integrator, --precision, --agent, --observation, --reward and --eval-every"
+                "--resume takes the run's own config.toml; drop --config, --seed, --num-envs, --paths, --integrator, --precision, --agent, --task, --observation, --reward and --eval-every"
             );
         }
         Trainer::resume(model, &a.out, a.episodes)
@@ -122,6 +128,11 @@ pub fn run(a: &Args) -> Result<Trainer> {
         }
         if let Some(p) = &a.precision {
             config.ddpg.precision = crate::parse_precision(p)?;
+        }
+        if let Some(t) = &a.task {
+            let motion = crate::parse_task(t)?;
+            config.task.motion = motion;
+            config.task.max_steps = ocular_env::FixationConfig::moving(motion).max_steps;
         }
         if let Some(o) = &a.observation {
             config.task.observation = o.parse()?;

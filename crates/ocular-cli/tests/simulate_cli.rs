@@ -205,3 +205,60 @@ fn equilibrate_starts_elastic_fibres_at_opensims_equilibrium() {
     let opensim = 0.04287816028039443;
     assert!((col(&runs[1], "rLR.fiber_length") - opensim).abs() < 1e-9);
 }
+
+/// `--sample-ms 1`: ten rows per step at 1 ms spacing, the rows at the
+/// control steps within the integrator's accuracy of the 10 ms run;
+/// `--sample-ms 3` is refused.
+#[test]
+fn sample_ms_writes_rows_between_the_steps() {
+    let input = tmp("sampled.csv");
+    let (coarse, fine) = (tmp("coarse.out.csv"), tmp("fine.out.csv"));
+    let rows: Vec<String> = (0..6)
+        .map(|k| {
+            (0..12)
+                .map(|i| format!("{:.2}", ((i * 5 + k * 3) % 10) as f64 / 10.0))
+                .collect::<Vec<_>>()
+                .join(",")
+        })
+        .collect();
+    write(&input, &format!("{HEADER}\n{}\n", rows.join("\n")));
+    assert!(simulate(&input, &coarse).status.success());
+    let o = ocular()
+        .args(["simulate", "--sample-ms", "1", "--excitations"])
+        .arg(&input)
+        .arg("--out")
+        .arg(&fine)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let read = |p: &Path| -> Vec<Vec<f64>> {
+        std::fs::read_to_string(p)
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+            .collect()
+    };
+    let (c, f) = (read(&coarse), read(&fine));
+    assert_eq!(c.len(), 7);
+    assert_eq!(f.len(), 61);
+    for (i, r) in f.iter().enumerate() {
+        assert!((r[0] - i as f64 * 1e-3).abs() < 1e-12);
+    }
+    // Angles (columns 1..=6, rad) at the control steps: within 1e-4 rad.
+    for k in 0..7 {
+        for j in 1..=6 {
+            let d = (c[k][j] - f[10 * k][j]).abs();
+            assert!(d < 1e-4, "step {k}, column {j}: {d}");
+        }
+    }
+    let o = ocular()
+        .args(["simulate", "--sample-ms", "3", "--excitations"])
+        .arg(&input)
+        .arg("--out")
+        .arg(tmp("bad.out.csv"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("must divide"));
+}

@@ -88,9 +88,37 @@ impl<'m> FixationController<'m> {
     /// to hold over the next control step of `data`'s plant so that both
     /// eyes fixate `target` (ground, m).
     pub fn excitations(&self, data: &Data, target: DVec3) -> Result<Vec<f64>, ControlError> {
+        self.excitations_tracking(data, target, DVec3::ZERO)
+    }
+
+    /// [`Self::excitations`] for a target moving at `velocity` (ground,
+    /// m/s): the commanded angular velocity adds the goal pose's own
+    /// (Listing's torsion included), so that a target in smooth motion is
+    /// followed without the k·e lag of v/k.
+    pub fn excitations_tracking(
+        &self,
+        data: &Data,
+        target: DVec3,
+        velocity: DVec3,
+    ) -> Result<Vec<f64>, ControlError> {
         let model = self.model;
         let nd = model.dof_count();
+        if !velocity.is_finite() {
+            return Err(ControlError::Target(
+                "the target's velocity is not finite".into(),
+            ));
+        }
+        // Aim where the target will be half way through the step, when the
+        // activations reach the statics' values.
+        let target = target + 0.5 * self.control_step * velocity;
         let goal = gaze_pose(model, target)?;
+        // The goal's angular velocity, by a difference over 1 ms.
+        const H: f64 = 1e-3;
+        let ahead = if velocity == DVec3::ZERO {
+            None
+        } else {
+            Some(gaze_pose(model, target + H * velocity)?)
+        };
         if data.q().len() != nd || data.activation_state().len() != model.muscles.len() {
             return Err(ControlError::Pose(
                 "the plant's data belongs to another model".into(),
@@ -111,8 +139,15 @@ impl<'m> FixationController<'m> {
                 .body_pose(DVec3::new(goal.q[b], goal.q[b + 1], goal.q[b + 2]))
                 .rotation;
             let e_ground = rotation_vector(want * now.transpose());
-            let e = joint.ground_to_f.rotation.transpose() * e_ground;
-            command[b..b + 3].copy_from_slice(&(self.gain * e).to_array());
+            let mut w_ground = self.gain * e_ground;
+            if let Some(next) = &ahead {
+                let later = joint
+                    .body_pose(DVec3::new(next.q[b], next.q[b + 1], next.q[b + 2]))
+                    .rotation;
+                w_ground += rotation_vector(later * want.transpose()) / H;
+            }
+            let w = joint.ground_to_f.rotation.transpose() * w_ground;
+            command[b..b + 3].copy_from_slice(&w.to_array());
         }
         let mut probe = data.clone();
         let mut scale = 1.0;

@@ -365,6 +365,52 @@ fn the_fixation_controller_fixates_the_grid() {
     assert!(mean <= 0.2 && worst <= 0.4, "mean {mean}°, cells {cells:?}");
 }
 
+/// On the pursuit task the target's velocity fed forward removes the
+/// lag of a controller that only chases the target's position (v/k, 0.3°
+/// at 30 °/s): a smaller median deviation after the first 0.3 s on every
+/// episode, and under 0.05° on the median episode (0.01° when measured).
+#[test]
+fn the_controller_follows_a_moving_target_with_its_velocity() {
+    use ocular_control::FixationController;
+    use ocular_env::{Env, EyeEnv, FixationConfig, Motion};
+    let m = std::sync::Arc::new(model());
+    let config = FixationConfig::moving(Motion::Pursuit);
+    let mut env = EyeEnv::new(m.clone(), config.clone()).unwrap();
+    let controller = FixationController::new(&m);
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let mut tracked = Vec::new();
+    for seed in 0..4 {
+        let mut per = [0.0; 2];
+        for (i, feed_forward) in [false, true].into_iter().enumerate() {
+            env.reset(Some(seed), None).unwrap();
+            let mut devs = Vec::new();
+            for k in 0..config.max_steps {
+                let t = env.data().time;
+                let v = if feed_forward {
+                    env.task().target_velocity_at(t)
+                } else {
+                    glam::DVec3::ZERO
+                };
+                let u = controller
+                    .excitations_tracking(env.data(), env.task().target_at(t), v)
+                    .unwrap();
+                let a: Vec<f32> = u.iter().map(|&x| x as f32).collect();
+                let s = env.step(&a).unwrap();
+                if k >= 30 {
+                    devs.push(0.5 * (s.info.deviation_deg[0] + s.info.deviation_deg[1]));
+                }
+            }
+            per[i] = median(devs);
+        }
+        assert!(per[1] < per[0], "seed {seed}: {per:?}");
+        tracked.push(per[1]);
+    }
+    assert!(median(tracked.clone()) < 0.05, "{tracked:?}");
+}
+
 /// Golden cases from `tools/opensim_golden.py --statics` (OpenSim 4.6): the
 /// statics still give the activations the references started from, and
 /// OpenSim, started at the pose at rest with those activations and the

@@ -450,6 +450,12 @@ impl Fixation {
         self.target_origin + DVec3::from(self.schedule.at(time))
     }
 
+    /// The target's velocity at episode time `time` (s), ground, m/s: zero
+    /// for a fixed target and between jumps.
+    pub fn target_velocity_at(&self, time: f64) -> DVec3 {
+        DVec3::from(self.schedule.velocity(time))
+    }
+
     /// Ground positions of the PoG markers and eye-centre markers, (right,
     /// left) each.
     fn eye_markers(&self, model: &Model, data: &Data) -> ([DVec3; 2], [DVec3; 2]) {

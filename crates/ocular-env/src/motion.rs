@@ -226,6 +226,19 @@ impl Schedule {
         }
     }
 
+    /// The target's velocity at time `t`, m/s in target coordinates: zero
+    /// between jumps, the derivative of a smooth schedule.
+    pub(crate) fn velocity(&self, t: f64) -> [f64; 3] {
+        match self {
+            Schedule::Smooth(_) => {
+                const H: f64 = 1e-5;
+                let (a, b) = (DVec3::from(self.at(t - H)), DVec3::from(self.at(t + H)));
+                ((b - a) / (2.0 * H)).to_array()
+            }
+            _ => [0.0; 3],
+        }
+    }
+
     /// Draws the schedule of `motion` for an episode of `horizon` s with
     /// control step `dt` s (jumps fall on step boundaries), starting at
     /// `start` (target coordinates, m), angles taken at `origin`.

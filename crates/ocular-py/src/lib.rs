@@ -395,7 +395,11 @@ impl FixationEnv {
             .and_then(|c| c.with_control_step(self.inner.env_config().control_step))
             .map_err(|e| ConfigError::new_err(e.to_string()))?;
         let u = c
-            .excitations(self.inner.data(), self.inner.task().target_at(self.inner.data().time))
+            .excitations_tracking(
+                self.inner.data(),
+                self.inner.task().target_at(self.inner.data().time),
+                self.inner.task().target_velocity_at(self.inner.data().time),
+            )
             .map_err(|e| SimulationError::new_err(format!("fixation controller: {e}")))?;
         let normalized = self.spec.config.normalized_actions;
         let a: Vec<f32> = u
@@ -428,7 +432,7 @@ impl FixationEnv {
         d.set_item("h_last", s.data.h_last)?;
         d.set_item("steps", s.steps)?;
         d.set_item("running", s.running)?;
-        d.set_item("target", s.task)?;
+        d.set_item("task", s.task)?;
         d.set_item("clipped_total", s.clipped_total)?;
         d.set_item("rng_seed", s.rng_seed.to_vec())?;
         d.set_item("rng_stream", s.rng_stream)?;
@@ -442,10 +446,11 @@ impl FixationEnv {
             d.get_item(k)?
                 .ok_or_else(|| ConfigError::new_err(format!("state lacks '{k}'")))
         };
-        let target: Vec<f64> = get("target")?.extract()?;
-        if target.len() != 3 {
-            return Err(ConfigError::new_err("target needs 3 values"));
-        }
+        // The task's state (its target schedule); "target" in older pickles.
+        let task: Vec<f64> = match d.get_item("task")? {
+            Some(t) => t.extract()?,
+            None => get("target")?.extract()?,
+        };
         let seed: Vec<u8> = get("rng_seed")?.extract()?;
         let state = EnvState {
             data: DataState {
@@ -456,7 +461,7 @@ impl FixationEnv {
             },
             steps: get("steps")?.extract()?,
             running: get("running")?.extract()?,
-            task: target,
+            task,
             clipped_total: get("clipped_total")?.extract()?,
             rng_seed: seed
                 .try_into()

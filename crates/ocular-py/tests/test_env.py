@@ -333,3 +333,36 @@ def test_the_fixation_controller_acts_like_a_policy_through_gymnasium() -> None:
         ocular.FixationController(env, gain=0.0)
     with pytest.raises(ocular.ConfigError):
         ocular.FixationController(object())
+
+
+@pytest.mark.parametrize(
+    ("env_id", "steps"),
+    [("ocular/Saccade-v0", 200), ("ocular/Pursuit-v0", 300), ("ocular/Vergence-v0", 200)],
+)
+def test_moving_target_tasks_pass_check_env_and_move_their_target(env_id: str, steps: int) -> None:
+    """The movement tasks by name: Gymnasium's checks, the episode length, a
+    target that moves, the controller following it, and pickling mid-episode."""
+    env = gym.make(env_id)
+    check_env(env.unwrapped)
+    assert env.observation_space.shape == (32,)
+    controller = ocular.FixationController(env)
+    obs, info = env.reset(seed=1)
+    targets, devs, pending = [tuple(info["target"])], [], None
+    for k in range(steps):
+        obs, _, terminated, truncated, info = env.step(controller(obs, info))
+        targets.append(tuple(info["target"]))
+        devs.append(np.mean(info["deviation_deg"]))
+        if pending is not None:
+            assert np.array_equal(obs, pending)
+            pending = None
+        if k == 50:
+            # A pickled copy takes the next step exactly as the original.
+            copy = pickle.loads(pickle.dumps(env.unwrapped))
+            pending = copy.step(controller(obs, info))[0]
+        assert not terminated
+    assert truncated
+    assert len(set(targets)) > 2
+    # Settled within 0.2° on the median step, whatever the target does.
+    assert np.median(devs) < 0.2, np.median(devs)
+    with pytest.raises(ocular.ConfigError):
+        gym.make(env_id, movement={"interval_s": [0.5, 0.1]})

@@ -184,7 +184,11 @@ impl Policy {
                     .and_then(|c| c.with_control_step(env.env_config().control_step))
                     .map_err(|e| RlError::Config(e.to_string()))?;
                 let u = c
-                    .excitations(env.data(), env.task().target_at(env.data().time))
+                    .excitations_tracking(
+                        env.data(),
+                        env.task().target_at(env.data().time),
+                        env.task().target_velocity_at(env.data().time),
+                    )
                     .map_err(|e| RlError::Config(format!("controller:fixation: {e}")))?;
                 if u.len() != ACT_DIM {
                     return Err(RlError::Config(format!(

@@ -21,8 +21,8 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use ocular_env::{
-    Env, EyeEnv, FixationConfig, Integrator, ObsLayout, ObservationKind, Paths, PlantFailure,
-    PrecisionReward, RewardKind,
+    Env, EyeEnv, FixationConfig, Integrator, Motion, MotionConfig, ObsLayout, ObservationKind,
+    Paths, PlantFailure, PrecisionReward, RewardKind,
 };
 use ocular_model::Model;
 use serde::{Deserialize, Serialize};
@@ -221,6 +221,11 @@ pub struct TaskConfig {
     /// When the plant fails (the model's dynamics can run away in a
     /// tumbling globe): "truncate" the episode (default) or stop with an "error".
     pub plant_failure: PlantFailure,
+    /// How the target moves: "fixed" (the paper's task), "saccade",
+    /// "pursuit" or "vergence".
+    pub motion: Motion,
+    /// The moving targets' ranges (`[task.movement]`).
+    pub movement: MotionConfig,
 }
 
 impl Default for TaskConfig {
@@ -237,6 +242,8 @@ impl Default for TaskConfig {
             paths: f.paths.to_string(),
             integrator: f.integrator.to_string(),
             plant_failure: f.plant_failure,
+            motion: f.motion,
+            movement: f.movement,
         }
     }
 }
@@ -263,6 +270,8 @@ impl TaskConfig {
             paths,
             integrator,
             plant_failure: self.plant_failure,
+            motion: self.motion,
+            movement: self.movement.clone(),
             ..FixationConfig::default()
         })
     }
