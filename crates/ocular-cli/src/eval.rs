@@ -26,13 +26,22 @@ pub struct Args {
     /// `jeyerl:FILE.safetensors` or `jeyerl:paper` (the paper's trained actor).
     #[arg(long)]
     pub policy: String,
-    /// Test phase.
+    /// Task: fixation (the paper's test phases, --protocol), or saccade,
+    /// pursuit or vergence: --episodes episodes of the moving target,
+    /// recorded every millisecond, with the eye-movement metrics of `ocular
+    /// analyze` (saccades.json, listing.json, hering.json, pursuit.json,
+    /// vergence.json, summary.json, main_sequence.png, listing.png,
+    /// pursuit.png), the task's accuracy (task.json) and the first
+    /// episode's trajectory.csv.
+    #[arg(long, default_value = "fixation")]
+    pub task: String,
+    /// Test phase of the fixation task.
     #[arg(long, value_enum, default_value = "grid")]
     pub protocol: Protocol,
     /// Episodes per grid cell (grid protocol).
     #[arg(long, default_value_t = 50)]
     pub episodes_per_cell: usize,
-    /// Episodes (random protocol).
+    /// Episodes (random protocol, and the moving-target tasks).
     #[arg(long, default_value_t = 10)]
     pub episodes: usize,
     /// Target exactly at the cell (no jitter); default: the paper code's
@@ -240,6 +249,29 @@ pub fn grid_phase(
 pub fn run(a: &Args) -> Result<()> {
     let model = Arc::new(crate::load_model(a.model.as_deref())?);
     let policy = Policy::load(&a.policy).with_context(|| format!("loading policy {}", a.policy))?;
+    let motion = crate::parse_task(&a.task)?;
+    if motion != ocular_env::Motion::Fixed {
+        if a.episodes == 0 {
+            anyhow::bail!("--episodes must be at least 1");
+        }
+        let episodes = crate::movement::run(&model, &policy, motion, a.episodes, a.seed)?;
+        let acc = crate::movement::write(&a.out, motion, &policy, &episodes)?;
+        println!(
+            "{motion}: deviation {:.3}° ± {:.3}° after {:.1} s from each target change, vergence error {:.3}°{}; main sequence (5–20°, ±25 %): {} of {} -> {}",
+            acc.deviation_deg.mean,
+            acc.deviation_deg.std,
+            0.2,
+            acc.vergence_error_deg.mean,
+            acc.landing_error_deg.map_or(String::new(), |l| format!(
+                ", landing error {:.3}° (max {:.3}°)",
+                l.mean, l.max
+            )),
+            acc.main_sequence_5_20.0,
+            acc.main_sequence_5_20.1,
+            a.out.display()
+        );
+        return Ok(());
+    }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     match a.protocol {
         Protocol::Grid => {

@@ -7,9 +7,11 @@ use anyhow::{Context, Result};
 use ocular_model::{default_model, load_osim, Model};
 use ocular_sim::{Data, Integrator, Paths};
 
+pub mod analyze;
 pub mod bench;
 pub mod eval;
 pub mod figures;
+pub mod movement;
 pub mod render;
 pub mod reproduce;
 pub mod simulate;

@@ -2,7 +2,7 @@
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-use ocular_cli::{bench, eval, render, reproduce, simulate, statics, train, validate};
+use ocular_cli::{analyze, bench, eval, render, reproduce, simulate, statics, train, validate};
 
 #[derive(Parser)]
 #[command(
@@ -25,7 +25,7 @@ enum Command {
     Bench(bench::Args),
     /// Train an agent (SAC, TD3 or the paper's DDPG) on the fixation task.
     Train(train::Args),
-    /// Evaluate a policy: the paper's grid (Table 2) or random-target phase.
+    /// Evaluate a policy: the paper's grid (Table 2), random targets, or the saccade, pursuit and vergence tasks.
     Eval(eval::Args),
     /// Train, evaluate both phases and write report.md beside the paper's Table 2.
     Reproduce(reproduce::Args),
@@ -33,6 +33,8 @@ enum Command {
     Render(render::Args),
     /// Static optimisation: the least-effort activations holding the gaze on a target.
     Statics(statics::Args),
+    /// Eye-movement metrics of a trajectory: saccades and the main sequence, Listing's plane, Hering's law, pursuit, vergence.
+    Analyze(analyze::Args),
 }
 
 fn main() -> Result<()> {
@@ -45,5 +47,6 @@ fn main() -> Result<()> {
         Command::Eval(a) => eval::run(&a),
         Command::Reproduce(a) => reproduce::run(&a),
         Command::Statics(a) => statics::run(&a),
+        Command::Analyze(a) => analyze::run(&a),
     }
 }
