@@ -179,7 +179,7 @@ pub struct Accuracy {
     /// Episodes.
     pub episodes: usize,
     /// Both eyes' deviation from the target (degrees) on the samples
-    /// [`SETTLE_S`] s or more after the episode's start and each target
+    /// 0.2 s or more after the episode's start and each target
     /// jump (pursuit: after the start only).
     pub deviation_deg: Stats,
     /// |eyes' vergence − the target's| (degrees) on the same samples.
