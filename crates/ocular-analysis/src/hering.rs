@@ -1,9 +1,10 @@
 //! Hering's law of equal innervation: the two eyes' saccades should match.
 //!
 //! Each right-eye saccade is paired with the left-eye saccade that overlaps
-//! it most in time (right-eye saccades without an overlapping left-eye one
-//! are left unpaired); the pair reports left/right ratios, 1 for perfectly
-//! yoked eyes.
+//! it most in time, if they overlap for at least half of the shorter one's
+//! duration (so a small corrective movement of one eye is not taken for
+//! the other eye's saccade; unmatched saccades stay unpaired); the pair
+//! reports left/right ratios, 1 for perfectly yoked eyes.
 
 use serde::{Deserialize, Serialize};
 
@@ -39,7 +40,11 @@ pub fn hering(saccades: &[Saccade]) -> Vec<HeringPair> {
         .filter_map(|r| {
             let l = saccades
                 .iter()
-                .filter(|s| s.eye == Eye::Left && overlap_s(r, s) > 0.0)
+                .filter(|s| {
+                    s.eye == Eye::Left
+                        && overlap_s(r, s) >= 0.5 * r.duration_ms.min(s.duration_ms) * 1e-3
+                        && overlap_s(r, s) > 0.0
+                })
                 .max_by(|a, b| overlap_s(r, a).total_cmp(&overlap_s(r, b)))?;
             Some(HeringPair {
                 onset_s: r.onset_s,

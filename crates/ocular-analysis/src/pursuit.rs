@@ -11,7 +11,8 @@
 //!   that maximises their normalised cross-correlation (2-D dot products),
 //!   searched over ±`max_lag_ms` and refined by a parabola; positive when
 //!   the eye lags; 0 where no shift correlates positively (e.g. a still
-//!   eye).
+//!   eye), and 0 and unresolved where every shift correlates alike (a
+//!   constant-speed ramp without a turn: its velocity is constant).
 //! - **Gain** (unitless): the least-squares slope of eye velocity on target
 //!   velocity (`Σ e·t / Σ t·t`) with the eye shifted by the lag, so that
 //!   for a sinusoid it is the amplitude ratio whatever the phase.
@@ -83,6 +84,11 @@ pub struct Pursuit {
     pub gain: f64,
     /// How far the eye's velocity lags the target's (ms).
     pub lag_ms: f64,
+    /// Whether the lag is resolved: false where the velocity
+    /// cross-correlation is flat over the search (it varies by less than
+    /// 0.01, e.g. a constant-speed ramp without a turn, where any shift
+    /// fits), and `lag_ms` is then 0.
+    pub lag_resolved: bool,
     /// The target's dominant frequency (Hz), if it moves sinusoidally.
     pub frequency_hz: Option<f64>,
     /// The eye's phase lag at that frequency (deg), if sinusoidal.
@@ -246,12 +252,17 @@ fn eye_pursuit(
     if !cs[best].is_finite() {
         return None;
     }
-    if cs[best] <= 0.0 {
-        // No lag makes the eye follow the target: report it unshifted.
+    let finite = cs.iter().filter(|c| c.is_finite());
+    let spread = finite.clone().fold(f64::NEG_INFINITY, |m, &c| m.max(c))
+        - finite.fold(f64::INFINITY, |m, &c| m.min(c));
+    let lag_resolved = cs[best] > 0.0 && spread >= 0.01;
+    if !lag_resolved {
+        // No lag makes the eye follow the target, or every lag does:
+        // report it unshifted.
         best = kmax as usize;
     }
     let mut shift = best as f64;
-    if cs[best] > 0.0 && best > 0 && best + 1 < cs.len() {
+    if lag_resolved && best > 0 && best + 1 < cs.len() {
         let (l, c, r) = (cs[best - 1], cs[best], cs[best + 1]);
         let curv = l - 2.0 * c + r;
         if l.is_finite() && r.is_finite() && curv < 0.0 {
@@ -267,6 +278,7 @@ fn eye_pursuit(
         eye,
         gain,
         lag_ms,
+        lag_resolved,
         frequency_hz,
         phase_deg: frequency_hz.map(|f| lag_ms * 1e-3 * f * 360.0),
     })

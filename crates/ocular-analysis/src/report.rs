@@ -97,7 +97,7 @@ pub struct EyeSummary {
     pub listing_thickness_deg: Option<f64>,
     /// Pursuit gain (unitless), with a moving target.
     pub pursuit_gain: Option<f64>,
-    /// Pursuit lag (ms), with a moving target.
+    /// Pursuit lag (ms), with a moving target (mean over the resolved lags).
     pub pursuit_lag_ms: Option<f64>,
 }
 
@@ -121,12 +121,23 @@ pub struct Summary {
     pub mean_amplitude_ratio: Option<f64>,
     /// Mean left/right peak-velocity ratio over the pairs (unitless).
     pub mean_peak_velocity_ratio: Option<f64>,
+    /// Median left/right amplitude ratio over the pairs (unitless).
+    pub median_amplitude_ratio: Option<f64>,
+    /// Median left/right peak-velocity ratio over the pairs (unitless).
+    pub median_peak_velocity_ratio: Option<f64>,
     /// The last sample's vergence angle (deg).
     pub vergence_final_deg: f64,
     /// Mean |vergence error| after the settling time (deg), with a target.
     pub vergence_mean_abs_error_deg: Option<f64>,
     /// The files written, by name.
     pub files: Vec<String>,
+}
+
+fn median(v: impl Iterator<Item = f64>) -> Option<f64> {
+    let mut v: Vec<f64> = v.collect();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    (n > 0).then(|| 0.5 * (v[(n - 1) / 2] + v[n / 2]))
 }
 
 fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
@@ -257,7 +268,7 @@ fn summary(r: &Results, files: Vec<String>) -> Summary {
             mean_peak_velocity_deg_s: mean(s.iter().map(|s| s.peak_velocity_deg_s)),
             listing_thickness_deg: plane.map(|p| p.thickness_deg),
             pursuit_gain: mean(p.iter().map(|p| p.gain)),
-            pursuit_lag_ms: mean(p.iter().map(|p| p.lag_ms)),
+            pursuit_lag_ms: mean(p.iter().filter(|p| p.lag_resolved).map(|p| p.lag_ms)),
         }
     };
     Summary {
@@ -269,6 +280,8 @@ fn summary(r: &Results, files: Vec<String>) -> Summary {
         hering_pairs: r.hering.len(),
         mean_amplitude_ratio: mean(r.hering.iter().map(|p| p.amplitude_ratio)),
         mean_peak_velocity_ratio: mean(r.hering.iter().map(|p| p.peak_velocity_ratio)),
+        median_amplitude_ratio: median(r.hering.iter().map(|p| p.amplitude_ratio)),
+        median_peak_velocity_ratio: median(r.hering.iter().map(|p| p.peak_velocity_ratio)),
         vergence_final_deg: r.vergence.final_deg,
         vergence_mean_abs_error_deg: r.vergence.mean_abs_error_deg,
         files,

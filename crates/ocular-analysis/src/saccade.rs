@@ -4,6 +4,14 @@
 //! [`Trajectory::angular_speed_deg_s`] (central differences of the gaze
 //! direction, deg/s):
 //!
+//! 0. **Smooth component.** The gaze's angular velocity (a vector, by
+//!    central differences) minus its running median, component by
+//!    component, over `smooth_window_ms` (default 200 ms; 0: none): the
+//!    speed left, `v`, is the fast component. A saccade shorter than half
+//!    the window leaves the median at the velocity around it, so on a
+//!    still eye `v` is its speed unchanged, while under smooth pursuit or
+//!    drift the eye's slow velocity does not count as a saccade (pursuit of
+//!    a 15°, 1 Hz sinusoid peaks at 94 °/s).
 //! 1. **Detection.** Every run of consecutive samples with
 //!    `v ≥ detection_deg_s` (default 30 °/s) seeds an event.
 //! 2. **Extension.** From the run's first sample the onset moves back one
@@ -25,8 +33,10 @@
 //!
 //! Reported per event: `onset_s`; `duration_ms` = offset − onset;
 //! `amplitude_deg` = the angle between the gaze directions (interpolated)
-//! at onset and offset; `peak_velocity_deg_s` = the largest speed inside,
-//! refined by a parabola through the largest sample and its neighbours.
+//! at onset and offset; `peak_velocity_deg_s` = the largest gaze speed
+//! inside (the whole speed, smooth component included, as eye trackers
+//! report it), refined by a parabola through the largest sample and its
+//! neighbours.
 //!
 //! On minimum-jerk saccades sampled at 1 kHz (2–30°, main-sequence
 //! durations) this recovers amplitude within 1 %, peak velocity within 2 %
@@ -55,6 +65,9 @@ pub struct SaccadeParams {
     pub min_slope_deg_s2: f64,
     /// Events shorter than this are dropped (ms); default 5.
     pub min_duration_ms: f64,
+    /// Window of the running median taken as the smooth component (ms);
+    /// default 200; 0 leaves the speed whole.
+    pub smooth_window_ms: f64,
 }
 
 impl Default for SaccadeParams {
@@ -64,6 +77,7 @@ impl Default for SaccadeParams {
             floor_deg_s: 0.5,
             min_slope_deg_s2: 1000.0,
             min_duration_ms: 5.0,
+            smooth_window_ms: 200.0,
         }
     }
 }
@@ -95,6 +109,9 @@ impl SaccadeParams {
         }
         if !(self.min_duration_ms.is_finite() && self.min_duration_ms >= 0.0) {
             return bad("min_duration_ms", "must be finite and ≥ 0");
+        }
+        if !(self.smooth_window_ms.is_finite() && self.smooth_window_ms >= 0.0) {
+            return bad("smooth_window_ms", "must be finite and ≥ 0");
         }
         Ok(())
     }
@@ -200,8 +217,44 @@ fn peak(v: &[f64], a: usize, b: usize) -> f64 {
     }
 }
 
+/// The gaze speed less its smooth component (module docs, step 0), deg/s.
+fn fast_speed(traj: &Trajectory, eye: Eye, window_ms: f64) -> Vec<f64> {
+    let (t, g) = (traj.time_s(), traj.gaze(eye));
+    let n = t.len();
+    let mut dt: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
+    dt.sort_by(f64::total_cmp);
+    let half = (0.5 * window_ms * 1e-3 / dt[dt.len() / 2]).round() as usize;
+    if half == 0 {
+        return traj.angular_speed_deg_s(eye).to_vec();
+    }
+    // Angular velocity (deg/s): the neighbours' rotation axis × angle / Δt.
+    let w: Vec<[f64; 3]> = (0..n)
+        .map(|i| {
+            let (a, b) = (i.saturating_sub(1), (i + 1).min(n - 1));
+            let axis = g[a].cross(g[b]).normalize_or_zero();
+            (axis * angle_between(g[a], g[b]).to_degrees() / (t[b] - t[a])).to_array()
+        })
+        .collect();
+    let mut buf = Vec::with_capacity(2 * half + 1);
+    (0..n)
+        .map(|i| {
+            let (lo, hi) = (i.saturating_sub(half), (i + half).min(n - 1));
+            let mut d2 = 0.0;
+            for k in 0..3 {
+                buf.clear();
+                buf.extend(w[lo..=hi].iter().map(|x| x[k]));
+                let mid = buf.len() / 2;
+                let (_, m, _) = buf.select_nth_unstable_by(mid, f64::total_cmp);
+                d2 += (w[i][k] - *m).powi(2);
+            }
+            d2.sqrt()
+        })
+        .collect()
+}
+
 fn eye_saccades(traj: &Trajectory, eye: Eye, p: &SaccadeParams) -> Vec<Saccade> {
-    let v = traj.angular_speed_deg_s(eye);
+    let whole = traj.angular_speed_deg_s(eye);
+    let v = &fast_speed(traj, eye, p.smooth_window_ms)[..];
     let t = traj.time_s();
     let n = v.len();
     events(t, v, p)
@@ -216,7 +269,7 @@ fn eye_saccades(traj: &Trajectory, eye: Eye, p: &SaccadeParams) -> Vec<Saccade> 
                 duration_ms,
                 amplitude_deg: angle_between(traj.gaze_at(eye, on), traj.gaze_at(eye, off))
                     .to_degrees(),
-                peak_velocity_deg_s: peak(v, a, b),
+                peak_velocity_deg_s: peak(whole, a, b),
             })
         })
         .collect()

@@ -50,7 +50,7 @@ fn gain_lag_and_phase_of_a_delayed_scaled_eye() {
     assert_eq!(p.len(), 2);
     for x in &p {
         assert!((x.gain - 0.9).abs() < 0.02, "{x:?}");
-        assert!((x.lag_ms - 50.0).abs() < 1.0, "{x:?}");
+        assert!((x.lag_ms - 50.0).abs() < 1.0 && x.lag_resolved, "{x:?}");
         let f = x.frequency_hz.expect("a sinusoidal target");
         assert!((f - 0.5).abs() < 0.01, "{x:?}");
         let ph = x.phase_deg.expect("a sinusoidal target");
@@ -108,6 +108,8 @@ fn non_sinusoidal_target_has_no_phase() {
     for x in &p {
         assert!((x.gain - 1.0).abs() < 0.02, "{x:?}");
         assert!(x.frequency_hz.is_none() && x.phase_deg.is_none(), "{x:?}");
+        // A constant velocity fits every shift: no lag to report.
+        assert!(!x.lag_resolved && x.lag_ms == 0.0, "{x:?}");
     }
 }
 

@@ -156,3 +156,76 @@ fn hering_pairs_overlapping_saccades() {
     s.saccade(false, DVec3::X, DVec3::Y, 10.0, 0.4, d);
     assert!(hering(&saccades(&s.trajectory(), &SaccadeParams::default())).is_empty());
 }
+
+/// Smooth pursuit of a 15°, 1 Hz sinusoid (peak 94 °/s, above the
+/// detection threshold) is not a saccade; a 10° catch-up saccade on top of
+/// it is found once per eye, its peak the whole gaze speed. Without the
+/// smooth component taken out, the pursuit itself is "detected".
+#[test]
+fn pursuit_underneath_is_not_a_saccade() {
+    use crate::synth::{direction, min_jerk};
+    let (n, dt) = (3000, 1e-3);
+    let pursuit = |t: f64| 15.0 * (std::f64::consts::TAU * t).sin();
+    let d = main_sequence_duration_s(10.0);
+    for with_saccade in [false, true] {
+        let mut s = Synth::fixation(n, dt);
+        for right in [true, false] {
+            let e = s.eye_mut(right);
+            for i in 0..n {
+                let t = i as f64 * dt;
+                let jump = if with_saccade {
+                    10.0 * min_jerk((t - 1.3) / d)
+                } else {
+                    0.0
+                };
+                e.gaze[i] = direction(pursuit(t), jump);
+            }
+        }
+        let found = saccades(&s.trajectory(), &SaccadeParams::default());
+        let plain = saccades(
+            &s.trajectory(),
+            &SaccadeParams {
+                smooth_window_ms: 0.0,
+                ..SaccadeParams::default()
+            },
+        );
+        assert!(
+            plain.len() > found.len(),
+            "{} vs {}",
+            plain.len(),
+            found.len()
+        );
+        if !with_saccade {
+            assert!(found.is_empty(), "{found:?}");
+            continue;
+        }
+        assert_eq!(found.len(), 2, "{found:?}");
+        for sac in &found {
+            assert!((sac.onset_s - 1.3).abs() < 3e-3, "{sac:?}");
+            assert!((sac.duration_ms - d * 1e3).abs() < 3.0, "{sac:?}");
+            // 1.875·A/D of the saccade, beside the pursuit's ~85 °/s there.
+            assert!(sac.peak_velocity_deg_s > 1.875 * 10.0 / d, "{sac:?}");
+        }
+    }
+}
+
+/// A pair must overlap for half of the shorter saccade: a brief corrective
+/// movement of the left eye at the end of a right-eye saccade is no pair.
+#[test]
+fn hering_pairs_need_half_an_overlap() {
+    use ocular_analysis::Saccade;
+    let s = |eye, onset_s, duration_ms, amplitude_deg| Saccade {
+        eye,
+        onset_s,
+        duration_ms,
+        amplitude_deg,
+        peak_velocity_deg_s: 30.0 * amplitude_deg,
+    };
+    let right = s(Eye::Right, 1.0, 50.0, 10.0);
+    let corrective = s(Eye::Left, 1.045, 20.0, 0.5);
+    assert!(hering(&[right, corrective]).is_empty());
+    let yoked = s(Eye::Left, 1.001, 50.0, 9.5);
+    let pairs = hering(&[right, corrective, yoked]);
+    assert_eq!(pairs.len(), 1);
+    assert!((pairs[0].amplitude_ratio - 0.95).abs() < 1e-12);
+}
