@@ -415,6 +415,25 @@ impl FixationEnv {
         Ok(a.into_pyarray(py))
     }
 
+    /// Records each episode every `sample_ms` ms from the next reset
+    /// (`None`: stop); `sample_ms` must divide the control step.
+    #[pyo3(signature = (sample_ms=None))]
+    fn record(&mut self, sample_ms: Option<u32>) -> PyResult<()> {
+        self.inner.record(sample_ms).map_err(env_err)
+    }
+
+    /// The recorded trajectory since the last reset: {column: float64 array},
+    /// the columns of `ocular simulate` and `target.x/y/z`.
+    fn trajectory<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        let rows = self.inner.trajectory();
+        for (k, name) in self.inner.trajectory_columns().iter().enumerate() {
+            let col: Vec<f64> = rows.iter().map(|r| r[k]).collect();
+            d.set_item(name, col.into_pyarray(py))?;
+        }
+        Ok(d)
+    }
+
     /// The current state drawn as an RGB array of shape (height, width, 3), uint8.
     fn render<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         let img = self.inner.render();

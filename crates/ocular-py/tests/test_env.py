@@ -366,3 +366,19 @@ def test_moving_target_tasks_pass_check_env_and_move_their_target(env_id: str, s
     assert np.median(devs) < 0.2, np.median(devs)
     with pytest.raises(ocular.ConfigError):
         gym.make(env_id, movement={"interval_s": [0.5, 0.1]})
+
+
+def test_an_env_records_sub_step_trajectories() -> None:
+    """record(1): ten rows per step plus the reset's, with the target's columns;
+    a sample that does not divide the control step is a ConfigError."""
+    env = gym.make("ocular/Saccade-v0")
+    with pytest.raises(ocular.ConfigError):
+        env.unwrapped.record(3)
+    env.unwrapped.record(1)
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step(env.action_space.sample())
+    traj = env.unwrapped.trajectory()
+    assert len(traj["time"]) == 51
+    assert np.allclose(np.diff(traj["time"]), 1e-3)
+    assert {"target.x", "RPOG.z", "rab_ad_duction"} <= set(traj)

@@ -77,6 +77,15 @@ class FixationEnv(Env):
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         return self._env.step(np.asarray(action, dtype=np.float32))
 
+    def record(self, sample_ms: int | None = 1) -> None:
+        """Record each episode every ``sample_ms`` ms from the next reset (``None`` stops);
+        the trajectory has ``ocular simulate``'s columns and the target's."""
+        self._env.record(sample_ms)
+
+    def trajectory(self) -> dict[str, np.ndarray]:
+        """The recorded trajectory since the last reset, column by column (SI units)."""
+        return self._env.trajectory()
+
     def render(self) -> np.ndarray | None:
         """The current frame as an (height, width, 3) uint8 array when render_mode is 'rgb_array'."""
         if self.render_mode == "rgb_array":
