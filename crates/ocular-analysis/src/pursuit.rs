@@ -7,12 +7,17 @@
 //! differences, deg/s). Eye samples within `saccade_margin_ms` of one of
 //! the eye's saccades are excluded (desaccading). Then:
 //!
-//! - **Lag** (ms): the shift of the eye's velocity against the target's
-//!   that maximises their normalised cross-correlation (2-D dot products),
-//!   searched over ±`max_lag_ms` and refined by a parabola; positive when
-//!   the eye lags; 0 where no shift correlates positively (e.g. a still
-//!   eye), and 0 and unresolved where every shift correlates alike (a
-//!   constant-speed ramp without a turn: its velocity is constant).
+//! - **Lag** (ms): the shift of the eye's smooth path (its desaccaded
+//!   velocity, bridged linearly across saccades, integrated: without the
+//!   saccades' displacements) against the target's path that maximises
+//!   their normalised correlation (means removed, 2-D); searched over
+//!   ±`max_lag_ms` and refined by a parabola; positive when the eye lags.
+//!   Paths, not velocities: for a slow target the velocity
+//!   cross-correlation is nearly flat and numerical differentiation's
+//!   ripple moves its peak. 0 where the eye's velocity does not correlate
+//!   positively with the target's at that shift (e.g. a still eye), and 0
+//!   and unresolved where the correlation has no clear peak (a
+//!   constant-speed ramp without a turn correlates fully at any shift).
 //! - **Gain** (unitless): the least-squares slope of eye velocity on target
 //!   velocity (`Σ e·t / Σ t·t`) with the eye shifted by the lag, so that
 //!   for a sinusoid it is the amplitude ratio whatever the phase.
@@ -160,6 +165,41 @@ impl Grid {
     }
 }
 
+/// The integral (from 0) of `v` sampled every `dt`, with the samples not
+/// `valid` replaced by linear interpolation between the valid ones around
+/// them (the nearest valid value at the ends; zero if none is valid).
+fn smooth_path(v: &[[f64; 2]], valid: &[bool], dt: f64) -> Vec<[f64; 2]> {
+    let n = v.len();
+    let idx: Vec<usize> = (0..n).filter(|&i| valid[i]).collect();
+    let mut bridged = vec![[0.0; 2]; n];
+    if !idx.is_empty() {
+        let mut k = 0;
+        for (i, b) in bridged.iter_mut().enumerate() {
+            while k + 1 < idx.len() && idx[k + 1] <= i {
+                k += 1;
+            }
+            let (a, c) = (idx[k], idx[(k + 1).min(idx.len() - 1)]);
+            *b = if i <= a || c == a {
+                v[a]
+            } else {
+                let f = (i - a) as f64 / (c - a) as f64;
+                [
+                    v[a][0] + f * (v[c][0] - v[a][0]),
+                    v[a][1] + f * (v[c][1] - v[a][1]),
+                ]
+            };
+        }
+    }
+    let mut x = [0.0; 2];
+    bridged
+        .iter()
+        .map(|b| {
+            x = [x[0] + b[0] * dt, x[1] + b[1] * dt];
+            x
+        })
+        .collect()
+}
+
 /// Central-difference velocity (units/s) of a uniformly sampled series.
 fn velocity(x: &[[f64; 2]], dt: f64) -> Vec<[f64; 2]> {
     let n = x.len();
@@ -242,30 +282,67 @@ fn eye_pursuit(
             0.0
         }
     };
-    let cs: Vec<f64> = (-kmax..=kmax).map(corr).collect();
+    // The eye's smooth path: its desaccaded velocity (bridged linearly
+    // across the saccades) integrated, so a saccade's displacement is not
+    // in it. Its shift against the target's path, with a constant offset
+    // allowed, is the lag.
+    let smooth = smooth_path(&e, &valid, grid.dt);
+    let gt = grid.resample(t, &tgt);
+    // Normalised correlation of the two paths (their means removed) with
+    // the eye's shifted by k samples.
+    let path_corr = |k: isize| {
+        let n = gt.len() as isize;
+        let idx: Vec<isize> = (0..n).filter(|&i| (0..n).contains(&(i + k))).collect();
+        if idx.len() < 2 {
+            return f64::NEG_INFINITY;
+        }
+        let m = idx.len() as f64;
+        let (mut ma, mut mb) = ([0.0; 2], [0.0; 2]);
+        for &i in &idx {
+            let (a, b) = (smooth[(i + k) as usize], gt[i as usize]);
+            ma = [ma[0] + a[0] / m, ma[1] + a[1] / m];
+            mb = [mb[0] + b[0] / m, mb[1] + b[1] / m];
+        }
+        let (mut ab, mut aa, mut bb) = (0.0, 0.0, 0.0);
+        for &i in &idx {
+            let (a, b) = (smooth[(i + k) as usize], gt[i as usize]);
+            let (da, db) = ([a[0] - ma[0], a[1] - ma[1]], [b[0] - mb[0], b[1] - mb[1]]);
+            ab += dot(da, db);
+            aa += dot(da, da);
+            bb += dot(db, db);
+        }
+        if aa > 0.0 && bb > 0.0 {
+            ab / (aa * bb).sqrt()
+        } else {
+            f64::NEG_INFINITY
+        }
+    };
+    let ms: Vec<f64> = (-kmax..=kmax).map(path_corr).collect();
     let mut best = 0;
-    for (i, &c) in cs.iter().enumerate() {
-        if c > cs[best] {
+    for (i, &m) in ms.iter().enumerate() {
+        if m > ms[best] {
             best = i;
         }
     }
-    if !cs[best].is_finite() {
+    let c = corr(best as isize - kmax);
+    if !c.is_finite() {
         return None;
     }
-    let finite = cs.iter().filter(|c| c.is_finite());
-    let spread = finite.clone().fold(f64::NEG_INFINITY, |m, &c| m.max(c))
-        - finite.fold(f64::INFINITY, |m, &c| m.min(c));
-    let lag_resolved = cs[best] > 0.0 && spread >= 0.01;
+    // Resolved: a clear peak, the correlation at the search's ends below
+    // the best by 10⁻⁴. Two straight paths (a constant-speed ramp without a
+    // turn) correlate fully at every shift.
+    let ends = ms[0].max(ms[ms.len() - 1]);
+    let lag_resolved = c > 0.0 && ms[best].is_finite() && ms[best] - ends > 1e-4;
     if !lag_resolved {
         // No lag makes the eye follow the target, or every lag does:
         // report it unshifted.
         best = kmax as usize;
     }
     let mut shift = best as f64;
-    if lag_resolved && best > 0 && best + 1 < cs.len() {
-        let (l, c, r) = (cs[best - 1], cs[best], cs[best + 1]);
-        let curv = l - 2.0 * c + r;
-        if l.is_finite() && r.is_finite() && curv < 0.0 {
+    if lag_resolved && best > 0 && best + 1 < ms.len() {
+        let (l, m, r) = (ms[best - 1], ms[best], ms[best + 1]);
+        let curv = l - 2.0 * m + r;
+        if curv < 0.0 && l.is_finite() && r.is_finite() {
             shift += 0.5 * (l - r) / curv;
         }
     }
