@@ -239,8 +239,10 @@ fn sums(e: &[[f64; 2]], t: &[[f64; 2]], valid: &[bool], k: isize) -> (f64, f64, 
     (et, ee, tt)
 }
 
-/// The pursuit metrics of both eyes, or none without a target. An eye is
-/// left out where its desaccaded target velocity is zero throughout.
+/// The pursuit metrics of both eyes, or none without a target, or with a
+/// target that stands still on most samples (a target that jumps, as in a
+/// saccade task, is not pursued). An eye is left out where its desaccaded
+/// target velocity is zero throughout.
 pub fn pursuit(traj: &Trajectory, saccades: &[Saccade], params: &PursuitParams) -> Vec<Pursuit> {
     Eye::BOTH
         .into_iter()
@@ -270,6 +272,12 @@ fn eye_pursuit(
         })
         .collect();
 
+    // A target that stands still on most samples (one that jumps) is not
+    // pursued.
+    let still = tv.iter().filter(|v| dot(**v, **v) < 1e-18).count();
+    if 2 * still > tv.len() {
+        return None;
+    }
     let kmax = ((p.max_lag_ms * 1e-3 / grid.dt).round() as isize).min(grid.n as isize - 1);
     let corr = |k: isize| {
         let (et, ee, tt) = sums(&e, &tv, &valid, k);

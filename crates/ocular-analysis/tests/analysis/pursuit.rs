@@ -177,3 +177,22 @@ fn vergence_is_positive_converging() {
     assert!((v.final_deg - want).abs() < 1e-9, "{v:?}");
     assert!(v.mean_abs_error_deg.is_none());
 }
+
+/// A target that jumps (a saccade task's) is not pursued: no entries.
+#[test]
+fn a_jumping_target_has_no_pursuit() {
+    let dt = 1e-3;
+    let mut s = Synth::fixation(1000, dt);
+    let head = DVec3::new(0.08, 0.05, 0.0);
+    s.target = Some(
+        s.time
+            .iter()
+            .map(|&t| {
+                let h = if t < 0.5 { 0.0 } else { 10.0 };
+                (head + direction(h, 0.0) * 0.6).to_array()
+            })
+            .collect(),
+    );
+    let traj = s.trajectory();
+    assert!(pursuit(&traj, &[], &PursuitParams::default()).is_empty());
+}
