@@ -205,13 +205,7 @@ fn velocity(x: &[[f64; 2]], dt: f64) -> Vec<[f64; 2]> {
     let n = x.len();
     (0..n)
         .map(|i| {
-            let (a, b) = if i == 0 {
-                (0, 1)
-            } else if i + 1 == n {
-                (n - 2, n - 1)
-            } else {
-                (i - 1, i + 1)
-            };
+            let (a, b) = crate::trajectory::neighbours(i, n);
             let h = (b - a) as f64 * dt;
             [(x[b][0] - x[a][0]) / h, (x[b][1] - x[a][1]) / h]
         })

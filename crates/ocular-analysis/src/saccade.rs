@@ -230,7 +230,7 @@ fn fast_speed(traj: &Trajectory, eye: Eye, window_ms: f64) -> Vec<f64> {
     // Angular velocity (deg/s): the neighbours' rotation axis × angle / Δt.
     let w: Vec<[f64; 3]> = (0..n)
         .map(|i| {
-            let (a, b) = (i.saturating_sub(1), (i + 1).min(n - 1));
+            let (a, b) = crate::trajectory::neighbours(i, n);
             let axis = g[a].cross(g[b]).normalize_or_zero();
             (axis * angle_between(g[a], g[b]).to_degrees() / (t[b] - t[a])).to_array()
         })

@@ -66,6 +66,18 @@ pub(crate) fn angle_between(a: DVec3, b: DVec3) -> f64 {
     a.cross(b).length().atan2(a.dot(b))
 }
 
+/// The samples a central difference at `i` of `n` (≥ 2) samples spans:
+/// its neighbours, one-sided at both ends.
+pub(crate) fn neighbours(i: usize, n: usize) -> (usize, usize) {
+    if i == 0 {
+        (0, 1)
+    } else if i + 1 == n {
+        (n - 2, n - 1)
+    } else {
+        (i - 1, i + 1)
+    }
+}
+
 /// Gaze speed (deg/s) by central differences of the direction (one-sided
 /// at both ends): the angle between the neighbours' directions over their
 /// time difference.
@@ -73,13 +85,7 @@ fn angular_speed(time: &[f64], gaze: &[DVec3]) -> Vec<f64> {
     let n = time.len();
     (0..n)
         .map(|i| {
-            let (a, b) = if i == 0 {
-                (0, 1)
-            } else if i + 1 == n {
-                (n - 2, n - 1)
-            } else {
-                (i - 1, i + 1)
-            };
+            let (a, b) = neighbours(i, n);
             angle_between(gaze[a], gaze[b]).to_degrees() / (time[b] - time[a])
         })
         .collect()

@@ -260,7 +260,7 @@ pub fn run(a: &Args) -> Result<()> {
             "{motion}: deviation {:.3}° ± {:.3}° after {:.1} s from each target change, vergence error {:.3}°{}; main sequence (5–20°, ±25 %): {} of {} -> {}",
             acc.deviation_deg.mean,
             acc.deviation_deg.std,
-            0.2,
+            crate::movement::SETTLE_S,
             acc.vergence_error_deg.mean,
             acc.landing_error_deg.map_or(String::new(), |l| format!(
                 ", landing error {:.3}° (max {:.3}°)",

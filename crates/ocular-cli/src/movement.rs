@@ -20,7 +20,7 @@ pub const SAMPLE_MS: u32 = 1;
 
 /// After a target jump, the time the eyes are given before their
 /// deviation counts as fixation error, s (a saccade of 30° lasts ~90 ms).
-const SETTLE_S: f64 = 0.2;
+pub const SETTLE_S: f64 = 0.2;
 
 /// One recorded episode.
 pub struct Episode {
@@ -208,10 +208,9 @@ pub fn write(
     let summary = ocular_analysis::analyze_episodes_to_dir(&trajectories, dir, &opts)?;
     let (mut dev, mut verg, mut landing) = (Vec::new(), Vec::new(), Vec::new());
     let (mut inside, mut all) = (0, 0);
-    let tcol = |e: &Episode| e.col("target.x");
     for (ep, traj) in episodes.iter().zip(&trajectories) {
         let geo = ep.geometry()?;
-        let (time, tx) = (ep.col("time")?, tcol(ep)?);
+        let (time, tx) = (ep.col("time")?, ep.col("target.x")?);
         let mut since = 0.0;
         for (k, r) in ep.rows.iter().enumerate() {
             // A pursuit target moves every sample: only the start counts.

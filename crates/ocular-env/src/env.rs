@@ -221,11 +221,6 @@ impl<T: Task> EyeEnv<T> {
     /// One control step of the plant, in recorded pieces when recording.
     fn advance(&mut self) -> Result<(), ocular_sim::SimError> {
         let pieces = self.recording.as_ref().map_or(1, |r| r.pieces);
-        if pieces == 1 {
-            step_for(&self.model, &mut self.data, self.config.control_step)?;
-            self.record_row();
-            return Ok(());
-        }
         let piece = self.config.control_step / pieces as f64;
         for _ in 0..pieces {
             step_for(&self.model, &mut self.data, piece)?;
