@@ -35,6 +35,10 @@ pub struct Args {
     /// episode's trajectory.csv.
     #[arg(long, default_value = "fixation")]
     pub task: String,
+    /// Signal-dependent motor noise of the moving-target tasks (as `train
+    /// --motor-noise`); default 0.
+    #[arg(long, value_name = "K", default_value_t = 0.0)]
+    pub motor_noise: f64,
     /// Test phase of the fixation task.
     #[arg(long, value_enum, default_value = "grid")]
     pub protocol: Protocol,
@@ -250,11 +254,21 @@ pub fn run(a: &Args) -> Result<()> {
     let model = Arc::new(crate::load_model(a.model.as_deref())?);
     let policy = Policy::load(&a.policy).with_context(|| format!("loading policy {}", a.policy))?;
     let motion = crate::parse_task(&a.task)?;
+    if motion == ocular_env::Motion::Fixed && a.motor_noise != 0.0 {
+        anyhow::bail!("--motor-noise applies to the saccade, pursuit and vergence tasks");
+    }
     if motion != ocular_env::Motion::Fixed {
         if a.episodes == 0 {
             anyhow::bail!("--episodes must be at least 1");
         }
-        let episodes = crate::movement::run(&model, &policy, motion, a.episodes, a.seed)?;
+        let episodes = crate::movement::run(
+            &model,
+            &policy,
+            motion,
+            a.motor_noise,
+            a.episodes,
+            a.seed,
+        )?;
         let acc = crate::movement::write(&a.out, motion, &policy, &episodes)?;
         println!(
             "{motion}: deviation {:.3}° ± {:.3}° after {:.1} s from each target change, vergence error {:.3}°{}; main sequence (5–20°, ±25 %): {} of {} -> {}",

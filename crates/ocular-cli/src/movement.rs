@@ -101,18 +101,20 @@ impl Episode {
     }
 }
 
-/// Runs `episodes` episodes of `motion` (episode k seeded as training seeds
-/// it), recording every [`SAMPLE_MS`] ms, in parallel.
+/// Runs `episodes` episodes of `motion` with `motor_noise` (episode k
+/// seeded as training seeds it), recording every [`SAMPLE_MS`] ms, in parallel.
 pub fn run(
     model: &Arc<Model>,
     policy: &Policy,
     motion: Motion,
+    motor_noise: f64,
     episodes: usize,
     seed: u64,
 ) -> Result<Vec<Episode>> {
     let config = FixationConfig {
         layout: policy.layout,
         observation: policy.observation,
+        motor_noise,
         ..FixationConfig::moving(motion)
     };
     let mut env = EyeEnv::new(model.clone(), config)?;

@@ -196,6 +196,7 @@ pub fn run(a: &Args) -> Result<()> {
         num_envs: None,
         paths: None,
         integrator: None,
+        motor_noise: None,
         precision: None,
         agent: None,
         task: None,

@@ -59,6 +59,11 @@ pub struct Args {
     /// see `simulate --help`).
     #[arg(long)]
     pub integrator: Option<String>,
+    /// Signal-dependent motor noise: each step every excitation e becomes
+    /// e·(1 + K·ξ), ξ ~ N(0, 1), clipped to [0, 1] (overrides
+    /// `task.motor_noise`; default 0).
+    #[arg(long, value_name = "K")]
+    pub motor_noise: Option<f64>,
     /// Number format of the critic's matrix products: f32 or bf16 (AMX-BF16
     /// CPUs only; overrides `ddpg.precision`).
     #[arg(long)]
@@ -93,9 +98,10 @@ pub fn run(a: &Args) -> Result<Trainer> {
             || a.reward.is_some()
             || a.eval_every.is_some()
             || a.task.is_some()
+            || a.motor_noise.is_some()
         {
             anyhow::bail!(
-                "--resume takes the run's own config.toml; drop --config, --seed, --num-envs, --paths, --integrator, --precision, --agent, --task, --observation, --reward and --eval-every"
+                "--resume takes the run's own config.toml; drop --config, --seed, --num-envs, --paths, --integrator, --precision, --agent, --task, --observation, --reward, --motor-noise and --eval-every"
             );
         }
         Trainer::resume(model, &a.out, a.episodes)
@@ -125,6 +131,9 @@ pub fn run(a: &Args) -> Result<Trainer> {
         }
         if let Some(i) = &a.integrator {
             config.task.integrator = i.clone();
+        }
+        if let Some(k) = a.motor_noise {
+            config.task.motor_noise = k;
         }
         if let Some(p) = &a.precision {
             config.ddpg.precision = crate::parse_precision(p)?;

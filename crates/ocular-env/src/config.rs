@@ -44,6 +44,12 @@ pub struct EnvConfig {
     /// model's own dynamics can run away in a tumbling globe). Default
     /// [`PlantFailure::Truncate`].
     pub plant_failure: PlantFailure,
+    /// Signal-dependent motor noise: each control step every muscle's
+    /// excitation e becomes e·(1 + k·ξ), ξ ~ N(0, 1) from the episode's
+    /// seeded stream, clipped to [0, 1] (noise whose SD grows with the
+    /// command, Harris & Wolpert 1998, Nature 394:780). k ≥ 0, dimensionless;
+    /// default 0 (no noise, nothing drawn).
+    pub motor_noise: f64,
 }
 
 impl Default for EnvConfig {
@@ -55,6 +61,7 @@ impl Default for EnvConfig {
             integrator: ENV_INTEGRATOR,
             paths: Paths::TABLE,
             plant_failure: PlantFailure::default(),
+            motor_noise: 0.0,
         }
     }
 }

@@ -5,7 +5,8 @@ use std::sync::Arc;
 
 use ocular_model::Model;
 use ocular_sim::{output, step_for, Data, DataState};
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
+use rand_distr::StandardNormal;
 use rand_chacha::ChaCha8Rng;
 
 use crate::config::{EnvConfig, PlantFailure};
@@ -106,6 +107,9 @@ fn check(config: &EnvConfig) -> Result<(), EnvError> {
     }
     if config.max_steps == 0 {
         return Err(bad("max_steps", "must be at least 1"));
+    }
+    if !(config.motor_noise.is_finite() && config.motor_noise >= 0.0) {
+        return Err(bad("motor_noise", "must be finite and non-negative"));
     }
     Ok(())
 }
@@ -398,6 +402,13 @@ impl<T: Task> Env for EyeEnv<T> {
                 c as f64
             };
             self.excitation[i] = e.clamp(0.0, 1.0);
+        }
+        if self.config.motor_noise > 0.0 {
+            let k = self.config.motor_noise;
+            for e in &mut self.excitation {
+                let xi: f64 = self.rng.sample(StandardNormal);
+                *e = (*e * (1.0 + k * xi)).clamp(0.0, 1.0);
+            }
         }
         self.data.save_into(&mut self.before);
         let counters = (

@@ -211,6 +211,9 @@ pub struct FixationConfig {
     /// model's own dynamics can run away in a tumbling globe). Default
     /// [`PlantFailure::Truncate`].
     pub plant_failure: PlantFailure,
+    /// Signal-dependent motor noise, the SD of the excitation as a fraction
+    /// of the excitation ([`EnvConfig::motor_noise`]). Default 0.
+    pub motor_noise: f64,
     /// How the target moves during the episode: the paper's fixed target,
     /// or the saccade, pursuit and vergence tasks' schedules
     /// ([`crate::motion`]). Default [`Motion::Fixed`].
@@ -236,6 +239,7 @@ impl Default for FixationConfig {
             integrator: ENV_INTEGRATOR,
             paths: Paths::TABLE,
             plant_failure: PlantFailure::default(),
+            motor_noise: 0.0,
             motion: Motion::Fixed,
             movement: MotionConfig::default(),
         }
@@ -270,6 +274,7 @@ impl FixationConfig {
             integrator: self.integrator,
             paths: self.paths,
             plant_failure: self.plant_failure,
+            motor_noise: self.motor_noise,
         }
     }
 }

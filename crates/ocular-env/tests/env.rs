@@ -726,3 +726,68 @@ fn the_environment_records_sub_step_trajectories() {
     e.reset(Some(0), None).unwrap();
     assert_eq!(e.trajectory().len(), 1);
 }
+
+#[test]
+fn motor_noise_scales_with_the_excitation_and_is_seeded() {
+    let noisy = FixationConfig {
+        motor_noise: 0.3,
+        ..FixationConfig::default()
+    };
+    let act = |k: usize| -> Vec<f32> { (0..12).map(|i| ((k + i) % 4) as f32 / 4.0).collect() };
+    // The applied excitations' relative spread is k, and a zero command
+    // stays zero; clipping at 1 is avoided by commands ≤ 0.75.
+    let mut e = env(noisy.clone());
+    e.reset(Some(3), None).unwrap();
+    let mut rel = Vec::new();
+    for k in 0..100 {
+        let a = act(k);
+        e.step(&a).unwrap();
+        for (&u, &x) in a.iter().zip(e.data().excitations()) {
+            if u == 0.0 {
+                assert_eq!(x, 0.0);
+            } else {
+                rel.push(x / u as f64 - 1.0);
+            }
+        }
+    }
+    let n = rel.len() as f64;
+    let mean = rel.iter().sum::<f64>() / n;
+    let sd = (rel.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
+    assert!(mean.abs() < 0.03, "mean relative noise {mean}");
+    assert!((sd - 0.3).abs() < 0.03, "relative SD {sd}");
+
+    // Seeded: the same seed, the same episode; another noise level, another one.
+    let run = |config: FixationConfig, seed: u64| {
+        let mut e = env(config);
+        e.reset(Some(seed), None).unwrap();
+        (0..30)
+            .map(|k| e.step(&act(k)).unwrap().obs)
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(run(noisy.clone(), 5), run(noisy.clone(), 5));
+    assert_ne!(run(noisy.clone(), 5), run(FixationConfig::default(), 5));
+
+    // The noise stream is part of the exported state.
+    let mut e = env(noisy.clone());
+    e.reset(Some(8), None).unwrap();
+    for k in 0..10 {
+        e.step(&act(k)).unwrap();
+    }
+    let mut f = env(noisy.clone());
+    f.import_state(&e.export_state()).unwrap();
+    for k in 10..40 {
+        assert_eq!(e.step(&act(k)).unwrap(), f.step(&act(k)).unwrap());
+    }
+
+    for bad in [-0.1, f64::NAN, f64::INFINITY] {
+        let config = FixationConfig {
+            motor_noise: bad,
+            ..FixationConfig::default()
+        };
+        let err = EyeEnv::new(Arc::new(default_model().unwrap()), config).unwrap_err();
+        assert!(
+            matches!(err, EnvError::InvalidConfig { field: "motor_noise", .. }),
+            "{err}"
+        );
+    }
+}

@@ -190,6 +190,26 @@ def test_a_plant_failure_truncates_the_episode_with_the_reason_in_info() -> None
         ocular.FixationEnv(plant_failure="ignore")
 
 
+def test_motor_noise_is_seeded_and_survives_pickling() -> None:
+    env = gym.make("ocular/Saccade-v0", motor_noise=0.2).unwrapped
+    env.reset(seed=4)
+    for _ in range(5):
+        env.step(np.full(12, 0.3, dtype=np.float32))
+    copy = pickle.loads(pickle.dumps(env))
+    for _ in range(10):
+        a = env.step(np.full(12, 0.3, dtype=np.float32))
+        b = copy.step(np.full(12, 0.3, dtype=np.float32))
+        np.testing.assert_array_equal(a[0], b[0])
+    quiet = gym.make("ocular/Saccade-v0").unwrapped
+    quiet.reset(seed=4)
+    noisy = gym.make("ocular/Saccade-v0", motor_noise=0.2).unwrapped
+    noisy.reset(seed=4)
+    u = np.full(12, 0.3, dtype=np.float32)
+    assert not np.array_equal(quiet.step(u)[0], noisy.step(u)[0])
+    with pytest.raises(ocular.ConfigError):
+        ocular.FixationEnv(motor_noise=-1.0)
+
+
 def test_pickled_env_continues_identically() -> None:
     env = gym.make("ocular/Fixation-v0").unwrapped
     env.reset(seed=7)

@@ -221,6 +221,9 @@ pub struct TaskConfig {
     /// When the plant fails (the model's dynamics can run away in a
     /// tumbling globe): "truncate" the episode (default) or stop with an "error".
     pub plant_failure: PlantFailure,
+    /// Signal-dependent motor noise: the excitation's SD as a fraction of
+    /// the excitation (Harris & Wolpert 1998). Default 0.
+    pub motor_noise: f64,
     /// How the target moves: "fixed" (the paper's task), "saccade",
     /// "pursuit" or "vergence".
     pub motion: Motion,
@@ -242,6 +245,7 @@ impl Default for TaskConfig {
             paths: f.paths.to_string(),
             integrator: f.integrator.to_string(),
             plant_failure: f.plant_failure,
+            motor_noise: f.motor_noise,
             motion: f.motion,
             movement: f.movement,
         }
@@ -270,6 +274,7 @@ impl TaskConfig {
             paths,
             integrator,
             plant_failure: self.plant_failure,
+            motor_noise: self.motor_noise,
             motion: self.motion,
             movement: self.movement.clone(),
             ..FixationConfig::default()

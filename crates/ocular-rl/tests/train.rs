@@ -312,6 +312,14 @@ fn plant_failure_setting_reaches_the_environment() {
 }
 
 #[test]
+fn motor_noise_setting_reaches_the_environment() {
+    let c = TrainConfig::from_toml("").unwrap();
+    assert_eq!(c.task.fixation().unwrap().motor_noise, 0.0);
+    let c = TrainConfig::from_toml("[task]\nmotor_noise = 0.25\n").unwrap();
+    assert_eq!(c.task.fixation().unwrap().motor_noise, 0.25);
+}
+
+#[test]
 fn integrator_setting_reaches_the_environment() {
     let default = TrainConfig::from_toml("").unwrap();
     // The environment's default: the fastest setting within the OpenSim limits.
