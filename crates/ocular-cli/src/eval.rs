@@ -261,14 +261,8 @@ pub fn run(a: &Args) -> Result<()> {
         if a.episodes == 0 {
             anyhow::bail!("--episodes must be at least 1");
         }
-        let episodes = crate::movement::run(
-            &model,
-            &policy,
-            motion,
-            a.motor_noise,
-            a.episodes,
-            a.seed,
-        )?;
+        let episodes =
+            crate::movement::run(&model, &policy, motion, a.motor_noise, a.episodes, a.seed)?;
         let acc = crate::movement::write(&a.out, motion, &policy, &episodes)?;
         println!(
             "{motion}: deviation {:.3}° ± {:.3}° after {:.1} s from each target change, vergence error {:.3}°{}; main sequence (5–20°, ±25 %): {} of {} -> {}",

@@ -91,10 +91,15 @@ impl<'m> StaticOptimizer<'m> {
             .muscles
             .iter()
             .map(|m| {
-                let (lo, hi) = (
-                    m.minimum_activation.max(m.min_control),
-                    m.max_control.min(1.0),
-                );
+                // A palsied muscle rests at its minimum activation.
+                let (lo, hi) = if m.palsied() {
+                    (m.minimum_activation, m.minimum_activation)
+                } else {
+                    (
+                        m.minimum_activation.max(m.min_control),
+                        m.max_control.min(1.0),
+                    )
+                };
                 if lo <= hi {
                     Ok((lo, hi))
                 } else {

@@ -6,8 +6,8 @@ use std::sync::Arc;
 use ocular_model::Model;
 use ocular_sim::{output, step_for, Data, DataState};
 use rand::{Rng, SeedableRng};
-use rand_distr::StandardNormal;
 use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
 
 use crate::config::{EnvConfig, PlantFailure};
 use crate::fixation::{Fixation, FixationConfig};

@@ -786,7 +786,13 @@ fn motor_noise_scales_with_the_excitation_and_is_seeded() {
         };
         let err = EyeEnv::new(Arc::new(default_model().unwrap()), config).unwrap_err();
         assert!(
-            matches!(err, EnvError::InvalidConfig { field: "motor_noise", .. }),
+            matches!(
+                err,
+                EnvError::InvalidConfig {
+                    field: "motor_noise",
+                    ..
+                }
+            ),
             "{err}"
         );
     }

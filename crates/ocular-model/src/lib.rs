@@ -23,4 +23,4 @@ pub mod osim;
 
 pub use error::{Location, ModelError};
 pub use model::*;
-pub use osim::{default_model, load_osim, parse_osim, DEFAULT_MODEL_XML};
+pub use osim::{default_model, load_osim, parse_osim, DEFAULT_MODEL_V4_XML, DEFAULT_MODEL_XML};

@@ -349,6 +349,17 @@ pub struct Model {
     pub warnings: Vec<String>,
 }
 
+impl Muscle {
+    /// A palsied muscle: one that can never be excited (`max_control` ≤ 0,
+    /// as the `palsy` variant writes it). The plant holds its excitation at
+    /// 0, so its activation rests at `minimum_activation`; its passive
+    /// force stays. OpenSim's optimisers honour the bound; its forward
+    /// simulation does not clamp controls, so give the muscle 0 there.
+    pub fn palsied(&self) -> bool {
+        self.max_control <= 0.0
+    }
+}
+
 impl Model {
     /// Number of rotational degrees of freedom (3 per rotating joint).
     pub fn dof_count(&self) -> usize {

@@ -25,6 +25,10 @@ type Result<T> = std::result::Result<T, ModelError>;
 /// The paper's model (Iskander & Hossny 2022; jEyeRL, MIT licence), embedded.
 pub const DEFAULT_MODEL_XML: &str = include_str!("../../../models/EyeSkullModel_1.osim");
 
+/// The paper's model in OpenSim 4 form, as OpenSim 4.6 writes it
+/// (`tools/opensim_golden.py --write-v4`); it imports to the same model.
+pub const DEFAULT_MODEL_V4_XML: &str = include_str!("../../../models/EyeSkullModel_1_v4.osim");
+
 /// Loads the embedded default model (the paper's `EyeSkullModel_1.osim`).
 pub fn default_model() -> Result<Model> {
     parse_osim(DEFAULT_MODEL_XML)

@@ -393,8 +393,9 @@ impl Data {
     }
 
     /// Sets the excitations held over the next step. Checks the count, that
-    /// each value is finite and inside the muscle's [min_control, max_control];
-    /// on error nothing changes.
+    /// each value is finite and inside the muscle's [min(min_control, 0),
+    /// max_control] ([.., 1] for a palsied muscle, whose excitation is held
+    /// at 0: [`ocular_model::Muscle::palsied`]); on error nothing changes.
     pub fn set_excitations(&mut self, model: &Model, u: &[f64]) -> Result<(), SimError> {
         if u.len() != model.muscles.len() {
             return Err(SimError::ExcitationCount {
@@ -409,16 +410,20 @@ impl Data {
                     value: v,
                 });
             }
-            if v < m.min_control.min(0.0) || v > m.max_control {
+            // A palsied muscle takes the commands a healthy one would.
+            let max = if m.palsied() { 1.0 } else { m.max_control };
+            if v < m.min_control.min(0.0) || v > max {
                 return Err(SimError::ExcitationOutOfRange {
                     muscle: m.name.clone(),
                     value: v,
                     min: m.min_control.min(0.0),
-                    max: m.max_control,
+                    max,
                 });
             }
         }
-        self.excitation.copy_from_slice(u);
+        for ((e, m), &v) in self.excitation.iter_mut().zip(&model.muscles).zip(u) {
+            *e = if m.palsied() { 0.0 } else { v };
+        }
         Ok(())
     }
 

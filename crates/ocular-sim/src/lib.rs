@@ -65,6 +65,7 @@ mod parts;
 mod path;
 mod path_table;
 mod step;
+pub mod variant;
 pub mod wrap;
 
 pub use data::{Data, DataState};
