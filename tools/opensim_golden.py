@@ -15,6 +15,7 @@ set with setY, and each PoG marker is checked against the coordinates.
     python3 tools/opensim_golden.py --compliant-suite crates/ocular-sim/tests/golden/compliant
     python3 tools/opensim_golden.py --family crates/ocular-sim/tests/golden/family --accuracy 1e-10 [--shard K/N]
     python3 tools/opensim_golden.py --statics crates/ocular-control/tests/golden --ocular target/release/ocular
+    python3 tools/opensim_golden.py --variants crates/ocular-sim/tests/golden/variants --accuracy 1e-10 --ocular target/release/ocular
 
 The family is 48 sequences of 100-300 steps drawn from their names
 (FAMILY_KINDS x FAMILY_SEEDS: ou_00 ... mix_07; the name seeds the generator):
@@ -237,6 +238,61 @@ def statics_cases(model_path, out_dir, ocular_bin, accuracy):
         write_csv(os.path.join(out_dir, f"{name}.opensim.csv"), [header[i] for i in keep],
                   [[r[i] for i in keep] for r in out])
         print(name, flush=True)
+
+
+# Clinical variants (ocular model --variant): each set is a directory with
+# its variants.txt; OpenSim runs the file `ocular model --write` makes.
+VARIANT_SETS = {
+    "weaken": ["weaken:rLR:0.5", "weaken:lSO:0.3", "weaken:rIR:2"],
+    "resect": ["resect:rMR:5", "resect:lLR:4", "resect:rSR:2"],
+    "recess": ["recess:rMR:5", "recess:lLR:8", "recess:rIO:4", "recess:lSO:3"],
+    "palsy": ["cn3:right", "cn6:left"],
+    "cn6_surgery": ["cn6:right", "recess:rMR:5", "resect:rLR:5"],
+}
+VARIANT_SEQUENCES = ("pulse_step", "pair_horizontal_conjugate", "pair_vertical", "pair_oblique",
+                     "random_walk", "bang_bang", "ou_00", "mix_01")
+
+
+def variant_cases(out_root, ocular_bin, accuracy, only):
+    """Each VARIANT_SETS entry through `ocular model --write` and OpenSim. A
+    palsied muscle (max_control <= minimum_activation) is given 0 in OpenSim,
+    whose forward simulation does not clamp controls; the excitation files
+    keep the sequence's own values, which ocular's plant ignores."""
+    import subprocess
+    import tempfile
+
+    full = suite()
+    for name, specs in VARIANT_SETS.items():
+        if only and name not in only:
+            continue
+        d = os.path.join(out_root, name)
+        os.makedirs(d, exist_ok=True)
+        with open(os.path.join(d, "variants.txt"), "w") as f:
+            f.write("\n".join(specs) + "\n")
+        with tempfile.NamedTemporaryFile("w", suffix=".osim", delete=False) as f:
+            edited = f.name
+        try:
+            cmd = [ocular_bin, "model", "--write", edited]
+            for s in specs:
+                cmd += ["--variant", s]
+            subprocess.run(cmd, check=True, capture_output=True)
+            m = osim.Model(edited)
+            palsied = set()
+            for i in range(m.getMuscles().getSize()):
+                mu = osim.Millard2012EquilibriumMuscle.safeDownCast(m.getMuscles().get(i))
+                if mu.get_max_control() <= mu.get_minimum_activation():
+                    palsied.add(mu.getName())
+            for seq in VARIANT_SEQUENCES:
+                rows = full[seq] if seq in full else family_sequence(seq)
+                write_csv(os.path.join(d, f"{seq}.excitations.csv"), MUSCLES, rows)
+                fed = [[0.0 if MUSCLES[i] in palsied else v for i, v in enumerate(r)] for r in rows]
+                header, out = simulate(edited, fed, MUSCLES, accuracy)
+                keep = compared_columns(header)
+                write_gz_csv(os.path.join(d, f"{seq}.opensim.csv.gz"), [header[i] for i in keep],
+                             [[r[i] for i in keep] for r in out])
+                print(name, seq, len(rows), "steps", flush=True)
+        finally:
+            os.unlink(edited)
 
 
 def read_excitations(path):
@@ -485,11 +541,15 @@ def main():
                     help="write the elastic-tendon variants, their suite and OpenSim outputs to DIR")
     ap.add_argument("--statics", metavar="DIR",
                     help="write static-optimisation holds (ocular statics, then OpenSim from that pose) to DIR")
+    ap.add_argument("--variants", metavar="DIR",
+                    help="write the clinical variant sets (VARIANT_SETS), their sequences and OpenSim outputs to DIR")
     ap.add_argument("--ocular", default=os.path.join(ROOT, "target", "release", "ocular"),
-                    help="the ocular binary --statics runs")
+                    help="the ocular binary --statics and --variants run")
     a = ap.parse_args()
     if a.statics:
         statics_cases(a.model, a.statics, a.ocular, a.accuracy)
+    if a.variants:
+        variant_cases(a.variants, a.ocular, a.accuracy, set(a.only.split(",")) if a.only else None)
     if a.write_v4:
         m = osim.Model(a.model)
         m.initSystem()

@@ -44,6 +44,11 @@ pub struct Args {
     /// bf16 (AMX-BF16 CPUs only).
     #[arg(long, default_value = "f32")]
     precision: String,
+    /// Clinical variant of the model, repeatable, applied in order:
+    /// weaken:MUSCLE:FACTOR, palsy:MUSCLE, cn3|cn4|cn6:right|left,
+    /// resect:MUSCLE:MM, recess:MUSCLE:MM (see `ocular model --help`).
+    #[arg(long = "variant", value_name = "SPEC")]
+    pub variant: Vec<String>,
 }
 
 /// DDPG speed at the paper's network sizes: (updates/s, training steps/s, profile).
@@ -123,7 +128,7 @@ impl Actions {
 
 /// Runs the subcommand.
 pub fn run(a: &Args) -> Result<()> {
-    let model = Arc::new(crate::load_model(None)?);
+    let model = Arc::new(crate::load_model(None, &a.variant)?);
     let env = ocular_env::FixationConfig::default();
     let setup = crate::PlantSetup {
         integrator: if a.integrator == "env" {

@@ -17,6 +17,10 @@ pub enum Protocol {
     Grid,
     /// Phase 1: targets from the training distribution.
     Random,
+    /// The Hess (Lancaster) chart: with each eye fixating the primary
+    /// position and each field's eight positions in turn, the other eye's
+    /// deviation (hess.json in degrees and prism dioptres, hess.png).
+    Hess,
 }
 
 /// Arguments of `ocular eval`.
@@ -42,6 +46,12 @@ pub struct Args {
     /// Test phase of the fixation task.
     #[arg(long, value_enum, default_value = "grid")]
     pub protocol: Protocol,
+    /// Fields of the Hess chart, deg (comma-separated).
+    #[arg(long, value_delimiter = ',', default_value = "15,30")]
+    pub hess_fields: Vec<f64>,
+    /// The Hess screen's distance from the eyes, m.
+    #[arg(long, default_value_t = 1.0)]
+    pub hess_distance_m: f64,
     /// Episodes per grid cell (grid protocol).
     #[arg(long, default_value_t = 50)]
     pub episodes_per_cell: usize,
@@ -64,6 +74,11 @@ pub struct Args {
     /// Model file (.osim); default: the embedded paper model.
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// Clinical variant of the model, repeatable, applied in order:
+    /// weaken:MUSCLE:FACTOR, palsy:MUSCLE, cn3|cn4|cn6:right|left,
+    /// resect:MUSCLE:MM, recess:MUSCLE:MM (see `ocular model --help`).
+    #[arg(long = "variant", value_name = "SPEC")]
+    pub variant: Vec<String>,
 }
 
 const MUSCLES: [&str; 6] = ["LR", "MR", "SR", "IR", "SO", "IO"];
@@ -251,7 +266,7 @@ pub fn grid_phase(
 
 /// Runs the subcommand.
 pub fn run(a: &Args) -> Result<()> {
-    let model = Arc::new(crate::load_model(a.model.as_deref())?);
+    let model = Arc::new(crate::load_model(a.model.as_deref(), &a.variant)?);
     let policy = Policy::load(&a.policy).with_context(|| format!("loading policy {}", a.policy))?;
     let motion = crate::parse_task(&a.task)?;
     if motion == ocular_env::Motion::Fixed && a.motor_noise != 0.0 {
@@ -307,6 +322,38 @@ pub fn run(a: &Args) -> Result<()> {
                 t.overall.dev_std_deg,
                 eval::PAPER_DEVIATION_DEG.0,
                 eval::PAPER_DEVIATION_DEG.1,
+                a.out.display()
+            );
+        }
+        Protocol::Hess => {
+            let healthy = Arc::new(crate::load_model(a.model.as_deref(), &[])?);
+            let t0 = std::time::Instant::now();
+            let chart = crate::hess::run(
+                &healthy,
+                &model,
+                &policy,
+                &a.policy,
+                &a.variant,
+                &a.hess_fields,
+                a.hess_distance_m,
+                &a.out,
+            )?;
+            for fixing in [crate::hess::Side::Right, crate::hess::Side::Left] {
+                if let Some(p) = chart.primary(fixing) {
+                    println!(
+                        "primary position, {} eye fixating: other eye {:+.2}° {:+.2}° ({:+.1} PD, {:+.1} PD): {}",
+                        if fixing == crate::hess::Side::Right { "right" } else { "left" },
+                        p.deviation_deg[0],
+                        p.deviation_deg[1],
+                        p.deviation_pd[0],
+                        p.deviation_pd[1],
+                        p.reading
+                    );
+                }
+            }
+            println!(
+                "Hess chart in {:.1} s -> {}",
+                t0.elapsed().as_secs_f64(),
                 a.out.display()
             );
         }

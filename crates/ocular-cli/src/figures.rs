@@ -57,6 +57,11 @@ pub struct Panel {
     pub y_range: Option<(f64, f64)>,
 }
 
+/// Registers the embedded font as plotters' "sans-serif" (once).
+pub fn register_fonts() {
+    fonts();
+}
+
 fn fonts() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {

@@ -11,6 +11,8 @@ pub mod analyze;
 pub mod bench;
 pub mod eval;
 pub mod figures;
+pub mod hess;
+pub mod model;
 pub mod movement;
 pub mod render;
 pub mod reproduce;
@@ -19,11 +21,18 @@ pub mod statics;
 pub mod train;
 pub mod validate;
 
-/// Loads `path`, or the embedded default model, printing import warnings.
-pub fn load_model(path: Option<&Path>) -> Result<Model> {
-    let model = match path {
-        Some(p) => load_osim(p).with_context(|| format!("loading model {}", p.display()))?,
-        None => default_model().context("loading the embedded default model")?,
+/// Loads `path`, or the embedded default model, with the clinical
+/// `variants` applied in order (`ocular_sim::variant`), printing import
+/// warnings.
+pub fn load_model(path: Option<&Path>, variants: &[String]) -> Result<Model> {
+    let model = if !variants.is_empty() {
+        let v = ocular_sim::variant::parse_specs(variants)?;
+        ocular_sim::variant::apply_to_file(path, &v)?.model
+    } else {
+        match path {
+            Some(p) => load_osim(p).with_context(|| format!("loading model {}", p.display()))?,
+            None => default_model().context("loading the embedded default model")?,
+        }
     };
     for w in &model.warnings {
         eprintln!("warning: {w}");

@@ -2,7 +2,9 @@
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-use ocular_cli::{analyze, bench, eval, render, reproduce, simulate, statics, train, validate};
+use ocular_cli::{
+    analyze, bench, eval, model, render, reproduce, simulate, statics, train, validate,
+};
 
 #[derive(Parser)]
 #[command(
@@ -35,6 +37,8 @@ enum Command {
     Statics(statics::Args),
     /// Eye-movement metrics of a trajectory: saccades and the main sequence, Listing's plane, Hering's law, pursuit, vergence.
     Analyze(analyze::Args),
+    /// A model with clinical variants (palsies, weakness, resections, recessions): its muscles, or the edited .osim file.
+    Model(model::Args),
 }
 
 fn main() -> Result<()> {
@@ -48,5 +52,6 @@ fn main() -> Result<()> {
         Command::Reproduce(a) => reproduce::run(&a),
         Command::Statics(a) => statics::run(&a),
         Command::Analyze(a) => analyze::run(&a),
+        Command::Model(a) => model::run(&a),
     }
 }

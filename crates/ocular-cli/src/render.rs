@@ -39,11 +39,16 @@ pub struct Args {
     /// Model file (.osim); default: the embedded paper model.
     #[arg(long)]
     model: Option<PathBuf>,
+    /// Clinical variant of the model, repeatable, applied in order:
+    /// weaken:MUSCLE:FACTOR, palsy:MUSCLE, cn3|cn4|cn6:right|left,
+    /// resect:MUSCLE:MM, recess:MUSCLE:MM (see `ocular model --help`).
+    #[arg(long = "variant", value_name = "SPEC")]
+    pub variant: Vec<String>,
 }
 
 /// Runs the subcommand.
 pub fn run(a: &Args) -> Result<()> {
-    let model = Arc::new(crate::load_model(a.model.as_deref())?);
+    let model = Arc::new(crate::load_model(a.model.as_deref(), &a.variant)?);
     let (rows, actor) = match (&a.excitations, &a.policy) {
         (Some(p), _) => (read_excitations(&model, p)?, None),
         (None, Some(spec)) => (vec![Vec::new(); a.steps.max(1)], Some(Policy::load(spec)?)),

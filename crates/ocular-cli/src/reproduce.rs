@@ -161,7 +161,7 @@ fn learning_curve(train_dir: &std::path::Path) -> Result<Option<CurvePoint>> {
 /// Runs the subcommand.
 pub fn run(a: &Args) -> Result<()> {
     let t_all = Instant::now();
-    let model = Arc::new(crate::load_model(None)?);
+    let model = Arc::new(crate::load_model(None, &[])?);
     let agent = a
         .agent
         .as_deref()
@@ -197,6 +197,7 @@ pub fn run(a: &Args) -> Result<()> {
         paths: None,
         integrator: None,
         motor_noise: None,
+        variant: Vec::new(),
         precision: None,
         agent: None,
         task: None,

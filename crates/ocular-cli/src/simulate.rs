@@ -17,6 +17,11 @@ pub struct Args {
     /// Model file (.osim, OpenSim 3.x or 4.x); default: the paper's model, embedded.
     #[arg(long)]
     model: Option<PathBuf>,
+    /// Clinical variant of the model, repeatable, applied in order:
+    /// weaken:MUSCLE:FACTOR, palsy:MUSCLE, cn3|cn4|cn6:right|left,
+    /// resect:MUSCLE:MM, recess:MUSCLE:MM (see `ocular model --help`).
+    #[arg(long = "variant", value_name = "SPEC")]
+    pub variant: Vec<String>,
     /// Output CSV (written only if the whole run succeeds).
     #[arg(long)]
     out: PathBuf,
@@ -166,7 +171,7 @@ pub fn simulate_sampled(
 
 /// Runs the subcommand.
 pub fn run(a: &Args) -> Result<()> {
-    let model = crate::load_model(a.model.as_deref())?;
+    let model = crate::load_model(a.model.as_deref(), &a.variant)?;
     let rows = read_excitations(&model, &a.excitations)?;
     let mut d = Data::new(&model);
     crate::PlantSetup::parse(&a.integrator, &a.paths)?.apply(&model, &mut d)?;

@@ -27,6 +27,11 @@ pub struct Args {
     /// Model file (.osim); default: the embedded paper model.
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// Clinical variant of the model, repeatable, applied in order:
+    /// weaken:MUSCLE:FACTOR, palsy:MUSCLE, cn3|cn4|cn6:right|left,
+    /// resect:MUSCLE:MM, recess:MUSCLE:MM (see `ocular model --help`).
+    #[arg(long = "variant", value_name = "SPEC")]
+    pub variant: Vec<String>,
     /// Print JSON: `{"pose_deg": {coordinate: angle}, "muscles": [{"name",
     /// "activation", "force_n"}], "coordinates": [names],
     /// "residual_moment_nm": [one per coordinate, in that order]}`.
@@ -53,7 +58,7 @@ fn parse_pair(s: &str) -> Result<[f64; 2], String> {
 
 /// Runs `ocular statics`.
 pub fn run(args: &Args) -> Result<()> {
-    let model = crate::load_model(args.model.as_deref())?;
+    let model = crate::load_model(args.model.as_deref(), &args.variant)?;
     let task = Fixation::new(&model, &FixationConfig::default())
         .context("the model lacks the fixation task's markers and coordinates")?;
     if let Some(dir) = &args.map {

@@ -77,6 +77,11 @@ pub struct Args {
     /// Model file (.osim); default: the embedded paper model.
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// Clinical variant of the model, repeatable, applied in order after
+    /// the config's `task.variants` (see `ocular model --help`); recorded
+    /// in the run's config.toml.
+    #[arg(long = "variant", value_name = "SPEC")]
+    pub variant: Vec<String>,
     /// No progress bar (for logs).
     #[arg(long)]
     pub quiet: bool,
@@ -85,7 +90,6 @@ pub struct Args {
 /// Runs the subcommand; returns the trainer at the end.
 pub fn run(a: &Args) -> Result<Trainer> {
     ocular_rl::flush_denormals();
-    let model = Arc::new(crate::load_model(a.model.as_deref())?);
     let mut trainer = if a.resume {
         if a.config.is_some()
             || a.seed.is_some()
@@ -99,11 +103,18 @@ pub fn run(a: &Args) -> Result<Trainer> {
             || a.eval_every.is_some()
             || a.task.is_some()
             || a.motor_noise.is_some()
+            || !a.variant.is_empty()
         {
             anyhow::bail!(
-                "--resume takes the run's own config.toml; drop --config, --seed, --num-envs, --paths, --integrator, --precision, --agent, --task, --observation, --reward, --motor-noise and --eval-every"
+                "--resume takes the run's own config.toml; drop --config, --seed, --num-envs, --paths, --integrator, --precision, --agent, --task, --observation, --reward, --motor-noise, --variant and --eval-every"
             );
         }
+        let config = TrainConfig::load(&a.out.join("config.toml"))
+            .with_context(|| format!("reading {}", a.out.join("config.toml").display()))?;
+        let model = Arc::new(crate::load_model(
+            a.model.as_deref(),
+            &config.task.variants,
+        )?);
         Trainer::resume(model, &a.out, a.episodes)
             .with_context(|| format!("resuming {}", a.out.display()))?
     } else {
@@ -152,6 +163,11 @@ pub fn run(a: &Args) -> Result<Trainer> {
         if let Some(n) = a.eval_every {
             config.eval_every = n;
         }
+        config.task.variants.extend(a.variant.iter().cloned());
+        let model = Arc::new(crate::load_model(
+            a.model.as_deref(),
+            &config.task.variants,
+        )?);
         Trainer::start(config, model, &a.out)?
     };
     if !a.quiet {

@@ -41,6 +41,27 @@ pub struct Args {
     /// present, else the embedded model; subdirectories are validated too].
     #[arg(long)]
     model: Option<PathBuf>,
+    /// Clinical variant of the model, repeatable, applied in order
+    /// (see `ocular model --help`) [default: each directory's variants.txt,
+    /// one spec per line, if present].
+    #[arg(long = "variant", value_name = "SPEC")]
+    pub variant: Vec<String>,
+}
+
+/// The clinical variants a golden directory was made with: its
+/// `variants.txt`, one spec per line, if any.
+pub fn golden_variants(dir: &Path) -> Result<Vec<String>> {
+    let p = dir.join("variants.txt");
+    if !p.exists() {
+        return Ok(Vec::new());
+    }
+    let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+    Ok(text
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+        .map(str::to_owned)
+        .collect())
 }
 
 /// The model a golden directory was made with: its `model.osim`, if any.
@@ -316,12 +337,22 @@ pub fn run(a: &Args) -> Result<()> {
             continue;
         }
         let path = a.model.clone().or_else(|| golden_model_path(&dir));
-        let model = crate::load_model(path.as_deref())?;
+        let variants = if a.variant.is_empty() {
+            golden_variants(&dir)?
+        } else {
+            a.variant.clone()
+        };
+        let model = crate::load_model(path.as_deref(), &variants)?;
         println!(
-            "{} (model: {})",
+            "{} (model: {}{})",
             dir.display(),
             path.as_deref()
-                .map_or("embedded default".to_owned(), |p| p.display().to_string())
+                .map_or("embedded default".to_owned(), |p| p.display().to_string()),
+            if variants.is_empty() {
+                String::new()
+            } else {
+                format!(", variants {}", variants.join(" "))
+            }
         );
         report(&model, &setup, &pairs)?;
     }

@@ -214,3 +214,28 @@ fn elastic_tendon_variants_match_opensim_within_the_required_accuracy() {
         }
     }
 }
+
+#[test]
+fn clinical_variants_match_opensim_within_the_required_accuracy() {
+    // Weakness, resection, recession, nerve palsies and a palsy with its
+    // surgery (tools/opensim_golden.py --variants): OpenSim ran the file
+    // `ocular model --write` made; ocular applies the directory's specs.
+    let root = golden_dir().join("variants");
+    for name in ["weaken", "resect", "recess", "palsy", "cn6_surgery"] {
+        let dir = root.join(name);
+        let specs = ocular_cli::validate::golden_variants(&dir).unwrap();
+        assert!(!specs.is_empty(), "{name}: variants.txt missing");
+        let model = ocular_cli::load_model(None, &specs).unwrap();
+        assert_ne!(model, default_model().unwrap(), "{name}");
+        let pairs = golden_pairs(&dir).unwrap();
+        assert_eq!(pairs.len(), 8, "{name}: golden files missing");
+        for setup in setups() {
+            for (exc, reference) in &pairs {
+                let g = compare(&model, &setup, exc, reference).unwrap();
+                let what = format!("{name}/{} ({})", g.name, setup.describe());
+                assert_within_limits(&g, &what);
+                assert_within_margins(&g, &what);
+            }
+        }
+    }
+}

@@ -23,7 +23,11 @@ use crate::{gaze_pose, ControlError, StaticOptimizer};
 ///    the globes' inertia is tiny beside the muscles' and tissue's
 ///    velocity dependence, so balancing at u* makes them turn at about u*;
 ///    at the goal u* = 0 and a* is the static optimisation of the pose).
-///    Where no activations reach u*, u* is halved until they do;
+///    each globe on its own (its muscles pull on it alone): where no
+///    activations reach its u*, its u* is halved until they do; where not
+///    even holding still can be balanced (a target beyond the muscles'
+///    reach, a palsied muscle), the activations in the bounds whose moments
+///    come nearest, in least squares, to those u* asks for;
 /// 4. the excitations whose activation dynamics bring each activation from
 ///    its current value to a* half way through the step (OpenSim's
 ///    first-order dynamics, solved exactly by [`activation_at`], inverted
@@ -150,15 +154,9 @@ impl<'m> FixationController<'m> {
             command[b..b + 3].copy_from_slice(&w.to_array());
         }
         let mut probe = data.clone();
-        let mut scale = 1.0;
-        let statics = loop {
-            let u_star: Vec<f64> = command.iter().map(|c| c * scale).collect();
-            match self.statics.activations_moving(&mut probe, &q, &u_star) {
-                Ok(a) => break a,
-                Err(ControlError::Infeasible { .. }) if scale > 1e-3 => scale *= 0.5,
-                Err(e) => return Err(e),
-            }
-        };
+        let statics = self
+            .statics
+            .activations_per_globe(&mut probe, &q, &command)?;
         let bounds = self.statics.bounds()?;
         let now = data.activation_state();
         Ok(model

@@ -246,6 +246,127 @@ impl<'m> StaticOptimizer<'m> {
         Ok(a)
     }
 
+    /// The activations holding pose `q` at rest, each globe on its own: the
+    /// least-effort ones ([`Self::solve`]'s) for a globe its muscles can
+    /// hold there, the nearest in least squares for one they cannot.
+    pub fn holding_activations(&self, q: &[f64]) -> Result<Vec<f64>, ControlError> {
+        let mut data = Data::new(self.model);
+        if q.len() != self.model.dof_count() || q.iter().any(|v| !v.is_finite()) {
+            return Err(ControlError::Pose(format!(
+                "{} finite angles needed, got {:?}",
+                self.model.dof_count(),
+                q
+            )));
+        }
+        self.activations_per_globe(&mut data, q, &vec![0.0; q.len()])
+    }
+
+    /// The controller's activations: each globe's muscles balance its own
+    /// moments at pose `q` while it turns at `scale_j`·`command` (its part
+    /// of the generalised speeds, rad/s), the scale halved from 1 for that
+    /// globe alone until its problem is feasible. Where not even holding
+    /// still is (a pose beyond the muscles' reach, a palsied muscle), that
+    /// globe gets the activations in the bounds whose moments come nearest,
+    /// in least squares, to those the full command asks for. The problem
+    /// separates by globe (a muscle pulls on one), so where every globe is
+    /// feasible at scale 1 this is [`Self::solve_moving`]'s solution.
+    pub(crate) fn activations_per_globe(
+        &self,
+        data: &mut Data,
+        q: &[f64],
+        command: &[f64],
+    ) -> Result<Vec<f64>, ControlError> {
+        let model = self.model;
+        let nm = model.muscles.len();
+        if let Some(m) = model.muscles.iter().find(|m| !m.ignore_tendon_compliance) {
+            return Err(ControlError::Model(format!(
+                "rigid tendon in muscle {} (static optimisation assumes rigid tendons, as the paper's model has)",
+                m.name
+            )));
+        }
+        let joint_of = |m: usize| -> Option<usize> {
+            let b = model.muscles[m].path.points.last()?.body;
+            match model.bodies[b].motion {
+                ocular_model::BodyMotion::Rotating(j) => Some(j),
+                _ => None,
+            }
+        };
+        let owner: Vec<Option<usize>> = (0..nm).map(joint_of).collect();
+        let nj = model.joints.len();
+        let mut scale = vec![1.0; nj];
+        let mut done: Vec<Option<Vec<f64>>> = vec![None; nj];
+        let mut a = vec![0.0; nm];
+        loop {
+            let u: Vec<f64> = (0..command.len())
+                .map(|k| {
+                    let j = model
+                        .joints
+                        .iter()
+                        .position(|jt| (jt.first_dof..jt.first_dof + 3).contains(&k));
+                    command[k] * j.map_or(1.0, |j| scale[j])
+                })
+                .collect();
+            let (g, rhs, bounds) = self.problem(data, q, &u)?;
+            let mut again = false;
+            for j in 0..nj {
+                if done[j].is_some() {
+                    continue;
+                }
+                let b = model.joints[j].first_dof;
+                let ms: Vec<usize> = (0..nm).filter(|&m| owner[m] == Some(j)).collect();
+                let gb: Vec<Vec<f64>> = ms.iter().map(|&m| g[m][b..b + 3].to_vec()).collect();
+                let rb = &rhs[b..b + 3];
+                let bb: Vec<(f64, f64)> = ms.iter().map(|&m| bounds[m]).collect();
+                let solved = self.check_reachable(&gb, rb, &bb).and_then(|()| {
+                    if self.exponent == 2.0 {
+                        if let Some(x) = active_set(&gb, rb, &bb) {
+                            return Ok(x);
+                        }
+                    }
+                    let x0 = self.interior_point(&gb, rb, &bb)?;
+                    Ok(if self.exponent == 2.0 {
+                        polish(&gb, rb, &bb, &x0).unwrap_or(x0)
+                    } else {
+                        x0
+                    })
+                });
+                match solved {
+                    Ok(x) => done[j] = Some(x),
+                    Err(ControlError::Infeasible { .. } | ControlError::Solver(_))
+                        if scale[j] > 1e-3 =>
+                    {
+                        scale[j] *= 0.5;
+                        again = true;
+                    }
+                    Err(ControlError::Infeasible { .. } | ControlError::Solver(_)) => {
+                        // Least squares against the full command's moments.
+                        let full: Vec<f64> = command.to_vec();
+                        let (gf, rf, _) = self.problem(data, q, &full)?;
+                        let gfb: Vec<Vec<f64>> =
+                            ms.iter().map(|&m| gf[m][b..b + 3].to_vec()).collect();
+                        done[j] = Some(box_least_squares(&gfb, &rf[b..b + 3], &bb));
+                    }
+                    Err(e) => return Err(e),
+                }
+                if let Some(x) = &done[j] {
+                    for (&m, &v) in ms.iter().zip(x) {
+                        a[m] = v;
+                    }
+                }
+            }
+            if !again {
+                break;
+            }
+        }
+        // Muscles on no globe (none in the paper's model) rest at their floor.
+        for m in 0..nm {
+            if owner[m].is_none() {
+                a[m] = self.bounds()?[m].0;
+            }
+        }
+        Ok(a)
+    }
+
     /// The balance as a linear system in the activations: G (per muscle,
     /// the moment per unit activation on every DoF), the right-hand side of
     /// G·a = rhs, and the bounds.
@@ -724,4 +845,36 @@ mod tests {
         }
         assert!(agreed > 0);
     }
+}
+
+/// min ½‖Σₘ a_m g_m − rhs‖² + ½ε‖a‖² over the box, by cyclic coordinate
+/// descent: a dozen variables and a convex quadratic, where each
+/// coordinate's minimiser is a clamp, so a few hundred sweeps converge
+/// without a solver's set-up.
+fn box_least_squares(g: &[Vec<f64>], rhs: &[f64], bounds: &[(f64, f64)]) -> Vec<f64> {
+    let n = g.len();
+    let dot = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(a, b)| a * b).sum::<f64>();
+    let mut h: Vec<Vec<f64>> = (0..n)
+        .map(|i| (0..n).map(|j| dot(&g[i], &g[j])).collect())
+        .collect();
+    let scale = (0..n).map(|i| h[i][i]).fold(0.0, f64::max);
+    let eps = 1e-9 * scale.max(f64::MIN_POSITIVE);
+    for (i, row) in h.iter_mut().enumerate() {
+        row[i] += eps;
+    }
+    let f: Vec<f64> = g.iter().map(|gi| dot(gi, rhs)).collect();
+    let mut a: Vec<f64> = bounds.iter().map(|b| b.0).collect();
+    for _ in 0..2_000 {
+        let mut moved = 0.0f64;
+        for i in 0..n {
+            let rest = dot(&h[i], &a) - h[i][i] * a[i];
+            let v = ((f[i] - rest) / h[i][i]).clamp(bounds[i].0, bounds[i].1);
+            moved = moved.max((v - a[i]).abs());
+            a[i] = v;
+        }
+        if moved < 1e-13 {
+            break;
+        }
+    }
+    a
 }

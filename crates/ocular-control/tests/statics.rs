@@ -490,3 +490,44 @@ fn moment_arm_probing_equals_per_muscle_probing() {
         }
     }
 }
+
+#[test]
+fn the_controller_does_its_best_where_the_muscles_cannot_hold_the_target() {
+    use ocular_control::FixationController;
+    // Muscles twenty times weaker cannot hold 25° to the right: the
+    // controller still acts, within the bounds, and turns the eyes a good
+    // part of the way.
+    let m = default_model().unwrap();
+    let mut weak = m.clone();
+    for mu in &mut weak.muscles {
+        mu.max_isometric_force *= 0.05;
+    }
+    let p = gaze_pose(&weak, sideways(25.0)).unwrap();
+    assert!(StaticOptimizer::new(&weak).solve(&p.q).is_err());
+    let c = FixationController::new(&weak);
+    let mut d = ocular_sim::Data::new(&weak);
+    let goal = sideways(25.0);
+    for _ in 0..100 {
+        let u = c.excitations(&d, goal).unwrap();
+        for (x, mu) in u.iter().zip(&weak.muscles) {
+            assert!(*x >= mu.min_control && *x <= mu.max_control, "{x}");
+        }
+        d.set_excitations(&weak, &u).unwrap();
+        ocular_sim::step(&weak, &mut d).unwrap();
+    }
+    let p = gaze_pose(&weak, goal).unwrap();
+    let (r, l) = (
+        weak.coordinate_index("rab_ad_duction").unwrap(),
+        weak.coordinate_index("lab_ad_duction").unwrap(),
+    );
+    for ci in [r, l] {
+        let dof = weak.coordinates[ci].dof.unwrap();
+        let got = d.q()[dof];
+        let want = p.q[dof];
+        println!("{got} vs {want}");
+        assert!(
+            got * want > 0.0 && got.abs() > 0.3 * want.abs(),
+            "{got} vs {want}"
+        );
+    }
+}

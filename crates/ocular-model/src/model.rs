@@ -350,13 +350,14 @@ pub struct Model {
 }
 
 impl Muscle {
-    /// A palsied muscle: one that can never be excited (`max_control` ≤ 0,
-    /// as the `palsy` variant writes it). The plant holds its excitation at
-    /// 0, so its activation rests at `minimum_activation`; its passive
-    /// force stays. OpenSim's optimisers honour the bound; its forward
-    /// simulation does not clamp controls, so give the muscle 0 there.
+    /// A palsied muscle: one that can never be excited above its floor
+    /// (`max_control` ≤ `minimum_activation`, as the `palsy` variant writes
+    /// it). The plant holds its excitation at 0, so its activation rests at
+    /// `minimum_activation`; its passive force stays. OpenSim's optimisers
+    /// honour the bound; its forward simulation does not clamp controls,
+    /// so give the muscle 0 there.
     pub fn palsied(&self) -> bool {
-        self.max_control <= 0.0
+        self.max_control <= self.minimum_activation
     }
 }
 

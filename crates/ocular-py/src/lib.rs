@@ -79,19 +79,49 @@ fn sim_err(e: &SimError, context: &str) -> PyErr {
     }
 }
 
-fn load_model(path: Option<&str>) -> PyResult<Arc<Model>> {
+/// The model file at `path` (or the embedded paper model) with the
+/// clinical `variants` applied in order.
+fn load_model(path: Option<&str>, variants: &[String]) -> PyResult<Arc<Model>> {
+    let model_err = |e: &dyn std::fmt::Display| ModelError::new_err(e.to_string());
+    if !variants.is_empty() {
+        let v = ocular_sim::variant::parse_specs(variants)
+            .map_err(|e| ConfigError::new_err(e.to_string()))?;
+        return ocular_sim::variant::apply_to_file(path.map(std::path::Path::new), &v)
+            .map(|e| Arc::new(e.model))
+            .map_err(|e| match e {
+                ocular_sim::variant::VariantError::Model { .. } => model_err(&e),
+                _ => ConfigError::new_err(e.to_string()),
+            });
+    }
     let m = match path {
         Some(p) => ocular_model::load_osim(std::path::Path::new(p)),
         None => ocular_model::default_model(),
     };
-    m.map(Arc::new)
-        .map_err(|e| ModelError::new_err(e.to_string()))
+    m.map(Arc::new).map_err(|e| model_err(&e))
+}
+
+/// `variant`: a spec string, a list of them, or None.
+fn variants_of(v: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<String>> {
+    match v {
+        None => Ok(Vec::new()),
+        Some(v) if v.is_none() => Ok(Vec::new()),
+        Some(v) => {
+            if let Ok(s) = v.extract::<String>() {
+                Ok(vec![s])
+            } else {
+                v.extract::<Vec<String>>().map_err(|_| {
+                    ConfigError::new_err("variant must be a spec string or a list of them")
+                })
+            }
+        }
+    }
 }
 
 /// The settings a Python caller may give, kept to re-create the environment (pickling).
 #[derive(Clone, Debug)]
 struct Spec {
     model: Option<String>,
+    variants: Vec<String>,
     config: FixationConfig,
 }
 
@@ -123,6 +153,7 @@ fn spec_from_kwargs(
     kwargs: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<Spec> {
     let mut tolerance = None;
+    let mut variants = Vec::new();
     let mut integrator_given = false;
     let settings = PyDict::new(py);
     if let Some(kw) = kwargs {
@@ -130,6 +161,7 @@ fn spec_from_kwargs(
             let key: String = k.extract()?;
             match key.as_str() {
                 "tolerance" => tolerance = v.extract()?,
+                "variant" => variants = variants_of(Some(&v))?,
                 "integrator" | "weights" if v.is_none() => {}
                 // serde would take any object by its truth value.
                 "normalized_actions" => {
@@ -155,7 +187,11 @@ fn spec_from_kwargs(
         }
         config.integrator = choose_integrator(t, None)?;
     }
-    Ok(Spec { model, config })
+    Ok(Spec {
+        model,
+        variants,
+        config,
+    })
 }
 
 /// The keyword arguments that re-create the environment of `s`.
@@ -164,6 +200,7 @@ fn spec_dict<'py>(py: Python<'py>, s: &Spec) -> PyResult<Bound<'py, PyDict>> {
         .map_err(|e| ConfigError::new_err(e.to_string()))?
         .downcast_into::<PyDict>()?;
     d.set_item("model", s.model.clone())?;
+    d.set_item("variant", s.variants.clone())?;
     Ok(d)
 }
 
@@ -302,7 +339,7 @@ impl FixationEnv {
         kwargs: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
         let spec = spec_from_kwargs(py, model, kwargs)?;
-        let m = load_model(spec.model.as_deref())?;
+        let m = load_model(spec.model.as_deref(), &spec.variants)?;
         let inner = EyeEnv::new(m, spec.config.clone()).map_err(env_err)?;
         Ok(Self { inner, spec })
     }
@@ -514,7 +551,7 @@ impl FixationVecEnv {
         kwargs: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
         let spec = spec_from_kwargs(py, model, kwargs)?;
-        let m = load_model(spec.model.as_deref())?;
+        let m = load_model(spec.model.as_deref(), &spec.variants)?;
         let inner = VecEnv::new(m, spec.config.clone(), num_envs, threads).map_err(env_err)?;
         Ok(Self { inner, spec })
     }
@@ -607,11 +644,14 @@ struct Plant {
 
 #[pymethods]
 impl Plant {
+    /// The plant of `model` (an .osim path; default the paper's model)
+    /// with `variant`: a spec or a list of specs (`"cn6:right"`,
+    /// `["recess:rMR:5", "resect:rLR:5"]`; see `ocular model --help`).
     #[new]
-    #[pyo3(signature = (model=None))]
-    fn new(model: Option<String>) -> PyResult<Self> {
+    #[pyo3(signature = (model=None, variant=None))]
+    fn new(model: Option<String>, variant: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
         Ok(Self {
-            model: load_model(model.as_deref())?,
+            model: load_model(model.as_deref(), &variants_of(variant)?)?,
         })
     }
 

@@ -122,6 +122,40 @@ def test_plant_simulate_equals_the_cli() -> None:
         np.testing.assert_allclose(ours[name], [float(r[name]) for r in table], rtol=0, atol=1e-9)
 
 
+def test_variants_reach_the_plant_and_the_environments_and_survive_pickling() -> None:
+    exc = np.loadtxt(GOLDEN / "pulse_step.excitations.csv", delimiter=",", skiprows=1)
+    specs = ["recess:rMR:5", "resect:rLR:5"]
+    ours = ocular.Plant(variant=specs).simulate(exc)
+    with tempfile.TemporaryDirectory() as d:
+        out = Path(d) / "out.csv"
+        cmd = [str(ocular_bin()), "simulate", "--excitations", str(GOLDEN / "pulse_step.excitations.csv"),
+               "--out", str(out), "--variant", specs[0], "--variant", specs[1]]
+        subprocess.run(cmd, check=True, capture_output=True)
+        with open(out) as f:
+            table = list(csv.DictReader(f))
+    np.testing.assert_array_equal(ours["rab_ad_duction"], [float(r["rab_ad_duction"]) for r in table])
+    assert not np.array_equal(ours["rab_ad_duction"], ocular.Plant().simulate(exc)["rab_ad_duction"])
+
+    env = gym.make("ocular/Fixation-v0", variant="cn6:right").unwrapped
+    env.reset(seed=2)
+    for _ in range(5):
+        env.step(np.full(12, 0.4, dtype=np.float32))
+    copy = pickle.loads(pickle.dumps(env))
+    assert copy._env.spec()["variant"] == ["cn6:right"]
+    for _ in range(5):
+        a = env.step(np.full(12, 0.4, dtype=np.float32))
+        b = copy.step(np.full(12, 0.4, dtype=np.float32))
+        np.testing.assert_array_equal(a[0], b[0])
+    vec = ocular.FixationVecEnv(2, variant=["cn6:right"])
+    vec.reset(seed=1)
+    with pytest.raises(ocular.ConfigError, match="rZZ"):
+        ocular.Plant(variant="weaken:rZZ:0.5")
+    with pytest.raises(ocular.ConfigError, match="equator"):
+        ocular.FixationEnv(variant=["recess:rMR:11"])
+    with pytest.raises(ocular.ConfigError):
+        ocular.Plant(variant=3)
+
+
 def test_plant_with_elastic_tendons_equilibrates_like_opensim() -> None:
     damped = GOLDEN / "compliant" / "damped"
     plant = ocular.Plant(str(damped / "model.osim"))

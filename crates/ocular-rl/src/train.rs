@@ -224,6 +224,10 @@ pub struct TaskConfig {
     /// Signal-dependent motor noise: the excitation's SD as a fraction of
     /// the excitation (Harris & Wolpert 1998). Default 0.
     pub motor_noise: f64,
+    /// Clinical variants of the model, in order ("weaken:rLR:0.5",
+    /// "cn6:right", …; `ocular_sim::variant`). The model given to
+    /// [`Trainer::start`] must have them applied (the CLI does).
+    pub variants: Vec<String>,
     /// How the target moves: "fixed" (the paper's task), "saccade",
     /// "pursuit" or "vergence".
     pub motion: Motion,
@@ -246,6 +250,7 @@ impl Default for TaskConfig {
             integrator: f.integrator.to_string(),
             plant_failure: f.plant_failure,
             motor_noise: f.motor_noise,
+            variants: Vec::new(),
             motion: f.motion,
             movement: f.movement,
         }

@@ -8,7 +8,7 @@
 //! | spec | edit |
 //! |---|---|
 //! | `weaken:MUSCLE:FACTOR` | `max_isometric_force` × FACTOR (FACTOR > 0) |
-//! | `palsy:MUSCLE` | `min_control` = `max_control` = 0 and `default_activation` = `minimum_activation`: the muscle is never excited ([`ocular_model::Muscle::palsied`]), its passive force stays |
+//! | `palsy:MUSCLE` | `min_control`, `max_control` and `default_activation` = `minimum_activation`: the muscle is never excited ([`ocular_model::Muscle::palsied`]), its passive force stays |
 //! | `cn3:right\|left` | palsies of MR, SR, IR and IO of that eye |
 //! | `cn4:right\|left` | palsy of SO |
 //! | `cn6:right\|left` | palsy of LR |
@@ -350,16 +350,15 @@ fn edits(text: &str, model: &Model, v: &Variant) -> Result<Vec<Splice>, VariantE
             "max_isometric_force",
             &num(m.max_isometric_force * k),
         )],
-        Edit::Palsy => vec![
-            set_property(text, element, "min_control", "0"),
-            set_property(text, element, "max_control", "0"),
-            set_property(
-                text,
-                element,
-                "default_activation",
-                &num(m.minimum_activation),
-            ),
-        ],
+        Edit::Palsy => {
+            // OpenSim wants min_control ≥ minimum_activation.
+            let floor = num(m.minimum_activation);
+            vec![
+                set_property(text, element, "min_control", &floor),
+                set_property(text, element, "max_control", &floor),
+                set_property(text, element, "default_activation", &floor),
+            ]
+        }
         Edit::Resect(d) => {
             let from_tendon = d.min((m.tendon_slack_length - RESECT_TENDON_KEPT).max(0.0));
             let mut out = vec![];

@@ -47,7 +47,13 @@ class FixationEnv(Env):
     reason in ``info["plant_error"]``; ``"error"``: it raises ``SimulationError``),
     ``integrator`` (a spec of ``ocular simulate --integrator``, e.g. ``"rk4:4"``,
     the default: the fastest within the OpenSim accuracy limits with tabulated
-    paths; instead of ``tolerance``).
+    paths; instead of ``tolerance``), ``motor_noise`` (signal-dependent
+    excitation noise: each step every excitation e becomes e(1 + kξ),
+    ξ ~ N(0, 1), from the episode's seeded stream; default 0), ``variant`` (a
+    clinical variant spec or a list of them, applied to the model in order:
+    ``"weaken:rLR:0.5"``, ``"palsy:rSO"``, ``"cn3:right"``, ``"cn4:left"``,
+    ``"cn6:right"``, ``"resect:rMR:5"``, ``"recess:rMR:5"``; see ``ocular
+    model --help``).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
