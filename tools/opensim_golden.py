@@ -245,7 +245,7 @@ def statics_cases(model_path, out_dir, ocular_bin, accuracy):
 VARIANT_SETS = {
     "weaken": ["weaken:rLR:0.5", "weaken:lSO:0.3", "weaken:rIR:2"],
     "resect": ["resect:rMR:5", "resect:lLR:4", "resect:rSR:2"],
-    "recess": ["recess:rMR:5", "recess:lLR:8", "recess:rIO:4", "recess:lSO:3"],
+    "recess": ["recess:rMR:5", "recess:lLR:6", "recess:rIO:4", "recess:lSO:3"],
     "palsy": ["cn3:right", "cn6:left"],
     "cn6_surgery": ["cn6:right", "recess:rMR:5", "resect:rLR:5"],
 }

@@ -414,7 +414,7 @@ const EYE: [RGBColor; 2] = [RGBColor(31, 119, 180), RGBColor(214, 39, 40)];
 pub fn draw(path: &Path, chart: &HessChart, fields_deg: &[f64]) -> Result<()> {
     crate::figures::register_fonts();
     let reach = fields_deg.iter().copied().fold(15.0, f64::max) + 12.0;
-    let root = BitMapBackend::new(path, (1300, 700)).into_drawing_area();
+    let root = BitMapBackend::new(path, (1100, 600)).into_drawing_area();
     let draw_err = |e: &dyn std::fmt::Display| anyhow!("drawing {}: {e}", path.display());
     root.fill(&WHITE).map_err(|e| draw_err(&e))?;
     let title = if chart.variants.is_empty() {
@@ -446,7 +446,8 @@ pub fn draw(path: &Path, chart: &HessChart, fields_deg: &[f64]) -> Result<()> {
         c.configure_mesh()
             .x_desc("azimuth (deg, subject's right +)")
             .y_desc("elevation (deg)")
-            .light_line_style(GRID.mix(0.4))
+            .light_line_style(TRANSPARENT)
+            .bold_line_style(GRID.mix(0.6))
             .draw()
             .map_err(|e| draw_err(&e))?;
         let ours: Vec<&HessPoint> = chart.points.iter().filter(|p| p.fixing == fixing).collect();

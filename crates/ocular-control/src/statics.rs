@@ -742,6 +742,38 @@ fn solve_dense(mut m: Vec<Vec<f64>>, mut b: Vec<f64>) -> Option<Vec<f64>> {
     Some(x)
 }
 
+/// min ½‖Σₘ a_m g_m − rhs‖² + ½ε‖a‖² over the box, by cyclic coordinate
+/// descent: a dozen variables and a convex quadratic, where each
+/// coordinate's minimiser is a clamp, so a few hundred sweeps converge
+/// without a solver's set-up.
+fn box_least_squares(g: &[Vec<f64>], rhs: &[f64], bounds: &[(f64, f64)]) -> Vec<f64> {
+    let n = g.len();
+    let dot = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(a, b)| a * b).sum::<f64>();
+    let mut h: Vec<Vec<f64>> = (0..n)
+        .map(|i| (0..n).map(|j| dot(&g[i], &g[j])).collect())
+        .collect();
+    let scale = (0..n).map(|i| h[i][i]).fold(0.0, f64::max);
+    let eps = 1e-9 * scale.max(f64::MIN_POSITIVE);
+    for (i, row) in h.iter_mut().enumerate() {
+        row[i] += eps;
+    }
+    let f: Vec<f64> = g.iter().map(|gi| dot(gi, rhs)).collect();
+    let mut a: Vec<f64> = bounds.iter().map(|b| b.0).collect();
+    for _ in 0..2_000 {
+        let mut moved = 0.0f64;
+        for i in 0..n {
+            let rest = dot(&h[i], &a) - h[i][i] * a[i];
+            let v = ((f[i] - rest) / h[i][i]).clamp(bounds[i].0, bounds[i].1);
+            moved = moved.max((v - a[i]).abs());
+            a[i] = v;
+        }
+        if moved < 1e-13 {
+            break;
+        }
+    }
+    a
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -845,36 +877,4 @@ mod tests {
         }
         assert!(agreed > 0);
     }
-}
-
-/// min ½‖Σₘ a_m g_m − rhs‖² + ½ε‖a‖² over the box, by cyclic coordinate
-/// descent: a dozen variables and a convex quadratic, where each
-/// coordinate's minimiser is a clamp, so a few hundred sweeps converge
-/// without a solver's set-up.
-fn box_least_squares(g: &[Vec<f64>], rhs: &[f64], bounds: &[(f64, f64)]) -> Vec<f64> {
-    let n = g.len();
-    let dot = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(a, b)| a * b).sum::<f64>();
-    let mut h: Vec<Vec<f64>> = (0..n)
-        .map(|i| (0..n).map(|j| dot(&g[i], &g[j])).collect())
-        .collect();
-    let scale = (0..n).map(|i| h[i][i]).fold(0.0, f64::max);
-    let eps = 1e-9 * scale.max(f64::MIN_POSITIVE);
-    for (i, row) in h.iter_mut().enumerate() {
-        row[i] += eps;
-    }
-    let f: Vec<f64> = g.iter().map(|gi| dot(gi, rhs)).collect();
-    let mut a: Vec<f64> = bounds.iter().map(|b| b.0).collect();
-    for _ in 0..2_000 {
-        let mut moved = 0.0f64;
-        for i in 0..n {
-            let rest = dot(&h[i], &a) - h[i][i] * a[i];
-            let v = ((f[i] - rest) / h[i][i]).clamp(bounds[i].0, bounds[i].1);
-            moved = moved.max((v - a[i]).abs());
-            a[i] = v;
-        }
-        if moved < 1e-13 {
-            break;
-        }
-    }
-    a
 }
