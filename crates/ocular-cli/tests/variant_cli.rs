@@ -101,3 +101,58 @@ fn bad_specs_are_errors_naming_the_spec_and_write_nothing() {
         assert!(!written.exists(), "{spec}");
     }
 }
+
+#[test]
+fn the_hess_chart_is_flat_on_a_healthy_plant_and_shows_an_abducens_palsy() {
+    use ocular_cli::hess::{chart, Side};
+    use std::sync::Arc;
+    let policy = ocular_rl::Policy::load("controller:fixation").unwrap();
+    let healthy = Arc::new(ocular_cli::load_model(None, &[]).unwrap());
+    let flat = chart(&healthy, &healthy, &policy, &[15.0], 1.0).unwrap();
+    assert_eq!(flat.len(), 18);
+    for p in &flat {
+        assert!(p.deviation_pd.iter().all(|d| d.abs() < 0.1), "{p:?}");
+        assert_eq!(p.reading, "orthotropic");
+    }
+    // Right CN VI: with the left eye fixating, the right eye turns in, the
+    // more the further the gaze goes to the right; in left gaze it is aligned.
+    let cn6 = Arc::new(ocular_cli::load_model(None, &["cn6:right".to_owned()]).unwrap());
+    let points = chart(&healthy, &cn6, &policy, &[15.0], 1.0).unwrap();
+    let at = |h: f64| {
+        points
+            .iter()
+            .find(|p| p.fixing == Side::Left && p.target_deg == [h, 0.0])
+            .unwrap()
+    };
+    // The right eye's deviation to the left (negative azimuth) is nasal.
+    assert!(at(15.0).deviation_pd[0] < -10.0, "{:?}", at(15.0));
+    assert!(at(15.0).reading.starts_with("esotropia"), "{:?}", at(15.0));
+    assert!(at(15.0).deviation_pd[0] < at(0.0).deviation_pd[0] - 10.0);
+    assert!(at(-15.0).deviation_pd[0].abs() < 1.0, "{:?}", at(-15.0));
+    // The sound eye fixates every position.
+    for p in points.iter().filter(|p| p.fixing == Side::Left) {
+        assert!(p.fixation_error_deg.iter().all(|e| e.abs() < 0.05), "{p:?}");
+    }
+    // Bad settings are errors.
+    assert!(chart(&healthy, &healthy, &policy, &[50.0], 1.0).is_err());
+    assert!(chart(&healthy, &healthy, &policy, &[15.0], 0.1).is_err());
+}
+
+#[test]
+fn eval_writes_the_hess_chart() {
+    let out = tmp("hess");
+    let o = ocular()
+        .args(["eval", "--protocol", "hess", "--policy", "controller:fixation"])
+        .args(["--variant", "recess:rMR:5", "--hess-fields", "15", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("primary position"), "{text}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("hess.json")).unwrap()).unwrap();
+    assert_eq!(json["points"].as_array().unwrap().len(), 18);
+    assert_eq!(json["variants"][0], "recess:rMR:5");
+    assert!(out.join("hess.png").exists());
+}
