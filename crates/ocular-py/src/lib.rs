@@ -730,6 +730,7 @@ fn defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
         py,
         &Spec {
             model: None,
+            variants: Vec::new(),
             config: FixationConfig::default(),
         },
     )

@@ -133,7 +133,8 @@ def test_variants_reach_the_plant_and_the_environments_and_survive_pickling() ->
         subprocess.run(cmd, check=True, capture_output=True)
         with open(out) as f:
             table = list(csv.DictReader(f))
-    np.testing.assert_array_equal(ours["rab_ad_duction"], [float(r["rab_ad_duction"]) for r in table])
+    # The CSV holds 13 significant digits.
+    np.testing.assert_allclose(ours["rab_ad_duction"], [float(r["rab_ad_duction"]) for r in table], rtol=0, atol=1e-9)
     assert not np.array_equal(ours["rab_ad_duction"], ocular.Plant().simulate(exc)["rab_ad_duction"])
 
     env = gym.make("ocular/Fixation-v0", variant="cn6:right").unwrapped
@@ -146,7 +147,7 @@ def test_variants_reach_the_plant_and_the_environments_and_survive_pickling() ->
         a = env.step(np.full(12, 0.4, dtype=np.float32))
         b = copy.step(np.full(12, 0.4, dtype=np.float32))
         np.testing.assert_array_equal(a[0], b[0])
-    vec = ocular.FixationVecEnv(2, variant=["cn6:right"])
+    vec = ocular.FixationVectorEnv(2, variant=["cn6:right"])
     vec.reset(seed=1)
     with pytest.raises(ocular.ConfigError, match="rZZ"):
         ocular.Plant(variant="weaken:rZZ:0.5")
