@@ -142,7 +142,13 @@ fn the_hess_chart_is_flat_on_a_healthy_plant_and_shows_an_abducens_palsy() {
 fn eval_writes_the_hess_chart() {
     let out = tmp("hess");
     let o = ocular()
-        .args(["eval", "--protocol", "hess", "--policy", "controller:fixation"])
+        .args([
+            "eval",
+            "--protocol",
+            "hess",
+            "--policy",
+            "controller:fixation",
+        ])
         .args(["--variant", "recess:rMR:5", "--hess-fields", "15", "--out"])
         .arg(&out)
         .output()
