@@ -320,6 +320,16 @@ fn motor_noise_setting_reaches_the_environment() {
 }
 
 #[test]
+fn variants_are_a_task_setting_that_round_trips_through_toml() {
+    let c =
+        TrainConfig::from_toml("[task]\nvariants = [\"cn6:right\", \"recess:rMR:5\"]\n").unwrap();
+    assert_eq!(c.task.variants, ["cn6:right", "recess:rMR:5"]);
+    let back = TrainConfig::from_toml(&c.to_toml()).unwrap();
+    assert_eq!(back.task.variants, c.task.variants);
+    assert!(TrainConfig::from_toml("").unwrap().task.variants.is_empty());
+}
+
+#[test]
 fn integrator_setting_reaches_the_environment() {
     let default = TrainConfig::from_toml("").unwrap();
     // The environment's default: the fastest setting within the OpenSim limits.
