@@ -309,7 +309,8 @@ fn point(
             } else if variant.muscles[i].palsied() {
                 command[i]
             } else {
-                held[i]
+                // The activation state may sit a rounding below its floor.
+                held[i].clamp(0.0, 1.0)
             }
         })
         .collect();
