@@ -133,6 +133,14 @@ fn the_hess_chart_is_flat_on_a_healthy_plant_and_shows_an_abducens_palsy() {
     for p in points.iter().filter(|p| p.fixing == Side::Left) {
         assert!(p.fixation_error_deg.iter().all(|e| e.abs() < 0.05), "{p:?}");
     }
+    // A network policy (the paper's actor, imprecise) gives a chart too.
+    let paper = ocular_rl::Policy::load("jeyerl:paper").unwrap();
+    let points = chart(&healthy, &cn6, &paper, &[15.0], 1.0).unwrap();
+    assert!(points.iter().all(|p| p
+        .deviation_deg
+        .iter()
+        .chain(&p.fixation_error_deg)
+        .all(|v| v.is_finite())));
     // Bad settings are errors.
     assert!(chart(&healthy, &healthy, &policy, &[50.0], 1.0).is_err());
     assert!(chart(&healthy, &healthy, &policy, &[15.0], 0.1).is_err());
