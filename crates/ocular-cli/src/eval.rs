@@ -272,6 +272,21 @@ pub fn run(a: &Args) -> Result<()> {
     if motion == ocular_env::Motion::Fixed && a.motor_noise != 0.0 {
         anyhow::bail!("--motor-noise applies to the saccade, pursuit and vergence tasks");
     }
+    if motion != ocular_env::Motion::Fixed && a.protocol != Protocol::Grid {
+        anyhow::bail!("--protocol applies to the fixation task, not --task {motion}");
+    }
+    if a.variant.is_empty() {
+        let config = std::path::Path::new(&a.policy).join("config.toml");
+        if let Ok(c) = ocular_rl::train::TrainConfig::load(&config) {
+            if !c.task.variants.is_empty() {
+                eprintln!(
+                    "warning: {} was trained with variants {}; this runs the model without them (repeat them with --variant)",
+                    a.policy,
+                    c.task.variants.join(" ")
+                );
+            }
+        }
+    }
     if motion != ocular_env::Motion::Fixed {
         if a.episodes == 0 {
             anyhow::bail!("--episodes must be at least 1");

@@ -118,8 +118,9 @@ impl HessChart {
     }
 }
 
-/// The gaze positions of a field: its corners and edge midpoints, then the
-/// centre; [azimuth, elevation], deg.
+/// The eight gaze positions of a field, its corners and edge midpoints in
+/// ring order (the primary position is [`chart`]'s own); [azimuth,
+/// elevation], deg.
 pub fn positions(field_deg: f64) -> Vec<[f64; 2]> {
     let f = field_deg;
     vec![

@@ -22,7 +22,7 @@ use crate::{gaze_pose, ControlError, StaticOptimizer};
 ///    current pose while the globes turn at u* ([`StaticOptimizer::solve_moving`]:
 ///    the globes' inertia is tiny beside the muscles' and tissue's
 ///    velocity dependence, so balancing at u* makes them turn at about u*;
-///    at the goal u* = 0 and a* is the static optimisation of the pose).
+///    at the goal u* = 0 and a* is the static optimisation of the pose),
 ///    each globe on its own (its muscles pull on it alone): where no
 ///    activations reach its u*, its u* is halved until they do; where not
 ///    even holding still can be balanced (a target beyond the muscles'

@@ -226,7 +226,7 @@ impl<'m> StaticOptimizer<'m> {
         // its fibre length moves with it.
         if let Some(m) = model.muscles.iter().find(|m| !m.ignore_tendon_compliance) {
             return Err(ControlError::Model(format!(
-                "rigid tendon in muscle {} (static optimisation assumes rigid tendons, as the paper's model has)",
+                "elastic tendon in muscle {} (static optimisation assumes rigid tendons, as the paper's model has)",
                 m.name
             )));
         }
@@ -280,7 +280,7 @@ impl<'m> StaticOptimizer<'m> {
         let nm = model.muscles.len();
         if let Some(m) = model.muscles.iter().find(|m| !m.ignore_tendon_compliance) {
             return Err(ControlError::Model(format!(
-                "rigid tendon in muscle {} (static optimisation assumes rigid tendons, as the paper's model has)",
+                "elastic tendon in muscle {} (static optimisation assumes rigid tendons, as the paper's model has)",
                 m.name
             )));
         }
@@ -330,10 +330,12 @@ impl<'m> StaticOptimizer<'m> {
                         x0
                     })
                 });
+                // Halving a zero command changes nothing.
+                let moving = command[b..b + 3].iter().any(|&c| c != 0.0);
                 match solved {
                     Ok(x) => done[j] = Some(x),
                     Err(ControlError::Infeasible { .. } | ControlError::Solver(_))
-                        if scale[j] > 1e-3 =>
+                        if moving && scale[j] > 1e-3 =>
                     {
                         scale[j] *= 0.5;
                         again = true;

@@ -106,7 +106,7 @@ pub enum VariantError {
         why: String,
     },
     /// The model, or the edited model, does not import.
-    #[error("variant '{spec}': {source}")]
+    #[error("{}{source}", if spec.is_empty() { "model: ".to_owned() } else { format!("variant '{spec}': ") })]
     Model {
         /// The spec ("" for the unedited model).
         spec: String,
@@ -197,7 +197,7 @@ impl fmt::Display for Variant {
     }
 }
 
-/// Metres as millimetres, to the nanometre (so that 4.5e-3 prints 4.5).
+/// Metres as millimetres, rounded to 1e-9 mm (so that 4.5e-3 prints 4.5).
 fn mm(m: f64) -> f64 {
     (m * 1e12).round() / 1e9
 }
@@ -205,7 +205,8 @@ fn mm(m: f64) -> f64 {
 impl FromStr for Variant {
     type Err = VariantError;
 
-    /// One variant of one muscle (a nerve preset is [`parse_spec`]'s).
+    /// One variant of one muscle; a spec of several muscles (`cn3:…`) is
+    /// [`parse_spec`]'s.
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         let mut v = parse_spec(s)?;
         match v.len() {
@@ -331,15 +332,19 @@ fn edits(text: &str, model: &Model, v: &Variant) -> Result<Vec<Splice>, VariantE
         spec: v.spec.clone(),
         source: ModelError::Xml(e.to_string()),
     })?;
+    // The muscle as the importer reads it: an element with a path in the
+    // objects of the Model's own ForceSet.
     let element = doc
-        .descendants()
-        .find(|n| {
-            n.is_element()
-                && n.attribute("name") == Some(v.muscle.as_str())
-                && n.parent().is_some_and(|p| p.tag_name().name() == "objects")
-                && n.parent()
-                    .and_then(|p| p.parent())
-                    .is_some_and(|s| s.tag_name().name() == "ForceSet")
+        .root_element()
+        .children()
+        .find(|n| n.tag_name().name() == "Model")
+        .and_then(|m| child(m, "ForceSet"))
+        .and_then(|f| child(f, "objects"))
+        .and_then(|o| {
+            elements(o).find(|n| {
+                n.attribute("name") == Some(v.muscle.as_str())
+                    && child(*n, "GeometryPath").is_some()
+            })
         })
         .ok_or_else(|| invalid("not found in the document's ForceSet".into()))?;
     let m = &model.muscles[mi];
@@ -373,6 +378,9 @@ fn edits(text: &str, model: &Model, v: &Variant) -> Result<Vec<Splice>, VariantE
             let from_fibre = d - from_tendon;
             if from_fibre > 0.0 {
                 let mut data = Data::new(model);
+                // An elastic tendon's fibre at the default pose is at equilibrium.
+                data.equilibrate_muscles(model)
+                    .map_err(|e| invalid(e.to_string()))?;
                 data.refresh(model);
                 let l_f0 = data.muscle(mi).fiber_length;
                 if !(l_f0.is_finite() && from_fibre < 0.5 * l_f0) {
@@ -499,9 +507,15 @@ fn recessed_insertion(model: &Model, mi: usize, d: f64) -> Result<DVec3, String>
     }
     let a = axis.normalize();
     let moved = DMat3::from_axis_angle(a, theta) * i;
-    if i.x >= 0.0 && moved.x < 0.0 {
-        // x(θ) = i.x cos θ + (a × i).x sin θ vanishes first at this angle.
-        let to_equator = i.x.atan2(-a.cross(i).x);
+    // The equator is the globe frame's y–z plane (the sphere may sit off
+    // the body origin).
+    let (x0, x1) = (i_body.x, c.x + moved.x);
+    if x0 >= 0.0 && x1 < 0.0 {
+        // x(θ) = c.x + i.x cos θ + (a × i).x sin θ vanishes at this angle.
+        let (u, w) = (i.x, a.cross(i).x);
+        let r = u.hypot(w);
+        let phi = w.atan2(u);
+        let to_equator = ((-c.x / r).clamp(-1.0, 1.0)).acos() + phi;
         return Err(format!(
             "{:.2} mm takes the insertion behind the globe's equator ({:.2} mm back along this path)",
             d * 1e3,
