@@ -222,28 +222,39 @@ impl<'m> StaticOptimizer<'m> {
         if q.iter().chain(u).any(|v| !v.is_finite()) {
             return Err(ControlError::Pose("an angle or speed is not finite".into()));
         }
-        // An elastic tendon's force is not affine in activation at a pose:
-        // its fibre length moves with it.
-        if let Some(m) = model.muscles.iter().find(|m| !m.ignore_tendon_compliance) {
-            return Err(ControlError::Model(format!(
+        self.rigid_tendons()?;
+        let (g, rhs, bounds) = self.problem(data, q, u)?;
+        self.balance(&g, &rhs, &bounds)
+    }
+
+    /// An elastic tendon's force is not affine in activation at a pose
+    /// (its fibre length moves with it): refused by name.
+    fn rigid_tendons(&self) -> Result<(), ControlError> {
+        match self.model.muscles.iter().find(|m| !m.ignore_tendon_compliance) {
+            Some(m) => Err(ControlError::Model(format!(
                 "elastic tendon in muscle {} (static optimisation assumes rigid tendons, as the paper's model has)",
                 m.name
-            )));
+            ))),
+            None => Ok(()),
         }
-        let (g, rhs, bounds) = self.problem(data, q, u)?;
-        self.check_reachable(&g, &rhs, &bounds)?;
-        let a = if self.exponent == 2.0 {
-            match active_set(&g, &rhs, &bounds) {
-                Some(a) => a,
-                None => {
-                    let a0 = self.interior_point(&g, &rhs, &bounds)?;
-                    polish(&g, &rhs, &bounds, &a0).unwrap_or(a0)
-                }
+    }
+
+    /// The least Σ aᵖ with G·a = rhs in the bounds.
+    fn balance(
+        &self,
+        g: &[Vec<f64>],
+        rhs: &[f64],
+        bounds: &[(f64, f64)],
+    ) -> Result<Vec<f64>, ControlError> {
+        self.check_reachable(g, rhs, bounds)?;
+        if self.exponent == 2.0 {
+            if let Some(a) = active_set(g, rhs, bounds) {
+                return Ok(a);
             }
-        } else {
-            self.interior_point(&g, &rhs, &bounds)?
-        };
-        Ok(a)
+            let a0 = self.interior_point(g, rhs, bounds)?;
+            return Ok(polish(g, rhs, bounds, &a0).unwrap_or(a0));
+        }
+        self.interior_point(g, rhs, bounds)
     }
 
     /// The activations holding pose `q` at rest, each globe on its own: the
@@ -278,12 +289,7 @@ impl<'m> StaticOptimizer<'m> {
     ) -> Result<Vec<f64>, ControlError> {
         let model = self.model;
         let nm = model.muscles.len();
-        if let Some(m) = model.muscles.iter().find(|m| !m.ignore_tendon_compliance) {
-            return Err(ControlError::Model(format!(
-                "elastic tendon in muscle {} (static optimisation assumes rigid tendons, as the paper's model has)",
-                m.name
-            )));
-        }
+        self.rigid_tendons()?;
         let joint_of = |m: usize| -> Option<usize> {
             let b = model.muscles[m].path.points.last()?.body;
             match model.bodies[b].motion {
@@ -297,15 +303,12 @@ impl<'m> StaticOptimizer<'m> {
         let mut done: Vec<Option<Vec<f64>>> = vec![None; nj];
         let mut a = vec![0.0; nm];
         loop {
-            let u: Vec<f64> = (0..command.len())
-                .map(|k| {
-                    let j = model
-                        .joints
-                        .iter()
-                        .position(|jt| (jt.first_dof..jt.first_dof + 3).contains(&k));
-                    command[k] * j.map_or(1.0, |j| scale[j])
-                })
-                .collect();
+            let mut u = command.to_vec();
+            for (jt, &sc) in model.joints.iter().zip(&scale) {
+                for v in &mut u[jt.first_dof..jt.first_dof + 3] {
+                    *v *= sc;
+                }
+            }
             let (g, rhs, bounds) = self.problem(data, q, &u)?;
             let mut again = false;
             for j in 0..nj {
@@ -317,19 +320,7 @@ impl<'m> StaticOptimizer<'m> {
                 let gb: Vec<Vec<f64>> = ms.iter().map(|&m| g[m][b..b + 3].to_vec()).collect();
                 let rb = &rhs[b..b + 3];
                 let bb: Vec<(f64, f64)> = ms.iter().map(|&m| bounds[m]).collect();
-                let solved = self.check_reachable(&gb, rb, &bb).and_then(|()| {
-                    if self.exponent == 2.0 {
-                        if let Some(x) = active_set(&gb, rb, &bb) {
-                            return Ok(x);
-                        }
-                    }
-                    let x0 = self.interior_point(&gb, rb, &bb)?;
-                    Ok(if self.exponent == 2.0 {
-                        polish(&gb, rb, &bb, &x0).unwrap_or(x0)
-                    } else {
-                        x0
-                    })
-                });
+                let solved = self.balance(&gb, rb, &bb);
                 // Halving a zero command changes nothing.
                 let moving = command[b..b + 3].iter().any(|&c| c != 0.0);
                 match solved {
