@@ -84,7 +84,7 @@ pub use motion::{Motion, MotionConfig};
 pub use ocular_sim::{Integrator, Paths};
 pub use spaces::BoxSpace;
 pub use task::{Info, ResetOptions, RewardTerms, Step, Task};
-pub use vec_env::{VecEnv, VecStep};
+pub use vec_env::{AutoReset, VecEnv, VecStep};
 
 use thiserror::Error;
 

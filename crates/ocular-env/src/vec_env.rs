@@ -1,9 +1,12 @@
 //! N environments over one shared Model, stepped in parallel.
 //!
-//! Autoreset is Gymnasium's *same-step* mode: when an environment's episode
-//! ends, the step returns the first observation of its next episode, and the
-//! last observation and info of the finished one in `final_obs` /
-//! `final_info`. Environment i is seeded with `seed + i` at `reset(Some(seed))`;
+//! Autoreset follows one of Gymnasium's modes ([`AutoReset`]). In the default
+//! *same-step* mode, when an environment's episode ends, the step returns the
+//! first observation of its next episode, and the last observation and info of
+//! the finished one in `final_obs` / `final_info`. In *next-step* mode the step
+//! that ends an episode returns its last observation, and the next step resets
+//! that environment instead of stepping it (its action is ignored, its reward
+//! is 0). Environment i is seeded with `seed + i` at `reset(Some(seed))`;
 //! later autoresets continue each environment's own random stream, so results
 //! do not depend on the number of threads.
 
@@ -13,6 +16,19 @@ use std::sync::{Arc, Mutex};
 use ocular_model::Model;
 
 use crate::{BoxSpace, Env, EnvError, EyeEnv, FixationConfig, Info};
+
+/// When a finished environment starts its next episode (Gymnasium's
+/// `AutoresetMode`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum AutoReset {
+    /// Reset within the step that ends the episode; the last observation goes
+    /// to [`VecStep::final_obs`].
+    #[default]
+    SameStep,
+    /// Reset on the following step, which ignores that environment's action
+    /// and returns the first observation with reward 0.
+    NextStep,
+}
 
 /// The outcome of one vector step.
 #[derive(Debug, Clone, PartialEq)]
@@ -25,12 +41,15 @@ pub struct VecStep {
     pub terminated: Vec<bool>,
     /// Ended by the time limit.
     pub truncated: Vec<bool>,
-    /// Per-environment info (of the new episode after an autoreset).
+    /// Per-environment info (of the new episode after a same-step autoreset).
     pub infos: Vec<Info>,
-    /// The last observation of an episode that ended this step.
+    /// The last observation of an episode that ended this step (same-step
+    /// mode only; always `None` in next-step mode).
     pub final_obs: Vec<Option<Vec<f32>>>,
-    /// The last info of an episode that ended this step.
+    /// The last info of an episode that ended this step (same-step mode only).
     pub final_info: Vec<Option<Info>>,
+    /// Environments this step reset instead of stepping (next-step mode).
+    pub reset: Vec<bool>,
 }
 
 /// A vector of [`EyeEnv`]s.
@@ -48,6 +67,9 @@ pub struct VecEnv {
     /// Workers besides the caller (none for one thread).
     pool: Option<rayon::ThreadPool>,
     threads: usize,
+    autoreset: AutoReset,
+    /// Next-step mode: environments whose episode ended on the last step.
+    pending: Vec<bool>,
 }
 
 /// Runs `f(i, env)` for every environment, on the caller and the pool.
@@ -124,12 +146,25 @@ impl VecEnv {
             (e.observation_space().len(), e.action_space().len())
         };
         Ok(Self {
+            pending: vec![false; envs.len()],
             envs,
             obs_dim,
             act_dim,
             pool,
             threads,
+            autoreset: AutoReset::SameStep,
         })
+    }
+
+    /// The same vector with autoreset `mode`.
+    pub fn with_autoreset(mut self, mode: AutoReset) -> Self {
+        self.autoreset = mode;
+        self
+    }
+
+    /// The autoreset mode.
+    pub fn autoreset(&self) -> AutoReset {
+        self.autoreset
     }
 
     /// Number of environments.
@@ -164,6 +199,7 @@ impl VecEnv {
         });
         let mut obs = Vec::new();
         let mut infos = Vec::new();
+        self.pending.iter_mut().for_each(|p| *p = false);
         for r in results {
             let (o, i) = r?;
             obs.extend(o);
@@ -181,13 +217,21 @@ impl VecEnv {
                 got: actions.len(),
             });
         }
+        let same_step = self.autoreset == AutoReset::SameStep;
+        let pending = &self.pending;
+        // (observation, info, the step if one was taken, whether it ended
+        // and was reset in the same step)
         let results = for_each_env(&self.envs, self.pool.as_ref(), self.threads, |k, e| {
-            let s = e.step(&actions[k * a..(k + 1) * a])?;
-            if s.terminated || s.truncated {
+            if pending[k] {
                 let (o, i) = e.reset(None, None)?;
-                Ok::<_, EnvError>((o, i, s, true))
+                return Ok::<_, EnvError>((o, i, None, false));
+            }
+            let s = e.step(&actions[k * a..(k + 1) * a])?;
+            if same_step && (s.terminated || s.truncated) {
+                let (o, i) = e.reset(None, None)?;
+                Ok((o, i, Some(s), true))
             } else {
-                Ok((s.obs.clone(), s.info.clone(), s, false))
+                Ok((s.obs.clone(), s.info.clone(), Some(s), false))
             }
         });
         let n = self.envs.len();
@@ -199,14 +243,27 @@ impl VecEnv {
             infos: Vec::with_capacity(n),
             final_obs: Vec::with_capacity(n),
             final_info: Vec::with_capacity(n),
+            reset: Vec::with_capacity(n),
         };
-        for r in results {
-            let (o, i, s, ended) = r?;
+        // A failed step leaves `pending` as it was: the caller must reset.
+        let results = results.into_iter().collect::<Result<Vec<_>, _>>()?;
+        for (k, (o, i, s, ended)) in results.into_iter().enumerate() {
             out.obs.extend(o);
+            out.infos.push(i);
+            out.reset.push(s.is_none());
+            let Some(s) = s else {
+                self.pending[k] = false;
+                out.rewards.push(0.0);
+                out.terminated.push(false);
+                out.truncated.push(false);
+                out.final_obs.push(None);
+                out.final_info.push(None);
+                continue;
+            };
             out.rewards.push(s.reward);
             out.terminated.push(s.terminated);
             out.truncated.push(s.truncated);
-            out.infos.push(i);
+            self.pending[k] = !same_step && (s.terminated || s.truncated);
             if ended {
                 out.final_obs.push(Some(s.obs));
                 out.final_info.push(Some(s.info));

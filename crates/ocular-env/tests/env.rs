@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use ocular_env::{
-    Env, EnvError, EyeEnv, FixationConfig, ObsLayout, ObservationKind, PlantFailure,
+    AutoReset, Env, EnvError, EyeEnv, FixationConfig, ObsLayout, ObservationKind, PlantFailure,
     PrecisionReward, ResetOptions, RewardKind, VecEnv,
 };
 use ocular_model::default_model;
@@ -422,6 +422,57 @@ fn vector_env_results_do_not_depend_on_the_thread_count() {
         "two autoresets per env in 16 steps of 7-step episodes"
     );
     assert_eq!(fb, 6);
+}
+
+#[test]
+fn vector_env_next_step_autoreset_gives_the_same_episodes() {
+    let model = Arc::new(default_model().unwrap());
+    let cfg = FixationConfig {
+        max_steps: 3,
+        ..Default::default()
+    };
+    let act = |k: usize| -> Vec<f32> { (0..24).map(|i| ((k * 5 + i) % 9) as f32 / 8.0).collect() };
+    // Same-step: 7 steps are two 3-step episodes and one step of a third.
+    let mut same = VecEnv::new(model.clone(), cfg.clone(), 2, 1).unwrap();
+    let mut next = VecEnv::new(model, cfg, 2, 1)
+        .unwrap()
+        .with_autoreset(AutoReset::NextStep);
+    assert_eq!(next.autoreset(), AutoReset::NextStep);
+    let (o_same, _) = same.reset(Some(5)).unwrap();
+    let (o_next, _) = next.reset(Some(5)).unwrap();
+    assert_eq!(o_same, o_next);
+    let mut k_next = 0;
+    for k in 0..7 {
+        let s = same.step(&act(k)).unwrap();
+        let n = next.step(&act(k)).unwrap();
+        k_next += 1;
+        assert!(n.final_obs.iter().all(Option::is_none));
+        assert_eq!(n.rewards, s.rewards);
+        if s.truncated[0] {
+            // Next-step returns the last observation now, the first of the
+            // next episode on the following step, whatever its action.
+            assert!(n.truncated.iter().all(|&t| t));
+            assert_eq!(Some(&n.obs[..27]), s.final_obs[0].as_deref());
+            let r = next.step(&vec![1.0; 24]).unwrap();
+            k_next += 1;
+            assert_eq!(r.reset, vec![true, true]);
+            assert_eq!(r.rewards, vec![0.0, 0.0]);
+            assert!(r.terminated.iter().chain(&r.truncated).all(|&d| !d));
+            assert_eq!(r.obs, s.obs);
+            assert_eq!(r.infos[0].step, 0);
+        } else {
+            assert_eq!(n.reset, vec![false, false]);
+            assert_eq!(n.obs, s.obs);
+        }
+    }
+    assert_eq!(k_next, 9);
+    // reset() clears a pending reset: the next step steps.
+    let n = next.step(&act(0)).unwrap();
+    assert!(n.reset.iter().all(|&r| !r));
+    let n = next.step(&act(1)).unwrap();
+    assert!(n.truncated[0]);
+    next.reset(Some(5)).unwrap();
+    assert!(next.step(&act(0)).unwrap().reset.iter().all(|&r| !r));
 }
 
 #[test]

@@ -4,7 +4,9 @@
 use std::sync::Arc;
 
 use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArrayLike1, PyArrayLike2, PyArrayMethods};
-use ocular_env::{Env, EnvError, EnvState, EyeEnv, FixationConfig, Info, ResetOptions, VecEnv};
+use ocular_env::{
+    AutoReset, Env, EnvError, EnvState, EyeEnv, FixationConfig, Info, ResetOptions, VecEnv,
+};
 use ocular_model::Model;
 use ocular_sim::{output, step, Data, DataState, Integrator, Paths, SimError};
 use pyo3::create_exception;
@@ -530,7 +532,7 @@ impl FixationEnv {
 }
 
 /// N fixation environments over one model, stepped in parallel with the GIL
-/// released; same-step autoreset.
+/// released; same-step or next-step autoreset.
 #[pyclass(module = "ocular._native")]
 struct FixationVecEnv {
     inner: VecEnv,
@@ -540,19 +542,32 @@ struct FixationVecEnv {
 #[pymethods]
 impl FixationVecEnv {
     /// `num_envs` fixation environments on `threads` threads (0: all
-    /// cores); keyword arguments as [`FixationEnv`]'s.
+    /// cores), autoreset `"same_step"` or `"next_step"`; keyword arguments
+    /// as [`FixationEnv`]'s.
     #[new]
-    #[pyo3(signature = (num_envs, threads=0, model=None, **kwargs))]
+    #[pyo3(signature = (num_envs, threads=0, autoreset="same_step", model=None, **kwargs))]
     fn new(
         py: Python<'_>,
         num_envs: usize,
         threads: usize,
+        autoreset: &str,
         model: Option<String>,
         kwargs: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
+        let mode = match autoreset {
+            "same_step" => AutoReset::SameStep,
+            "next_step" => AutoReset::NextStep,
+            other => {
+                return Err(ConfigError::new_err(format!(
+                    "autoreset must be 'same_step' or 'next_step', got {other:?}"
+                )))
+            }
+        };
         let spec = spec_from_kwargs(py, model, kwargs)?;
         let m = load_model(spec.model.as_deref(), &spec.variants)?;
-        let inner = VecEnv::new(m, spec.config.clone(), num_envs, threads).map_err(env_err)?;
+        let inner = VecEnv::new(m, spec.config.clone(), num_envs, threads)
+            .map_err(env_err)?
+            .with_autoreset(mode);
         Ok(Self { inner, spec })
     }
 

@@ -270,6 +270,26 @@ def test_native_vector_env_autoresets_in_the_same_step() -> None:
     venv.close()
 
 
+def test_native_next_step_autoreset_matches_gymnasiums_sync_vector_env() -> None:
+    native = gym.make_vec(
+        "ocular/Fixation-v0", num_envs=2, vectorization_mode="vector_entry_point", max_steps=4, autoreset_mode="next_step"
+    )
+    assert native.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
+    sync = gym.make_vec("ocular/Fixation-v0", num_envs=2, vectorization_mode="sync", max_steps=4)
+    assert sync.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
+    np.testing.assert_array_equal(native.reset(seed=3)[0], sync.reset(seed=3)[0])
+    resets = 0
+    for a in actions(11, seed=2):
+        batch = np.stack([a, a[::-1]])
+        n, s = native.step(batch), sync.step(batch)
+        for x, y in zip(n[:4], s[:4]):
+            np.testing.assert_allclose(x, y, rtol=1e-6, atol=1e-6)
+        resets += int(not n[1].any() and not n[3].any() and n[4]["step"][0] == 0)
+    assert resets == 2, "11 steps of 4-step episodes: two reset steps"
+    with pytest.raises(ocular.ConfigError, match="autoreset_mode"):
+        ocular.FixationVectorEnv(num_envs=1, autoreset_mode="disabled")
+
+
 def test_vector_env_matches_single_envs_with_offset_seeds() -> None:
     venv = ocular.FixationVectorEnv(num_envs=2, threads=2)
     vobs, _ = venv.reset(seed=40)

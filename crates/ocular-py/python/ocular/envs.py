@@ -115,19 +115,40 @@ class FixationEnv(Env):
 class FixationVectorEnv(VectorEnv):
     """N fixation environments stepped in parallel in Rust (the GIL is released).
 
-    Autoreset is Gymnasium's same-step mode: when an episode ends, the returned
-    observation starts the next episode and ``info["final_obs"]`` /
-    ``info["final_info"]`` (masked by ``info["_final_obs"]``) hold the last one.
-    Environment i is seeded with ``seed + i``.
+    ``autoreset_mode`` is one of Gymnasium's modes:
+
+    * ``SAME_STEP`` (default): when an episode ends, the returned observation
+      starts the next episode and ``info["final_obs"]`` / ``info["final_info"]``
+      (masked by ``info["_final_obs"]``) hold the last one;
+    * ``NEXT_STEP``: the step that ends an episode returns its last
+      observation; the next step resets that environment, ignoring its action,
+      and returns the first observation with reward 0 (what RLlib's env
+      runners expect).
+
+    Environment i is seeded with ``seed + i``. ``threads`` 0 uses every core.
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.SAME_STEP}
 
-    def __init__(self, num_envs: int = 1, threads: int = 0, render_mode: str | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        num_envs: int = 1,
+        threads: int = 0,
+        render_mode: str | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
+        **kwargs: Any,
+    ) -> None:
         if render_mode is not None:
             raise _native.ConfigError(f"render_mode {render_mode!r} is not available")
+        modes = {"samestep": AutoresetMode.SAME_STEP, "nextstep": AutoresetMode.NEXT_STEP}
+        key = autoreset_mode.value if isinstance(autoreset_mode, AutoresetMode) else str(autoreset_mode)
+        mode = modes.get(key.replace("_", "").lower())
+        if mode is None:
+            raise _native.ConfigError(f"autoreset_mode must be 'same_step' or 'next_step', got {autoreset_mode!r}")
         self.render_mode = render_mode
-        self._env = _native.FixationVecEnv(num_envs, threads, **kwargs)
+        self.metadata = {**type(self).metadata, "autoreset_mode": mode}
+        native = "same_step" if mode is AutoresetMode.SAME_STEP else "next_step"
+        self._env = _native.FixationVecEnv(num_envs, threads, native, **kwargs)
         self.num_envs = num_envs
         one = _native.FixationEnv(**kwargs)
         self.single_observation_space = spaces.Box(one.observation_low, one.observation_high, dtype=np.float32)
