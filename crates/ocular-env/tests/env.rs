@@ -453,7 +453,7 @@ fn vector_env_next_step_autoreset_gives_the_same_episodes() {
             // next episode on the following step, whatever its action.
             assert!(n.truncated.iter().all(|&t| t));
             assert_eq!(Some(&n.obs[..27]), s.final_obs[0].as_deref());
-            let r = next.step(&vec![1.0; 24]).unwrap();
+            let r = next.step(&[1.0; 24]).unwrap();
             k_next += 1;
             assert_eq!(r.reset, vec![true, true]);
             assert_eq!(r.rewards, vec![0.0, 0.0]);
