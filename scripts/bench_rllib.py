@@ -1,0 +1,150 @@
+#!/usr/bin/env python3
+"""Sampling throughput of ocular on Ray RLlib (docs/rllib.md).
+
+Part 1, one env runner in this process, E environments on one core, steps/s of:
+
+* ``vector env``: ocular's native Python vector env alone, uniform random
+  excitations (no policy);
+* ``vector env + policy``: the same env driven by the RLlib module's forward
+  pass and action sampling in a plain loop (the work any sampler must do);
+* ``OcularEnvRunner``: ``sample()`` of ocular's env runner;
+* ``SingleAgentEnvRunner``: ``sample()`` of RLlib's own env runner on the same env.
+
+Part 2, K remote env runners on a local Ray: steps/s of the whole group
+sampling in parallel (``foreach_env_runner(sample)``, no learning), K = 1, 2.
+
+Rounds are interleaved and the median is reported. Usage:
+    python scripts/bench_rllib.py [--envs 8,32,64] [--seconds 3] [--rounds 3] [--json OUT]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import time
+
+import numpy as np
+import torch
+
+
+def timed(fn, seconds: float) -> float:
+    fn()  # warm
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        n += fn()
+    return n / (time.perf_counter() - t0)
+
+
+def part1(envs: list[int], seconds: float, rounds: int, algo: str) -> dict:
+    import gymnasium as gym
+    from ray.rllib.core.columns import Columns
+    from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
+    from ray.rllib.utils.spaces.space_utils import unsquash_action
+
+    from ocular.rllib import TASKS, OcularEnvRunner, config
+
+    torch.set_num_threads(1)
+    out = {}
+    for e in envs:
+        cfg = config(algo, env_runners=0, envs_per_runner=e)
+        lean = OcularEnvRunner(config=cfg)
+        stock = SingleAgentEnvRunner(config=config(algo, env_runners=0, envs_per_runner=e, runner="rllib"))
+        venv = gym.make_vec(TASKS["fixation"], num_envs=e, vectorization_mode="vector_entry_point", **cfg.env_config)
+        venv.reset(seed=0)
+        rng = np.random.default_rng(0)
+        module = lean.module
+        module.eval()
+        dist_cls = module.get_exploration_action_dist_cls()
+        space = venv.single_action_space
+        obs = [venv.reset(seed=0)[0]]
+
+        def env_only() -> int:
+            for _ in range(100):
+                venv.step(rng.random((e, 12), dtype=np.float32))
+            return 100 * e
+
+        def env_policy() -> int:
+            for _ in range(100):
+                with torch.no_grad():
+                    o = module._forward_exploration({Columns.OBS: torch.from_numpy(obs[0])})
+                    d = dist_cls.from_logits(o[Columns.ACTION_DIST_INPUTS])
+                    a = d.sample()
+                    d.logp(a)
+                obs[0] = venv.step(unsquash_action(a.numpy(), space))[0]
+            return 100 * e
+
+        def sample(r) -> int:
+            return sum(len(ep) for ep in r.sample())
+
+        cases = {
+            "vector env": env_only,
+            "vector env + policy": env_policy,
+            "OcularEnvRunner": lambda: sample(lean),
+            "SingleAgentEnvRunner": lambda: sample(stock),
+        }
+        got: dict[str, list[float]] = {k: [] for k in cases}
+        for _ in range(rounds):
+            for k, fn in cases.items():
+                got[k].append(timed(fn, seconds))
+        out[e] = {k: statistics.median(v) for k, v in got.items()}
+        row = "  ".join(f"{k} {v:8.0f}" for k, v in out[e].items())
+        print(f"E={e:<3} {row}  lean/env {out[e]['OcularEnvRunner'] / out[e]['vector env']:.2f}", flush=True)
+        venv.close()
+        lean.stop()
+        stock.stop()
+    return out
+
+
+def part2(e: int, seconds: float, rounds: int, algo: str, runners: list[str]) -> dict:
+    import ray
+
+    from ocular.rllib import config
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    out = {}
+    try:
+        for runner in runners:
+            rates = {}
+            for k in (1, 2):
+                algo_ = config(algo, env_runners=k, envs_per_runner=e, runner=runner).build_algo()
+                group = algo_.env_runner_group
+
+                def sample_all() -> int:
+                    res = group.foreach_env_runner(lambda r: sum(len(ep) for ep in r.sample()), local_env_runner=False)
+                    return sum(res)
+
+                rates[k] = statistics.median(timed(sample_all, seconds) for _ in range(rounds))
+                algo_.stop()
+            out[runner] = {"K=1": rates[1], "K=2": rates[2], "speedup": rates[2] / rates[1]}
+            print(f"{runner}: K=1 {rates[1]:8.0f}  K=2 {rates[2]:8.0f}  speedup {rates[2] / rates[1]:.2f}", flush=True)
+    finally:
+        ray.shutdown()
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--envs", default="8,32,64", help="environments per runner, part 1 (default 8,32,64)")
+    p.add_argument("--scale-envs", type=int, default=32, help="environments per runner, part 2 (default 32)")
+    p.add_argument("--seconds", type=float, default=3.0)
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--algo", default="PPO")
+    p.add_argument("--runners", default="ocular,rllib", help="part 2 runners (default ocular,rllib)")
+    p.add_argument("--skip", choices=("1", "2"), help="skip a part")
+    p.add_argument("--json", help="write the numbers here")
+    a = p.parse_args()
+    res = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs", "algo": a.algo}
+    if a.skip != "1":
+        res["per_runner"] = part1([int(x) for x in a.envs.split(",")], a.seconds, a.rounds, a.algo)
+    if a.skip != "2":
+        res["scaling"] = part2(a.scale_envs, a.seconds, a.rounds, a.algo, a.runners.split(","))
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(res, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
