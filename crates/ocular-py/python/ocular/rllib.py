@@ -456,6 +456,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--reward", help="reward: paper, precision or jeyerl (default: the task's)")
     p.add_argument("--variant", action="append", default=[], help="clinical variant, e.g. cn6:right (repeatable)")
     p.add_argument("--motor-noise", type=float, default=0.0, help="signal-dependent motor noise k (default 0)")
+    p.add_argument("--max-steps", type=int, help="episode length in 10 ms steps (default: the task's)")
     p.add_argument("--model", help=".osim model (default: the paper's)")
     p.add_argument("--lr", type=float, help="learning rate (default: PPO 3e-4, SAC RLlib's)")
     p.add_argument("--seed", type=int, default=0)
@@ -486,6 +487,7 @@ def main(argv: list[str] | None = None) -> int:
             reward=args.reward,
             variants=args.variant,
             motor_noise=args.motor_noise,
+            max_steps=args.max_steps,
             model=str(Path(args.model).resolve()) if args.model else None,
         )
         # Fail here, not in a remote runner, on bad environment arguments.

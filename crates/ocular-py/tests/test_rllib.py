@@ -1,0 +1,167 @@
+"""ocular on Ray RLlib: the lean env runner against the environment, PPO on a
+local Ray with two env runners, and a killed runner replaced."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+if os.environ.get("OCULAR_ALLOW_NO_RAY"):
+    pytest.importorskip("ray.rllib")
+
+import gymnasium as gym  # noqa: E402
+import ray  # noqa: E402
+from ray.rllib.utils.spaces.space_utils import unsquash_action  # noqa: E402
+
+import ocular  # noqa: E402
+from ocular.rllib import OcularEnvRunner, config, main  # noqa: E402
+
+
+def _replay(episodes, env_ids: list[list[str]], kwargs: dict, seed: int, space) -> float:
+    """Replays env i's episodes (ids env_ids[i], in order) on a FixationEnv
+    seeded seed + i; returns the largest observation or reward mismatch."""
+    chunks: dict[str, list] = {}
+    for ep in episodes:
+        chunks.setdefault(ep.id_, []).append(ep)
+    plain = {k: v for k, v in kwargs.items() if k not in ("threads", "autoreset_mode")}
+    worst = 0.0
+    for i, ids in enumerate(env_ids):
+        env = ocular.FixationEnv(**plain)
+        for j, eid in enumerate(ids):
+            obs, _ = env.reset(seed=seed + i if j == 0 else None)
+            cs = sorted(chunks[eid], key=lambda c: c.t_started)
+            np.testing.assert_allclose(cs[0].get_observations(0), obs, atol=1e-6)
+            t = 0
+            for c in cs:
+                assert c.t_started == t, "chunks continue where the last one stopped"
+                acts = c.get_actions()
+                for k in range(len(c)):
+                    o, r, term, trunc, _ = env.step(unsquash_action(acts[k], space))
+                    worst = max(worst, float(np.abs(o - c.get_observations(k + 1)).max()), abs(r - c.get_rewards(k)))
+                    assert (term or trunc) == (c.is_done and k == len(c) - 1)
+                t += len(c)
+    return worst
+
+
+@pytest.mark.parametrize("algo", ["PPO", "SAC"])
+def test_lean_runner_chunks_replay_on_the_environment(algo: str) -> None:
+    # Fragments of 30 steps over 20-step episodes: chunks cut mid-episode,
+    # resets on the step after an episode ends, episodes across sample() calls.
+    cfg = config(algo, env_runners=0, envs_per_runner=3, rollout_fragment_length=30, seed=7, max_steps=20)
+    runner = OcularEnvRunner(config=cfg)
+    assert runner._lean_ok
+    calls = [runner.sample() for _ in range(3)]
+    episodes = [e for c in calls for e in c]
+    assert all(sum(len(e) for e in c) == 90 for c in calls)
+    # The first call: each env's first episode (done), then its second (ongoing).
+    done, ongoing = calls[0][:3], calls[0][3:]
+    assert all(e.is_done and len(e) == 20 for e in done) and len(ongoing) == 3
+    env_ids = [[d.id_, o.id_] for d, o in zip(done, ongoing)]
+    # Env i of the local runner (worker 0) is seeded 7 + i.
+    space = runner.env.single_action_space
+    assert _replay(episodes, env_ids, cfg.env_config, 7, space) < 1e-5
+    lengths: dict[str, int] = {}
+    for e in episodes:
+        lengths[e.id_] = lengths.get(e.id_, 0) + len(e)
+    assert all(lengths[e.id_] == 20 for e in episodes if e.is_done), "every finished episode has its 20 steps"
+    for e in episodes:
+        assert set(e.extra_model_outputs) >= {"action_logp", "action_dist_inputs"}
+        assert np.all(np.isfinite(e.get_extra_model_outputs("action_logp")))
+    m = runner.get_metrics()
+    assert m["num_episodes"].peek() == sum(e.is_done for e in episodes)
+    runner.stop()
+
+
+def test_lean_runner_hands_over_to_rllibs_loop_and_back() -> None:
+    # num_episodes sampling is RLlib's loop on the same next-step env; the lean
+    # loop resets and goes on after it.
+    runner = OcularEnvRunner(config=config("PPO", env_runners=0, envs_per_runner=2, seed=3, max_steps=10))
+    a = runner.sample(num_timesteps=20)
+    b = runner.sample(num_episodes=3)
+    c = runner.sample(num_timesteps=20)
+    assert sum(len(e) for e in a) == 20 and sum(len(e) for e in c) == 20
+    assert len(b) >= 3 and all(e.is_done and len(e) == 10 for e in b)
+    assert all(e.t_started == 0 for e in c), "the lean loop starts new episodes after RLlib's"
+    assert runner.get_metrics()["num_episodes"].peek() == sum(e.is_done for e in a + b + c)
+    runner.stop()
+
+
+def _read(out: Path) -> list[dict]:
+    return json.loads((out / "result.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield
+    ray.shutdown()
+
+
+def test_cli_two_ppo_iterations_on_two_env_runners(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "ocular.rllib", "--algo", "PPO", "--iterations", "2", "--env-runners", "2",
+           "--envs-per-runner", "2", "--rollout-fragment-length", "60", "--max-steps", "50", "--num-cpus", "2",
+           "--out", str(out)]
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "iter    2/2" in p.stdout
+    rows = _read(out)
+    assert [r["iteration"] for r in rows] == [1, 2]
+    for r in rows:
+        per = r["env_steps_per_runner_this_iter"]
+        assert set(per) == {"1", "2"} and all(v > 0 for v in per.values()), per
+        assert sum(per.values()) == r["env_steps_this_iter"] == 2 * 2 * 60
+        assert r["env_steps_per_s"] > 0
+    assert rows[1]["env_steps_sampled"] == rows[0]["env_steps_sampled"] + rows[1]["env_steps_this_iter"]
+    # 60 steps per environment and iteration over 50-step episodes: episodes end in both.
+    assert all(math.isfinite(r["episode_return_mean"]) for r in rows)
+    assert (out / "checkpoint" / "rllib_checkpoint.json").exists()
+    run = json.loads((out / "run.json").read_text())
+    assert run["env_config"]["autoreset_mode"] == "next_step"
+
+
+def test_cli_reports_bad_arguments_before_starting_ray(tmp_path: Path) -> None:
+    p = subprocess.run(
+        [sys.executable, "-m", "ocular.rllib", "--variant", "palsy:XX", "--out", str(tmp_path / "x")],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert p.returncode == 2 and "palsy:XX" in p.stderr
+    assert not (tmp_path / "x").exists()
+
+
+def test_killed_env_runner_is_replaced_and_training_goes_on(local_ray) -> None:
+    algo = config("PPO", env_runners=2, envs_per_runner=2, rollout_fragment_length=50, restart_delay_s=0.5).build_algo()
+    try:
+        from ocular.rllib import iteration_record
+
+        rec = iteration_record(algo.train(), algo, None)
+        pids = dict(algo.env_runner_group.foreach_env_runner(lambda r: (r.worker_index, os.getpid()), local_env_runner=False))
+        assert sorted(pids) == [1, 2]
+        os.kill(pids[1], signal.SIGKILL)
+        time.sleep(1.0)
+        recs = [rec]
+        for _ in range(4):
+            recs.append(iteration_record(algo.train(), algo, recs[-1]))
+            if recs[-1]["healthy_env_runners"] == 2 and recs[-1]["env_runner_restarts"] >= 1 and all(
+                v > 0 for v in recs[-1]["env_steps_per_runner_this_iter"].values()
+            ) and len(recs[-1]["env_steps_per_runner_this_iter"]) == 2:
+                break
+        last = recs[-1]
+        assert last["env_runner_restarts"] >= 1
+        assert last["healthy_env_runners"] == 2
+        new = dict(algo.env_runner_group.foreach_env_runner(lambda r: (r.worker_index, os.getpid()), local_env_runner=False))
+        assert new[1] != pids[1] and new[2] == pids[2]
+        assert all(v > 0 for v in last["env_steps_per_runner_this_iter"].values())
+        assert all(r["env_steps_this_iter"] > 0 for r in recs)
+    finally:
+        algo.stop()
