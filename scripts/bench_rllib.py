@@ -3,8 +3,8 @@
 
 Part 1, one env runner in this process, E environments on one core, steps/s of:
 
-* ``vector env``: ocular's native Python vector env alone, uniform random
-  excitations (no policy);
+* ``vector env``: ocular's native Python vector env alone (no policy), with
+  excitations drawn as the untrained policy's;
 * ``vector env + policy``: the same env driven by the RLlib module's forward
   pass and action sampling in a plain loop (the work any sampler must do);
 * ``OcularEnvRunner``: ``sample()`` of ocular's env runner;
@@ -38,7 +38,7 @@ def timed(fn, seconds: float) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def part1(envs: list[int], seconds: float, rounds: int, algo: str) -> dict:
+def part1(envs: list[int], seconds: float, rounds: int, algo: str, hidden: list[int] | None) -> dict:
     import gymnasium as gym
     from ray.rllib.core.columns import Columns
     from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
@@ -49,9 +49,9 @@ def part1(envs: list[int], seconds: float, rounds: int, algo: str) -> dict:
     torch.set_num_threads(1)
     out = {}
     for e in envs:
-        cfg = config(algo, env_runners=0, envs_per_runner=e)
+        cfg = config(algo, env_runners=0, envs_per_runner=e, hidden=hidden)
         lean = OcularEnvRunner(config=cfg)
-        stock = SingleAgentEnvRunner(config=config(algo, env_runners=0, envs_per_runner=e, runner="rllib"))
+        stock = SingleAgentEnvRunner(config=config(algo, env_runners=0, envs_per_runner=e, runner="rllib", hidden=hidden))
         venv = gym.make_vec(TASKS["fixation"], num_envs=e, vectorization_mode="vector_entry_point", **cfg.env_config)
         venv.reset(seed=0)
         rng = np.random.default_rng(0)
@@ -62,8 +62,10 @@ def part1(envs: list[int], seconds: float, rounds: int, algo: str) -> dict:
         obs = [venv.reset(seed=0)[0]]
 
         def env_only() -> int:
+            # Excitations distributed as the untrained policy's (a standard
+            # normal, unsquashed from [-1, 1]), which the plant's cost depends on.
             for _ in range(100):
-                venv.step(rng.random((e, 12), dtype=np.float32))
+                venv.step(unsquash_action(rng.standard_normal((e, 12), dtype=np.float32), space))
             return 100 * e
 
         def env_policy() -> int:
@@ -132,13 +134,15 @@ def main() -> None:
     p.add_argument("--seconds", type=float, default=3.0)
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--algo", default="PPO")
+    p.add_argument("--hidden", help="hidden layer widths, e.g. 64,64 (default RLlib's 256,256)")
     p.add_argument("--runners", default="ocular,rllib", help="part 2 runners (default ocular,rllib)")
     p.add_argument("--skip", choices=("1", "2"), help="skip a part")
     p.add_argument("--json", help="write the numbers here")
     a = p.parse_args()
-    res = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs", "algo": a.algo}
+    hidden = [int(w) for w in a.hidden.split(",")] if a.hidden else None
+    res = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs", "algo": a.algo, "hidden": hidden}
     if a.skip != "1":
-        res["per_runner"] = part1([int(x) for x in a.envs.split(",")], a.seconds, a.rounds, a.algo)
+        res["per_runner"] = part1([int(x) for x in a.envs.split(",")], a.seconds, a.rounds, a.algo, hidden)
     if a.skip != "2":
         res["scaling"] = part2(a.scale_envs, a.seconds, a.rounds, a.algo, a.runners.split(","))
     if a.json:

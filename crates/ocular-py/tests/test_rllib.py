@@ -165,3 +165,18 @@ def test_killed_env_runner_is_replaced_and_training_goes_on(local_ray) -> None:
         assert all(r["env_steps_this_iter"] > 0 for r in recs)
     finally:
         algo.stop()
+
+
+def test_tune_sweep_example_runs_every_trial(tmp_path: Path) -> None:
+    example = Path(__file__).resolve().parents[3] / "examples" / "rllib_tune_sweep.py"
+    cmd = [sys.executable, str(example), "--iterations", "1", "--seeds", "1", "--rewards", "precision",
+           "--variants", "none,cn6:right", "--envs-per-runner", "2", "--num-cpus", "2", "--out", str(tmp_path)]
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+    assert p.returncode == 0, p.stderr[-3000:]
+    import csv
+
+    with open(tmp_path / "sweep.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert sorted(r["variant"] for r in rows) == ["cn6:right", "none"]
+    assert all(r["error"] == "" and r["iterations"] == "1" and math.isfinite(float(r["episode_return_mean"])) for r in rows)

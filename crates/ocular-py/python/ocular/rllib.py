@@ -239,21 +239,18 @@ class OcularEnvRunner(SingleAgentEnvRunner):
             st["t0"][i] += k
             return ep
 
+        events = was_reset | term | trunc
         for i in range(self.num_envs):
             start = 0
-            s = 0
-            while s < steps:
+            for s in np.flatnonzero(events[:, i]):
                 if was_reset[s, i]:
                     # The step that reset env i: a new episode starts after it.
                     st["ids"][i] = uuid.uuid4().hex
                     st["t0"][i] = 0
-                    start = s + 1
-                elif term[s, i] or trunc[s, i]:
+                else:
                     done_chunks.append(chunk(i, start, s + 1, bool(term[s, i]), bool(trunc[s, i])))
-                    start = s + 1
-                s += 1
-            ended_last = steps > 0 and not was_reset[-1, i] and (term[-1, i] or trunc[-1, i])
-            if start < steps and not ended_last:
+                start = s + 1
+            if start < steps:
                 ep = chunk(i, start, steps, False, False)
                 ongoing.append(ep)
                 self._ongoing_episodes_for_metrics[ep.id_].append(ep)
@@ -292,12 +289,13 @@ def config(
     task: str = "fixation",
     *,
     env_runners: int = 2,
-    envs_per_runner: int = 8,
+    envs_per_runner: int = 32,
     rollout_fragment_length: int = 100,
     seed: int = 0,
     runner: str = "ocular",
     restart_delay_s: float = 1.0,
     lr: float | None = None,
+    hidden: list[int] | None = None,
     **env: Any,
 ) -> AlgorithmConfig:
     """The RLlib ``AlgorithmConfig`` that ``python -m ocular.rllib`` trains.
@@ -305,6 +303,8 @@ def config(
     ``algo`` is ``"PPO"`` or ``"SAC"``; ``task`` a key of :data:`TASKS`;
     ``env`` goes to :func:`env_kwargs` (``reward``, ``variants``,
     ``motor_noise``, ``max_steps``, ``model``, ``env_threads``).
+    ``hidden`` sets the hidden layer widths of every network (RLlib's default
+    is [256, 256]).
     PPO trains on batches of ``env_runners × envs_per_runner ×
     rollout_fragment_length`` steps. Failed env runners are restarted
     (``restart_delay_s`` after the failure is seen) and training goes on.
@@ -348,6 +348,7 @@ def config(
             num_cpus_per_env_runner=1,
         )
         .callbacks(CountRunnerSteps)
+        .rl_module(model_config={} if hidden is None else {"fcnet_hiddens": list(hidden)})
         .fault_tolerance(
             restart_failed_env_runners=True,
             max_num_env_runner_restarts=1000,
@@ -451,7 +452,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--task", choices=sorted(TASKS), default="fixation")
     p.add_argument("--iterations", type=int, default=10, help="training iterations (default 10)")
     p.add_argument("--env-runners", type=int, default=2, help="remote env runners, one CPU each (default 2)")
-    p.add_argument("--envs-per-runner", type=int, default=8, help="environments per runner (default 8)")
+    p.add_argument("--envs-per-runner", type=int, default=32, help="environments per runner (default 32)")
     p.add_argument("--rollout-fragment-length", type=int, default=100, help="steps per environment per sample (default 100)")
     p.add_argument("--reward", help="reward: paper, precision or jeyerl (default: the task's)")
     p.add_argument("--variant", action="append", default=[], help="clinical variant, e.g. cn6:right (repeatable)")
@@ -459,6 +460,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-steps", type=int, help="episode length in 10 ms steps (default: the task's)")
     p.add_argument("--model", help=".osim model (default: the paper's)")
     p.add_argument("--lr", type=float, help="learning rate (default: PPO 3e-4, SAC RLlib's)")
+    p.add_argument("--hidden", help="hidden layer widths, e.g. 64,64 (default RLlib's 256,256)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--runner", choices=("ocular", "rllib"), default="ocular", help="ocular's lean env runner or RLlib's own (default ocular)")
     p.add_argument("--out", default="rllib-run", help="output directory (default rllib-run)")
@@ -484,6 +486,7 @@ def main(argv: list[str] | None = None) -> int:
             seed=args.seed,
             runner=args.runner,
             lr=args.lr,
+            hidden=[int(w) for w in args.hidden.split(",")] if args.hidden else None,
             reward=args.reward,
             variants=args.variant,
             motor_noise=args.motor_noise,
