@@ -11,10 +11,13 @@ Part 1, one env runner in this process, E environments on one core, steps/s of:
 * ``SingleAgentEnvRunner``: ``sample()`` of RLlib's own env runner on the same env.
 
 Part 2, K remote env runners on a local Ray: steps/s of the whole group
-sampling in parallel (``foreach_env_runner(sample)``, no learning), K = 1, 2.
+sampling in parallel (``foreach_env_runner(sample)``, no learning), K = 1, 2;
+and, for the machine's own ceiling, two plain processes stepping the vector
+env at once against one.
 
-Rounds are interleaved and the median is reported. Usage:
-    python scripts/bench_rllib.py [--envs 8,32,64] [--seconds 3] [--rounds 3] [--json OUT]
+Rounds are interleaved; rates are medians over rounds and ratios medians of
+the ratios within a round. Usage:
+    python scripts/bench_rllib.py [--envs 8,32,128] [--seconds 1.5] [--rounds 7] [--json OUT]
 """
 
 from __future__ import annotations
@@ -79,7 +82,11 @@ def part1(envs: list[int], seconds: float, rounds: int, algo: str, hidden: list[
             return 100 * e
 
         def sample(r) -> int:
-            return sum(len(ep) for ep in r.sample())
+            # As in training: the metrics are collected after each sample
+            # (else the runner's episode caches grow and slow it down).
+            n = sum(len(ep) for ep in r.sample())
+            r.get_metrics()
+            return n
 
         cases = {
             "vector env": env_only,
@@ -92,12 +99,58 @@ def part1(envs: list[int], seconds: float, rounds: int, algo: str, hidden: list[
             for k, fn in cases.items():
                 got[k].append(timed(fn, seconds))
         out[e] = {k: statistics.median(v) for k, v in got.items()}
-        row = "  ".join(f"{k} {v:8.0f}" for k, v in out[e].items())
-        print(f"E={e:<3} {row}  lean/env {out[e]['OcularEnvRunner'] / out[e]['vector env']:.2f}", flush=True)
+        # Ratios within a round, where the machine was the same.
+        for name, num, den in (
+            ("OcularEnvRunner / vector env", "OcularEnvRunner", "vector env"),
+            ("OcularEnvRunner / vector env + policy", "OcularEnvRunner", "vector env + policy"),
+            ("SingleAgentEnvRunner / vector env", "SingleAgentEnvRunner", "vector env"),
+        ):
+            out[e][name] = statistics.median(a / b for a, b in zip(got[num], got[den]))
+        row = "  ".join(f"{k} {v:8.0f}" for k, v in out[e].items() if "/" not in k)
+        ratios = "  ".join(f"{out[e][k]:.2f}" for k in out[e] if "/" in k)
+        print(f"E={e:<3} {row}  ratios (lean/env, lean/env+policy, rllib/env) {ratios}", flush=True)
         venv.close()
         lean.stop()
         stock.stop()
     return out
+
+
+def _env_process(e: int, seconds: float, q) -> None:
+    import gymnasium as gym
+
+    import ocular  # noqa: F401
+
+    venv = gym.make_vec("ocular/Fixation-v0", num_envs=e, vectorization_mode="vector_entry_point", threads=1)
+    venv.reset(seed=0)
+    rng = np.random.default_rng(0)
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        venv.step(rng.random((e, 12), dtype=np.float32))
+        n += e
+    q.put(n / (time.perf_counter() - t0))
+
+
+def ceiling(e: int, seconds: float, rounds: int) -> float:
+    """Two plain processes stepping the vector env at once, against one: what
+    the machine gives two single-threaded workers, Ray or not."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    ratios = []
+    for _ in range(rounds):
+        rates = []
+        for k in (1, 2):
+            q = ctx.Queue()
+            ps = [ctx.Process(target=_env_process, args=(e, seconds, q)) for _ in range(k)]
+            for p in ps:
+                p.start()
+            rates.append(sum(q.get() for _ in ps))
+            for p in ps:
+                p.join()
+        ratios.append(rates[1] / rates[0])
+    r = statistics.median(ratios)
+    print(f"machine: two plain processes / one {r:.2f}", flush=True)
+    return r
 
 
 def part2(e: int, seconds: float, rounds: int, algo: str, runners: list[str]) -> dict:
@@ -105,23 +158,32 @@ def part2(e: int, seconds: float, rounds: int, algo: str, runners: list[str]) ->
 
     from ocular.rllib import config
 
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    # Three logical CPUs hold the K = 1 and K = 2 runner groups at once (on two
+    # cores), so their rounds interleave; a group samples only when asked.
+    ray.init(num_cpus=3, include_dashboard=False, log_to_driver=False)
     out = {}
     try:
         for runner in runners:
-            rates = {}
-            for k in (1, 2):
-                algo_ = config(algo, env_runners=k, envs_per_runner=e, runner=runner).build_algo()
-                group = algo_.env_runner_group
+            algos = {k: config(algo, env_runners=k, envs_per_runner=e, runner=runner).build_algo() for k in (1, 2)}
 
-                def sample_all() -> int:
-                    res = group.foreach_env_runner(lambda r: sum(len(ep) for ep in r.sample()), local_env_runner=False)
-                    return sum(res)
+            def sample_all(group) -> int:
+                def one(r) -> int:
+                    n = sum(len(ep) for ep in r.sample())
+                    r.get_metrics()
+                    return n
 
-                rates[k] = statistics.median(timed(sample_all, seconds) for _ in range(rounds))
-                algo_.stop()
-            out[runner] = {"K=1": rates[1], "K=2": rates[2], "speedup": rates[2] / rates[1]}
-            print(f"{runner}: K=1 {rates[1]:8.0f}  K=2 {rates[2]:8.0f}  speedup {rates[2] / rates[1]:.2f}", flush=True)
+                return sum(group.foreach_env_runner(one, local_env_runner=False))
+
+            got: dict[int, list[float]] = {1: [], 2: []}
+            for _ in range(rounds):
+                for k, a in algos.items():
+                    got[k].append(timed(lambda g=a.env_runner_group: sample_all(g), seconds))
+            for a in algos.values():
+                a.stop()
+            speedup = statistics.median(b / a for a, b in zip(got[1], got[2]))
+            rates = {k: statistics.median(v) for k, v in got.items()}
+            out[runner] = {"K=1": rates[1], "K=2": rates[2], "speedup": speedup}
+            print(f"{runner}: K=1 {rates[1]:8.0f}  K=2 {rates[2]:8.0f}  speedup {speedup:.2f}", flush=True)
     finally:
         ray.shutdown()
     return out
@@ -129,10 +191,10 @@ def part2(e: int, seconds: float, rounds: int, algo: str, runners: list[str]) ->
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--envs", default="8,32,64", help="environments per runner, part 1 (default 8,32,64)")
+    p.add_argument("--envs", default="8,32,128", help="environments per runner, part 1 (default 8,32,128)")
     p.add_argument("--scale-envs", type=int, default=32, help="environments per runner, part 2 (default 32)")
-    p.add_argument("--seconds", type=float, default=3.0)
-    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--seconds", type=float, default=1.5, help="seconds per case and round (default 1.5)")
+    p.add_argument("--rounds", type=int, default=7, help="interleaved rounds (default 7)")
     p.add_argument("--algo", default="PPO")
     p.add_argument("--hidden", help="hidden layer widths, e.g. 64,64 (default RLlib's 256,256)")
     p.add_argument("--runners", default="ocular,rllib", help="part 2 runners (default ocular,rllib)")
@@ -145,6 +207,7 @@ def main() -> None:
         res["per_runner"] = part1([int(x) for x in a.envs.split(",")], a.seconds, a.rounds, a.algo, hidden)
     if a.skip != "2":
         res["scaling"] = part2(a.scale_envs, a.seconds, a.rounds, a.algo, a.runners.split(","))
+        res["scaling"]["two plain processes / one"] = ceiling(a.scale_envs, 2 * a.seconds, 3)
     if a.json:
         with open(a.json, "w") as f:
             json.dump(res, f, indent=1)
