@@ -130,62 +130,72 @@ def _env_process(e: int, seconds: float, q) -> None:
     q.put(n / (time.perf_counter() - t0))
 
 
-def ceiling(e: int, seconds: float, rounds: int) -> float:
-    """Two plain processes stepping the vector env at once, against one: what
-    the machine gives two single-threaded workers, Ray or not."""
-    import multiprocessing as mp
-
-    ctx = mp.get_context("spawn")
-    ratios = []
-    for _ in range(rounds):
-        rates = []
-        for k in (1, 2):
-            q = ctx.Queue()
-            ps = [ctx.Process(target=_env_process, args=(e, seconds, q)) for _ in range(k)]
-            for p in ps:
-                p.start()
-            rates.append(sum(q.get() for _ in ps))
-            for p in ps:
-                p.join()
-        ratios.append(rates[1] / rates[0])
-    r = statistics.median(ratios)
-    print(f"machine: two plain processes / one {r:.2f}", flush=True)
-    return r
+def _plain(ctx, k: int, e: int, seconds: float) -> float:
+    """k plain processes stepping the vector env at once: their summed steps/s."""
+    q = ctx.Queue()
+    ps = [ctx.Process(target=_env_process, args=(e, seconds, q)) for _ in range(k)]
+    for p in ps:
+        p.start()
+    total = sum(q.get() for _ in ps)
+    for p in ps:
+        p.join()
+    return total
 
 
 def part2(e: int, seconds: float, rounds: int, algo: str, runners: list[str]) -> dict:
+    """K = 1, 2 remote runners of each kind, and K = 1, 2 plain processes (what
+    the machine gives two single-threaded workers, Ray or not), in the same rounds."""
+    import multiprocessing as mp
+
     import ray
 
     from ocular.rllib import config
 
-    # Three logical CPUs hold the K = 1 and K = 2 runner groups at once (on two
-    # cores), so their rounds interleave; a group samples only when asked.
-    ray.init(num_cpus=3, include_dashboard=False, log_to_driver=False)
-    out = {}
+    ctx = mp.get_context("spawn")
+    # Three logical CPUs hold a K = 1 and a K = 2 runner group at once (on two
+    # cores); a group samples only when asked.
+    ray.init(num_cpus=3 * len(runners), include_dashboard=False, log_to_driver=False)
+
+    def one(r) -> int:
+        n = sum(len(ep) for ep in r.sample())
+        r.get_metrics()
+        return n
+
     try:
-        for runner in runners:
-            algos = {k: config(algo, env_runners=k, envs_per_runner=e, runner=runner).build_algo() for k in (1, 2)}
-
-            def sample_all(group) -> int:
-                def one(r) -> int:
-                    n = sum(len(ep) for ep in r.sample())
-                    r.get_metrics()
-                    return n
-
-                return sum(group.foreach_env_runner(one, local_env_runner=False))
-
-            got: dict[int, list[float]] = {1: [], 2: []}
-            for _ in range(rounds):
-                for k, a in algos.items():
-                    got[k].append(timed(lambda g=a.env_runner_group: sample_all(g), seconds))
-            for a in algos.values():
-                a.stop()
-            speedup = statistics.median(b / a for a, b in zip(got[1], got[2]))
-            rates = {k: statistics.median(v) for k, v in got.items()}
-            out[runner] = {"K=1": rates[1], "K=2": rates[2], "speedup": speedup}
-            print(f"{runner}: K=1 {rates[1]:8.0f}  K=2 {rates[2]:8.0f}  speedup {speedup:.2f}", flush=True)
+        algos = {
+            (runner, k): config(algo, env_runners=k, envs_per_runner=e, runner=runner).build_algo()
+            for runner in runners
+            for k in (1, 2)
+        }
+        got: dict = {key: [] for key in algos}
+        got.update({("plain", 1): [], ("plain", 2): []})
+        for _ in range(rounds):
+            for key, a in algos.items():
+                group = a.env_runner_group
+                got[key].append(timed(lambda g=group: sum(g.foreach_env_runner(one, local_env_runner=False)), seconds))
+            for k in (1, 2):
+                got[("plain", k)].append(_plain(ctx, k, e, 2 * seconds))
+        for a in algos.values():
+            a.stop()
     finally:
         ray.shutdown()
+    out = {}
+    ceiling = [b / a for a, b in zip(got[("plain", 1)], got[("plain", 2)])]
+    for name in [*runners, "plain"]:
+        sp = [b / a for a, b in zip(got[(name, 1)], got[(name, 2)])]
+        out[name] = {
+            "K=1": statistics.median(got[(name, 1)]),
+            "K=2": statistics.median(got[(name, 2)]),
+            "speedup": statistics.median(sp),
+            "speedup_over_plain": statistics.median(x / c for x, c in zip(sp, ceiling)),
+            "speedups": sp,
+        }
+        o = out[name]
+        print(
+            f"{name}: K=1 {o['K=1']:8.0f}  K=2 {o['K=2']:8.0f}  speedup {o['speedup']:.2f}"
+            f"  (rounds {min(sp):.2f}–{max(sp):.2f}; over the plain processes' {o['speedup_over_plain']:.2f})",
+            flush=True,
+        )
     return out
 
 
@@ -207,7 +217,6 @@ def main() -> None:
         res["per_runner"] = part1([int(x) for x in a.envs.split(",")], a.seconds, a.rounds, a.algo, hidden)
     if a.skip != "2":
         res["scaling"] = part2(a.scale_envs, a.seconds, a.rounds, a.algo, a.runners.split(","))
-        res["scaling"]["two plain processes / one"] = ceiling(a.scale_envs, 2 * a.seconds, 3)
     if a.json:
         with open(a.json, "w") as f:
             json.dump(res, f, indent=1)
