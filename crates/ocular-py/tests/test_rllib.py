@@ -91,7 +91,10 @@ def test_lean_runner_hands_over_to_rllibs_loop_and_back() -> None:
     assert sum(len(e) for e in a) == 20 and sum(len(e) for e in c) == 20
     assert len(b) >= 3 and all(e.is_done and len(e) == 10 for e in b)
     assert all(e.t_started == 0 for e in c), "the lean loop starts new episodes after RLlib's"
-    assert runner.get_metrics()["num_episodes"].peek() == sum(e.is_done for e in a + b + c)
+    # Random actions are RLlib's loop too, on freshly reset episodes.
+    d = runner.sample(num_timesteps=20, random_actions=True)
+    assert sum(len(e) for e in d) == 20 and all(e.t_started == 0 for e in d)
+    assert runner.get_metrics()["num_episodes"].peek() == sum(e.is_done for e in a + b + c + d)
     runner.stop()
 
 

@@ -82,7 +82,8 @@ class OcularEnvRunner(SingleAgentEnvRunner):
     the config adds env-to-module or module-to-env connectors, for
     ``num_episodes`` or random-action sampling, and without exploration. Per-
     step episode callbacks (``on_episode_step``, ``on_episode_start``,
-    ``on_episode_end``) are not called by the lean loop; ``on_sample_end`` is.
+    ``on_episode_end``) are not called by the lean loop, and its episodes
+    carry no infos; ``on_sample_end`` is called.
     Environment i of runner w is seeded with ``seed + w·E + i``.
     """
 
@@ -109,7 +110,10 @@ class OcularEnvRunner(SingleAgentEnvRunner):
         force_reset: bool = False,
     ) -> list[SingleAgentEpisode]:
         if not (self._lean_ok and num_timesteps is not None and explore and not random_actions):
-            self._lean = None
+            if self._lean is not None:
+                # RLlib's loop has not seen the lean loop's episodes: start afresh.
+                self._lean = None
+                self._needs_initial_reset = True
             return super()._sample(
                 num_timesteps=num_timesteps,
                 num_episodes=num_episodes,
@@ -223,7 +227,7 @@ class OcularEnvRunner(SingleAgentEnvRunner):
                 observations=obs[a : b + 1, i].copy(),
                 infos=[{} for _ in range(k + 1)],
                 actions=act[a:b, i].copy(),
-                rewards=rew[a:b, i].astype(np.float32),
+                rewards=rew[a:b, i].copy(),
                 extra_model_outputs={
                     Columns.ACTION_LOGP: logp[a:b, i].copy(),
                     Columns.ACTION_DIST_INPUTS: dist[a:b, i].copy(),
