@@ -379,6 +379,10 @@ def _finite(x: Any) -> float | None:
     return x if math.isfinite(x) else None
 
 
+def _or_previous(x: float | None, previous: dict[str, Any] | None, key: str) -> float | None:
+    return x if x is not None or previous is None else previous.get(key)
+
+
 def iteration_record(result: dict[str, Any], algo: Any, previous: dict[str, Any] | None) -> dict[str, Any]:
     """One result.json entry from an RLlib ``train()`` result."""
     er = result.get("env_runners", {})
@@ -395,8 +399,8 @@ def iteration_record(result: dict[str, Any], algo: Any, previous: dict[str, Any]
         "env_steps_this_iter": this_iter,
         # RLlib's means over the last 100 episodes; an iteration that ends
         # none keeps the previous window.
-        "episode_return_mean": _finite(er.get("episode_return_mean", (previous or {}).get("episode_return_mean"))),
-        "episode_len_mean": _finite(er.get("episode_len_mean", (previous or {}).get("episode_len_mean"))),
+        "episode_return_mean": _or_previous(_finite(er.get("episode_return_mean")), previous, "episode_return_mean"),
+        "episode_len_mean": _or_previous(_finite(er.get("episode_len_mean")), previous, "episode_len_mean"),
         "episodes_this_iter": int(er.get("num_episodes") or 0),
         "time_this_iter_s": wall,
         "env_steps_per_s": this_iter / wall if wall > 0 else None,
