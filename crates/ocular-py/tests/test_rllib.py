@@ -183,3 +183,40 @@ def test_tune_sweep_example_runs_every_trial(tmp_path: Path) -> None:
         rows = list(csv.DictReader(f))
     assert sorted(r["variant"] for r in rows) == ["cn6:right", "none"]
     assert all(r["error"] == "" and r["iterations"] == "1" and math.isfinite(float(r["episode_return_mean"])) for r in rows)
+
+
+def test_iteration_record_by_hand() -> None:
+    from ocular.rllib import RUNNER_STEPS, iteration_record
+
+    class Group:
+        def num_healthy_remote_workers(self) -> int:
+            return 2
+
+    class Algo:
+        env_runner_group = Group()
+
+    first = {
+        "training_iteration": 1,
+        "num_env_steps_sampled_lifetime": 400,
+        "time_this_iter_s": 2.0,
+        "env_runners": {"episode_return_mean": -12.5, "episode_len_mean": 100.0, "num_episodes": 2,
+                        RUNNER_STEPS: {"2": 150, "1": 250}},
+        "timers": {"env_runner_sampling_timer": 1.5},
+        "fault_tolerance": {"num_remote_worker_restarts": 0},
+    }
+    r1 = iteration_record(first, Algo(), None)
+    assert r1["env_steps_this_iter"] == 400 and r1["env_steps_per_s"] == 200.0
+    assert list(r1["env_steps_per_runner"]) == ["1", "2"]
+    assert r1["env_steps_per_runner_this_iter"] == {"1": 250, "2": 150}
+    second = {
+        "training_iteration": 2,
+        "num_env_steps_sampled_lifetime": 1000,
+        "time_this_iter_s": 4.0,
+        "env_runners": {"episode_return_mean": float("nan"), RUNNER_STEPS: {"1": 500, "2": 500}},
+        "fault_tolerance": {"num_remote_worker_restarts": 1},
+    }
+    r2 = iteration_record(second, Algo(), r1)
+    assert r2["env_steps_this_iter"] == 600 and r2["env_steps_per_s"] == 150.0
+    assert r2["env_steps_per_runner_this_iter"] == {"1": 250, "2": 350}
+    assert r2["episode_return_mean"] == -12.5 and r2["episode_len_mean"] == 100.0, "no episode ended: the last window"
+    assert r2["episodes_this_iter"] == 0 and r2["env_runner_restarts"] == 1 and r2["sample_time_s"] is None
