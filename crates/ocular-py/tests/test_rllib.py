@@ -126,6 +126,7 @@ def test_cli_two_ppo_iterations_on_two_env_runners(tmp_path: Path) -> None:
         assert sum(per.values()) == r["env_steps_this_iter"] == 2 * 2 * 60
         assert r["env_steps_per_s"] > 0
     assert rows[1]["env_steps_sampled"] == rows[0]["env_steps_sampled"] + rows[1]["env_steps_this_iter"]
+    assert {"policy_loss", "vf_loss"} <= set(rows[1]["losses"]), rows[1]["losses"]
     # 60 steps per environment and iteration over 50-step episodes: episodes end in both.
     assert all(math.isfinite(r["episode_return_mean"]) for r in rows)
     assert (out / "checkpoint" / "rllib_checkpoint.json").exists()
@@ -220,3 +221,22 @@ def test_iteration_record_by_hand() -> None:
     assert r2["env_steps_per_runner_this_iter"] == {"1": 250, "2": 350}
     assert r2["episode_return_mean"] == -12.5 and r2["episode_len_mean"] == 100.0, "no episode ended: the last window"
     assert r2["episodes_this_iter"] == 0 and r2["env_runner_restarts"] == 1 and r2["sample_time_s"] is None
+
+
+def test_sac_learns_from_the_lean_runners_episodes(local_ray, tmp_path: Path) -> None:
+    from ocular.rllib import train
+
+    cfg = config("SAC", env_runners=1, envs_per_runner=2, rollout_fragment_length=50, max_steps=50)
+    cfg = cfg.training(num_steps_sampled_before_learning_starts=100, train_batch_size_per_learner=64)
+    rows = train(cfg, 3, tmp_path)
+    # SAC's iterations sample 100 steps (2 × 50) at least, more while they
+    # fill RLlib's minimum iteration time.
+    steps = [r["env_steps_sampled"] for r in rows]
+    assert steps[0] >= 100 and all(b > a and (b - a) % 100 == 0 for a, b in zip(steps, steps[1:]))
+    assert all(r["env_steps_this_iter"] == sum(r["env_steps_per_runner_this_iter"].values()) for r in rows)
+    # Learning starts after 100 steps: the critic and the actor were updated.
+    assert {"qf_loss", "policy_loss"} <= set(rows[-1]["losses"]), rows[-1]["losses"]
+    assert all(math.isfinite(r["episode_return_mean"]) for r in rows)
+    assert (tmp_path / "checkpoint" / "rllib_checkpoint.json").exists()
+    saved = json.loads((tmp_path / "result.json").read_text())
+    assert saved == rows

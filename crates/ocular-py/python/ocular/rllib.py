@@ -407,6 +407,12 @@ def iteration_record(result: dict[str, Any], algo: Any, previous: dict[str, Any]
         "sample_time_s": _finite(_get(result, "timers", "env_runner_sampling_timer")),
         "env_steps_per_runner": per_runner,
         "env_steps_per_runner_this_iter": {k: v - prev_runner.get(k, 0) for k, v in per_runner.items()},
+        # The default module's losses, where the learner updated it.
+        "losses": {
+            k: _finite(v)
+            for k, v in sorted((_get(result, "learners", "default_policy", default={}) or {}).items())
+            if k.endswith("loss") and _finite(v) is not None
+        },
         "healthy_env_runners": group.num_healthy_remote_workers() if group is not None else 0,
         "env_runner_restarts": int(_get(result, "fault_tolerance", "num_remote_worker_restarts", default=0) or 0),
     }
