@@ -25,6 +25,7 @@ from pathlib import Path
 
 import ray
 from ray import tune
+from ray.rllib.algorithms.ppo import PPO
 
 from ocular.rllib import config
 
@@ -60,13 +61,9 @@ def main() -> None:
 
     out = Path(a.out).resolve()
     tuner = tune.Tuner(
-        "PPO",
+        PPO,  # the class: naming it "PPO" would import every RLlib algorithm
         param_space=cfg,
-        tune_config=tune.TuneConfig(
-            metric="env_runners/episode_return_mean",
-            mode="max",
-            max_concurrent_trials=a.max_concurrent or None,
-        ),
+        tune_config=tune.TuneConfig(max_concurrent_trials=a.max_concurrent or None),
         run_config=tune.RunConfig(
             name="ocular-sweep",
             storage_path=str(out),
@@ -98,7 +95,7 @@ def main() -> None:
         w.writerows(rows)
     for row in rows:
         print(row)
-    best = results.get_best_result()
+    best = results.get_best_result(metric="env_runners/episode_return_mean", mode="max")
     print("best:", best.config["env_config"]["reward"], best.config["env_config"]["variant"], "seed", best.config["seed"])
     print(f"wrote {out / 'sweep.csv'}")
     ray.shutdown()
