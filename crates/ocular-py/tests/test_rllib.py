@@ -154,7 +154,10 @@ def test_killed_env_runner_is_replaced_and_training_goes_on(local_ray) -> None:
         os.kill(pids[1], signal.SIGKILL)
         time.sleep(1.0)
         recs = [rec]
-        for _ in range(4):
+        # The others sample the whole batch until the new process is up
+        # (three iterations on the 2-vCPU VM).
+        deadline = time.time() + 120
+        while time.time() < deadline:
             recs.append(iteration_record(algo.train(), algo, recs[-1]))
             if recs[-1]["healthy_env_runners"] == 2 and recs[-1]["env_runner_restarts"] >= 1 and all(
                 v > 0 for v in recs[-1]["env_steps_per_runner_this_iter"].values()
@@ -166,7 +169,7 @@ def test_killed_env_runner_is_replaced_and_training_goes_on(local_ray) -> None:
         new = dict(algo.env_runner_group.foreach_env_runner(lambda r: (r.worker_index, os.getpid()), local_env_runner=False))
         assert new[1] != pids[1] and new[2] == pids[2]
         assert all(v > 0 for v in last["env_steps_per_runner_this_iter"].values())
-        assert all(r["env_steps_this_iter"] > 0 for r in recs)
+        assert all(r["env_steps_this_iter"] == 200 for r in recs), "no iteration lost its batch"
     finally:
         algo.stop()
 
