@@ -17,6 +17,7 @@
 mod error;
 
 pub mod curves;
+pub mod expr;
 pub mod func;
 pub mod model;
 pub mod osim;
