@@ -14,6 +14,7 @@ set with setY, and each PoG marker is checked against the coordinates.
     python3 tools/opensim_golden.py --write-v4   # models/EyeSkullModel_1_v4.osim
     python3 tools/opensim_golden.py --compliant-suite crates/ocular-sim/tests/golden/compliant
     python3 tools/opensim_golden.py --family crates/ocular-sim/tests/golden/family --accuracy 1e-10 [--shard K/N]
+    python3 tools/opensim_golden.py --model models/upat/UPAT_Eye_Model_Passive_Pulleys_v4.osim --model-family crates/ocular-sim/tests/golden/upat --accuracy 1e-10
     python3 tools/opensim_golden.py --statics crates/ocular-control/tests/golden --ocular target/release/ocular
     python3 tools/opensim_golden.py --variants crates/ocular-sim/tests/golden/variants --accuracy 1e-10 --ocular target/release/ocular
 
@@ -49,6 +50,48 @@ ROOT = os.path.dirname(HERE)
 DEFAULT_MODEL = os.path.join(ROOT, "models", "EyeSkullModel_1.osim")
 MUSCLES = ["rLR", "rMR", "rSR", "rIR", "rSO", "rIO", "lLR", "lMR", "lSR", "lIR", "lSO", "lIO"]
 DT = 0.01
+
+
+# Muscles per family row: 12 for the paper's model; --model-family sets it
+# from the model (the generators draw per muscle, so 12 keeps the paper's
+# family as it was drawn).
+NM = 12
+
+
+def model_muscles(path):
+    """The muscle names of a model, in file order."""
+    m = osim.Model(path)
+    ms = m.getMuscles()
+    return [ms.get(i).getName() for i in range(ms.getSize())]
+
+
+def loadable_copy(path, out_dir):
+    """A copy of the model OpenSim 4.6 can load: its ControllerSet emptied
+    (a plugin controller such as the UPAT model's FixationController makes
+    OpenSim throw; ocular ignores controllers, its excitations replace them)."""
+    import re
+
+    with open(path) as f:
+        text = f.read()
+    text, n = re.subn(r"(<ControllerSet>\s*<objects>).*?(</objects>)", r"\1\2", text, flags=re.S)
+    # Files of the 4.0 beta format (Version 30516, the UPAT model's) name
+    # bodies by paths relative to a model without sets ("../r_eye"), which
+    # OpenSim 4.6 does not update: point them at /bodyset and /ground.
+    bodies = set(re.findall(r'<Body name="([^"]+)"', text))
+
+    def absolute(m):
+        short = m.group(2).strip().rsplit("/", 1)[-1]
+        if short in bodies:
+            return f"<{m.group(1)}>/bodyset/{short}</{m.group(1)}>"
+        if short == "ground":
+            return f"<{m.group(1)}>/ground</{m.group(1)}>"
+        return m.group(0)
+
+    text = re.sub(r"<(socket_\w+)>([^<]*)</\1>", absolute, text)
+    dst = os.path.join(out_dir, "opensim_model.osim")
+    with open(dst, "w") as f:
+        f.write(text)
+    return dst
 
 
 def rot_xyz(a, b, c):
@@ -94,8 +137,10 @@ def simulate(model_path, rows, names, accuracy=1e-8):
         for mk in markers:
             p = mk.getLocationInGround(report)
             row += [p.get(0), p.get(1), p.get(2)]
-        # PoG markers must equal centre + R_xyz(q)·(1,0,0) (cache staleness check).
-        for eye in ("r", "l"):
+        # PoG markers must equal centre + R_xyz(q)·(1,0,0) (cache staleness check;
+        # the paper's model).
+        paper = model.getMarkerSet().contains("RPOG")
+        for eye in ("r", "l") if paper else ():
             q = [model.getCoordinateSet().get(eye + n).getValue(report)
                  for n in ("in_ex_cyclotorsion", "ab_ad_duction", "infra_supra_duction")]
             R = rot_xyz(*q)
@@ -388,7 +433,7 @@ def _clip(v, lo=0.0, hi=1.0):
 def _ou(rng, n, tau, mean, sd):
     """Ornstein-Uhlenbeck noise per muscle sampled every 10 ms, exact discretisation."""
     phi = math.exp(-DT / tau)
-    x = [mean + sd * rng.gauss(0, 1) for _ in range(12)]
+    x = [mean + sd * rng.gauss(0, 1) for _ in range(NM)]
     rows = []
     for _ in range(n):
         x = [mean + phi * (v - mean) + sd * math.sqrt(1 - phi * phi) * rng.gauss(0, 1) for v in x]
@@ -399,11 +444,11 @@ def _ou(rng, n, tau, mean, sd):
 def _bursts(rng, n, base):
     """Pulse-step bursts on random muscle subsets at random times."""
     rows = []
-    level = [base] * 12
+    level = [base] * NM
     k = 0
     while k < n:
         hold = rng.randint(5, 30)
-        subset = rng.sample(range(12), rng.randint(1, 6))
+        subset = rng.sample(range(NM), rng.randint(1, 6))
         pulse = rng.randint(1, 8)
         high = rng.uniform(0.6, 1.0)
         step = [_clip(base + rng.uniform(0.0, 0.5)) for _ in subset]
@@ -413,7 +458,7 @@ def _bursts(rng, n, base):
                 r[i] = high
             rows.append(r)
         k += pulse
-        level = [base] * 12
+        level = [base] * NM
         for i, v in zip(subset, step):
             level[i] = v
         for j in range(min(hold, n - k)):
@@ -425,13 +470,13 @@ def _bursts(rng, n, base):
 def _rails(rng, n):
     """Each muscle on (1) or off (0) independently, held 1-8 steps at a time."""
     cols = []
-    for _ in range(12):
+    for _ in range(NM):
         col, on = [], rng.random() < 0.5
         while len(col) < n:
             col += [1.0 if on else 0.0] * rng.randint(1, 8)
             on = not on
         cols.append(col[:n])
-    return [[cols[i][k] for i in range(12)] for k in range(n)]
+    return [[cols[i][k] for i in range(NM)] for k in range(n)]
 
 
 def _sweeps(rng, n):
@@ -439,12 +484,12 @@ def _sweeps(rng, n):
     pairs = [(0, 1), (2, 3), (4, 5)]
     rows = []
     params = []
-    for eye in (0, 6):
+    for eye in range(0, NM - 5, 6):
         for a, b in pairs:
             params.append((eye + a, eye + b, rng.uniform(0.4, 3.0), rng.uniform(0, 2 * math.pi),
                            rng.uniform(0.05, 0.3), rng.uniform(0.1, 0.45)))
     for k in range(n):
-        r = [0.0] * 12
+        r = [0.0] * NM
         t = k * DT
         for a, b, period, phase, lo, amp in params:
             s = math.sin(2 * math.pi * t / period + phase)
@@ -506,11 +551,14 @@ def _family_rows(kind, rng, n):
 
 # What the comparison reads (ocular validate): coordinates, tendon forces and
 # the eye-centre and PoG markers. The family stores only these, gzipped.
-def compared_columns(header):
+def compared_columns(header, markers=None):
+    """Coordinates, tendon forces and markers: the paper's eye-centre and PoG
+    markers, or every marker in `markers`."""
     keep = []
     for i, h in enumerate(header):
-        if h == "time" or h.endswith(".tendon_force") or h.endswith("Eye.x") or h.endswith("Eye.y") \
-                or h.endswith("Eye.z") or "POG." in h or ("." not in h):
+        marker = h.rsplit(".", 1)[0] in markers if markers is not None else (
+            h.endswith("Eye.x") or h.endswith("Eye.y") or h.endswith("Eye.z") or "POG." in h)
+        if h == "time" or h.endswith(".tendon_force") or marker or ("." not in h):
             keep.append(i)
     return keep
 
@@ -535,6 +583,9 @@ def main():
     ap.add_argument("--only", help="comma-separated suite or family entries to run")
     ap.add_argument("--family", metavar="DIR",
                     help="write the generated family (excitations and gzipped OpenSim outputs) to DIR")
+    ap.add_argument("--model-family", metavar="DIR",
+                    help="the family for --model (any model: muscles, coordinates and markers read from it) "
+                         "into DIR, with the model as DIR/model.osim")
     ap.add_argument("--shard", default="0/1", help="K/N: run every N-th family member from the K-th")
     ap.add_argument("--write-v4", action="store_true", help="write models/EyeSkullModel_1_v4.osim")
     ap.add_argument("--compliant-suite", metavar="DIR",
@@ -583,6 +634,33 @@ def main():
             write_gz_csv(os.path.join(a.family, f"{name}.opensim.csv.gz"), [header[i] for i in keep],
                          [[r[i] for i in keep] for r in out])
             print(name, len(rows), "steps", flush=True)
+    if a.model_family:
+        # Any model: the family drawn for its muscle count, run on a copy
+        # OpenSim can load; model.osim beside the references is the file as given.
+        global NM
+        os.makedirs(a.model_family, exist_ok=True)
+        import shutil
+
+        if os.path.abspath(a.model) != os.path.abspath(os.path.join(a.model_family, "model.osim")):
+            shutil.copyfile(a.model, os.path.join(a.model_family, "model.osim"))
+        loadable = loadable_copy(a.model, a.model_family)
+        names = model_muscles(loadable)
+        NM = len(names)
+        m = osim.Model(loadable)
+        markers = {m.getMarkerSet().get(i).getName() for i in range(m.getMarkerSet().getSize())}
+        only = set(a.only.split(",")) if a.only else None
+        k, n = (int(v) for v in a.shard.split("/"))
+        for j, name in enumerate(family_names()):
+            if (only and name not in only) or j % n != k:
+                continue
+            rows = family_sequence(name)
+            write_csv(os.path.join(a.model_family, f"{name}.excitations.csv"), names, rows)
+            header, out = simulate(loadable, rows, names, a.accuracy)
+            keep = compared_columns(header, markers)
+            write_gz_csv(os.path.join(a.model_family, f"{name}.opensim.csv.gz"), [header[i] for i in keep],
+                         [[r[i] for i in keep] for r in out])
+            print(name, len(rows), "steps", flush=True)
+        os.remove(loadable)
     if a.compliant_suite:
         only = set(a.only.split(",")) if a.only else None
         with open(a.model) as f:

@@ -80,6 +80,18 @@ pub enum ModelError {
         /// Which constraint it breaks.
         why: &'static str,
     },
+    /// An expression (ExpressionBasedCoordinateForce) does not compile.
+    #[error("<{element}> '{name}' at {at}: {source}")]
+    Expression {
+        /// The XML tag.
+        element: String,
+        /// The `name` attribute.
+        name: String,
+        /// Where it is.
+        at: Location,
+        /// What is wrong with the expression.
+        source: Box<crate::expr::ExprError>,
+    },
     /// A curve's parameters do not define a valid curve.
     #[error("curve {curve}: {why}")]
     InvalidCurve {

@@ -99,6 +99,14 @@ pub struct Expr {
     text: String,
 }
 
+/// Two expressions are equal when they compile from the same text over the
+/// same number of variables (the program follows from those).
+impl PartialEq for Expr {
+    fn eq(&self, other: &Self) -> bool {
+        self.text == other.text && self.n_vars == other.n_vars
+    }
+}
+
 fn call1(name: &str) -> Option<fn(f64) -> f64> {
     Some(match name {
         "sqrt" => f64::sqrt,

@@ -52,6 +52,16 @@ impl Func1 {
         }
     }
 
+    /// Second derivative d²y/dx² at `x` (0 outside a spline's knots, where
+    /// it extrapolates linearly).
+    #[inline]
+    pub fn second_derivative(&self, x: f64) -> f64 {
+        match self {
+            Func1::Constant(_) | Func1::Linear { .. } => 0.0,
+            Func1::Spline(s) => s.second_derivative(x),
+        }
+    }
+
     /// Value at `xv` and derivative at `xd` (OpenSim's moving points take the
     /// value at the range-clamped coordinate and the slope at the raw one).
     #[inline]
@@ -214,6 +224,18 @@ impl CubicSpline {
         let dd = xd - self.x[kd];
         let slope = self.b[kd] + dd * (2.0 * self.c[kd] + 3.0 * dd * self.d[kd]);
         (value, slope)
+    }
+
+    /// Second derivative at `x`; 0 outside the knots (linear extrapolation).
+    #[inline]
+    pub fn second_derivative(&self, x: f64) -> f64 {
+        let n = self.x.len();
+        if x < self.x[0] || x > self.x[n - 1] {
+            return 0.0;
+        }
+        let k = self.interval(x);
+        let dx = x - self.x[k];
+        2.0 * self.c[k] + 6.0 * dx * self.d[k]
     }
 
     /// First derivative at `x`; the end slopes outside the knots.

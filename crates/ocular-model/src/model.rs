@@ -96,6 +96,9 @@ pub struct Coordinate {
     pub axis: usize,
     /// Index of this coordinate's rotational DoF in the state vector, if it has one.
     pub dof: Option<usize>,
+    /// The coordinate it follows, if a `CoordinateCouplerConstraint` holds
+    /// it (its DoF's state then follows that coordinate's).
+    pub coupling: Option<CoordinateCoupling>,
 }
 
 /// How a body is attached.
@@ -124,10 +127,136 @@ pub struct Body {
     pub motion: BodyMotion,
 }
 
-/// A three-rotation joint (FreeJoint with locked translations, or BallJoint)
-/// whose parent is fixed in ground. Rotations are body-fixed X-Y-Z angles q;
-/// generalised speeds are the angular velocity u = ω expressed in the parent
-/// joint frame F (OpenSim/Simbody semantics, u ≠ q̇).
+/// How a rotating joint's three coordinates turn its body, and what its
+/// generalised speeds are.
+#[derive(Debug, Clone, PartialEq)]
+pub enum JointRotation {
+    /// FreeJoint or BallJoint: body-fixed X-Y-Z angles q; the speeds u are
+    /// the angular velocity ω in the parent joint frame F (u ≠ q̇).
+    EulerXyz,
+    /// CustomJoint (Simbody's function-based mobilizer):
+    /// R_FM = Rot(â₀, v₀)·Rot(â₁, v₁)·Rot(â₂, v₂), body-fixed, with
+    /// vᵢ = fᵢ(q) of one of the joint's coordinates; the speeds are u = q̇.
+    Axes(Box<RotationAxes>),
+}
+
+/// The three rotations of a CustomJoint's SpatialTransform.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RotationAxes {
+    /// Unit axis of each rotation, in the frame the previous rotations leave.
+    pub axes: [DVec3; 3],
+    /// Angle of each rotation (rad) as a function of one coordinate.
+    pub functions: [Func1; 3],
+    /// Which of the joint's three coordinates (0–2) each function reads.
+    pub coordinate: [usize; 3],
+    /// The joint's coordinates (0–2) in Simbody's mobility order: by first
+    /// appearance in rotation1–3, translation1–3 (OpenSim's order).
+    pub mobility: [usize; 3],
+}
+
+impl RotationAxes {
+    /// The rotation R_FM (the three partial products R₀, R₀R₁, R₀R₁R₂ are
+    /// the last), the axes â₀, R₀â₁, R₀R₁â₂ in F, the angles' first and
+    /// second derivatives for joint coordinates `q`.
+    #[inline]
+    pub fn kinematics(&self, q: DVec3) -> AxesKinematics {
+        let mut r = DMat3::IDENTITY;
+        let mut axis_f = [DVec3::ZERO; 3];
+        let mut slope = [0.0; 3];
+        let mut curvature = [0.0; 3];
+        for i in 0..3 {
+            let x = q[self.coordinate[i]];
+            let f = &self.functions[i];
+            axis_f[i] = r * self.axes[i];
+            slope[i] = f.derivative(x);
+            curvature[i] = f.second_derivative(x);
+            r *= DMat3::from_axis_angle(self.axes[i], f.value(x));
+        }
+        AxesKinematics {
+            rotation: r,
+            axis_f,
+            slope,
+            curvature,
+        }
+    }
+}
+
+/// [`RotationAxes::kinematics`] at one pose.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AxesKinematics {
+    /// R_FM.
+    pub rotation: DMat3,
+    /// The rotation axes in F.
+    pub axis_f: [DVec3; 3],
+    /// dvᵢ/dq of each rotation's coordinate.
+    pub slope: [f64; 3],
+    /// d²vᵢ/dq².
+    pub curvature: [f64; 3],
+}
+
+impl AxesKinematics {
+    /// H with ω_F = H·q̇ (columns per coordinate), and the bias b with
+    /// ω̇_F = H·q̈ + b as Simbody computes it, for `axes`' coordinate
+    /// indices and mobility order.
+    #[inline]
+    pub fn velocity_map(&self, axes: &RotationAxes, qdot: DVec3) -> (DMat3, DVec3) {
+        let coordinate = &axes.coordinate;
+        let mut cols = [DVec3::ZERO; 3];
+        let mut vdot = [0.0; 3];
+        let mut bias = DVec3::ZERO;
+        for i in 0..3 {
+            let k = coordinate[i];
+            cols[k] += self.axis_f[i] * self.slope[i];
+            vdot[i] = self.slope[i] * qdot[k];
+            bias += self.axis_f[i] * (self.curvature[i] * qdot[k] * qdot[k]);
+        }
+        // The axes turn with the rotations before them: ȧ₁ = ω₁ × a₁,
+        // ȧ₂ = ω₂ × a₂. Simbody (FunctionBased's buildHdot) takes ω₁ as
+        // H·u with only the first mobility's speed and ω₂ with the first
+        // two's: the exact â₀·v̇₀ and â₀·v̇₀ + a₁·v̇₁ when rotation k is driven
+        // by mobility k, not when one coordinate drives several axes.
+        // OpenSim 4.6 integrates that; so does ocular.
+        let [m0, m1, _] = axes.mobility;
+        let w1 = cols[m0] * qdot[m0];
+        let w2 = w1 + cols[m1] * qdot[m1];
+        bias += w1.cross(self.axis_f[1]) * vdot[1] + w2.cross(self.axis_f[2]) * vdot[2];
+        (DMat3::from_cols(cols[0], cols[1], cols[2]), bias)
+    }
+}
+
+/// A coordinate held to a function of another by OpenSim's
+/// `CoordinateCouplerConstraint`: q_dep = scale·f(q_indep).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CoordinateCoupling {
+    /// Name of the constraint.
+    pub name: String,
+    /// The independent coordinate's index.
+    pub independent: usize,
+    /// f.
+    pub function: Func1,
+    /// scale.
+    pub scale: f64,
+}
+
+/// OpenSim's `ExpressionBasedCoordinateForce`: a generalised force (N·m on
+/// a rotational coordinate) given by an expression of `q` (rad) and `qdot`
+/// (rad/s), compiled once at import.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExpressionForce {
+    /// Name as in the model file.
+    pub name: String,
+    /// Coordinate it acts on.
+    pub coordinate: usize,
+    /// The compiled expression, variables `[q, qdot]` (its text:
+    /// [`crate::expr::Expr::text`]).
+    pub expression: crate::expr::Expr,
+}
+
+/// A three-rotation joint whose parent is fixed in ground: a FreeJoint with
+/// locked translations or a BallJoint (body-fixed X-Y-Z angles, speeds the
+/// angular velocity in the parent joint frame F, OpenSim/Simbody semantics,
+/// u ≠ q̇), or a CustomJoint of three rotations (speeds u = q̇); see
+/// [`JointRotation`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct RotatingJoint {
     /// Name as in the model file.
@@ -148,14 +277,28 @@ pub struct RotatingJoint {
     pub pivot_inertia: DMat3,
     /// Mass centre relative to the rotation centre, in body axes (m).
     pub pivot_to_com: DVec3,
+    /// How its coordinates turn the body.
+    pub rotation: JointRotation,
+    /// The joint whose coordinates all of this joint's coordinates follow
+    /// by [`CoordinateCoupling`] (its own state then follows theirs).
+    pub follows: Option<usize>,
 }
 
 impl RotatingJoint {
-    /// Pose of the body frame in ground for rotation angles `q` (rad).
+    /// R_FM for the joint's coordinates `q` (rad).
+    #[inline]
+    pub fn rotation_fm(&self, q: DVec3) -> DMat3 {
+        match &self.rotation {
+            JointRotation::EulerXyz => rotation_xyz_body_fixed(q),
+            JointRotation::Axes(a) => a.kinematics(q).rotation,
+        }
+    }
+
+    /// Pose of the body frame in ground for coordinates `q` (rad).
     #[inline]
     pub fn body_pose(&self, q: DVec3) -> Transform {
         let x_fm = Transform {
-            rotation: rotation_xyz_body_fixed(q),
+            rotation: self.rotation_fm(q),
             translation: self.locked_translation,
         };
         self.ground_to_f
@@ -341,6 +484,8 @@ pub struct Model {
     pub muscles: Vec<Muscle>,
     /// Passive coordinate limit forces.
     pub limit_forces: Vec<CoordinateLimitForce>,
+    /// Expression-based coordinate forces.
+    pub expression_forces: Vec<ExpressionForce>,
     /// Wrap spheres.
     pub wrap_spheres: Vec<WrapSphere>,
     /// Markers.

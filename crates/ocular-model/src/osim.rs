@@ -62,7 +62,7 @@ pub fn parse_osim(text: &str) -> Result<Model> {
         .ok_or_else(|| ModelError::NotAModel("no <Model> element".into()))?;
     Importer {
         doc: &doc,
-        v4: version >= 40000,
+        v4: version >= 30500,
         warnings: Vec::new(),
         curves: HashMap::new(),
     }
@@ -102,6 +102,19 @@ enum JointKind {
     Weld,
     Free,
     Ball,
+    Custom,
+}
+
+/// A CustomJoint's SpatialTransform: three rotations, a constant translation.
+struct RawTransform {
+    axes: [DVec3; 3],
+    functions: [Func1; 3],
+    /// Index into the joint's coordinates of each rotation's coordinate.
+    coordinate: [usize; 3],
+    /// The joint's coordinates in order of first appearance.
+    mobility: [usize; 3],
+    /// Σ tᵢ·axisᵢ in the parent frame, m.
+    translation: DVec3,
 }
 
 struct RawJoint<'a, 'i> {
@@ -113,6 +126,7 @@ struct RawJoint<'a, 'i> {
     parent_offset: Transform,
     child_offset: Transform,
     coords: Vec<RawCoord>,
+    spatial: Option<RawTransform>,
 }
 
 struct RawBody<'a, 'i> {
@@ -143,7 +157,10 @@ const IGNORED_MODEL_CHILDREN: &[&str] = &[
     "validationLog",
     "ProbeSet",
 ];
-const MUST_BE_EMPTY_SETS: &[&str] = &["ConstraintSet", "ControllerSet", "ComponentSet"];
+const MUST_BE_EMPTY_SETS: &[&str] = &["ComponentSet"];
+/// Smallest |â × b̂| of two axes of a CustomJoint's rotations or
+/// translations (OpenSim refuses axes closer to collinear).
+const COLLINEAR: f64 = 1e-5;
 /// OpenSim's smallest fibre damping; below it the undamped model is used.
 const MIN_NONZERO_DAMPING: f64 = 0.001;
 
@@ -189,8 +206,12 @@ impl<'d, 'i> Importer<'d, 'i> {
         }
     }
 
+    /// An empty element is an unset (optional) property, as OpenSim reads it.
     fn opt_f64(&self, parent: Node, tag: &str) -> Result<Option<f64>> {
-        child(parent, tag).map(|n| self.f64_of(n)).transpose()
+        child(parent, tag)
+            .filter(|n| !n.text().unwrap_or("").trim().is_empty())
+            .map(|n| self.f64_of(n))
+            .transpose()
     }
 
     fn f64_or(&self, parent: Node, tag: &str, default: f64) -> Result<f64> {
@@ -228,6 +249,13 @@ impl<'d, 'i> Importer<'d, 'i> {
         child(parent, tag).map(|n| n.text().unwrap_or("").trim().to_owned())
     }
 
+    /// A socket's connectee: `<socket_X>` (4.0 and later) or
+    /// `<socket_X_connectee_name>` (the 4.0 beta format, Version 30516).
+    fn socket(&self, parent: Node, socket: &str) -> Option<String> {
+        self.text_of(parent, socket)
+            .or_else(|| self.text_of(parent, &format!("{socket}_connectee_name")))
+    }
+
     /// Last path component of a socket path ("/bodyset/skull" -> "skull").
     fn socket_target(path: &str) -> &str {
         path.trim().rsplit('/').next().unwrap_or("")
@@ -255,6 +283,7 @@ impl<'d, 'i> Importer<'d, 'i> {
         let mut contact_geometry: Vec<String> = Vec::new();
         let mut force_nodes = Vec::new();
         let mut marker_nodes = Vec::new();
+        let mut constraint_nodes = Vec::new();
 
         for c in children(model) {
             let tag = c.tag_name().name();
@@ -290,6 +319,17 @@ impl<'d, 'i> Importer<'d, 'i> {
                 }
                 "ForceSet" => force_nodes = set_objects(Some(c)),
                 "MarkerSet" => marker_nodes = set_objects(Some(c)),
+                "ConstraintSet" => constraint_nodes = set_objects(Some(c)),
+                "ControllerSet" => {
+                    for o in set_objects(Some(c)) {
+                        self.warnings.push(format!(
+                            "controller <{}> '{}' at {} ignored: ocular's excitations replace the model's controllers",
+                            o.tag_name().name(),
+                            name_of(o),
+                            self.at(o)
+                        ));
+                    }
+                }
                 "ContactGeometrySet" => {
                     contact_geometry = set_objects(Some(c)).iter().map(|n| name_of(*n)).collect()
                 }
@@ -317,7 +357,8 @@ impl<'d, 'i> Importer<'d, 'i> {
             }
         }
 
-        let (bodies, joints, coordinates) = self.assemble(raw_bodies, raw_joints)?;
+        let (bodies, mut joints, mut coordinates) = self.assemble(raw_bodies, raw_joints)?;
+        self.constraints(&constraint_nodes, &mut joints, &mut coordinates)?;
         let body_idx: HashMap<&str, usize> = bodies
             .iter()
             .enumerate()
@@ -373,6 +414,7 @@ impl<'d, 'i> Importer<'d, 'i> {
 
         let mut muscles = Vec::new();
         let mut limit_forces = Vec::new();
+        let mut expression_forces = Vec::new();
         for f in force_nodes {
             let tag = f.tag_name().name();
             let disabled =
@@ -394,6 +436,9 @@ impl<'d, 'i> Importer<'d, 'i> {
                 )?),
                 "CoordinateLimitForce" => {
                     limit_forces.push(self.limit_force(f, &coord_idx, &coordinates)?)
+                }
+                "ExpressionBasedCoordinateForce" => {
+                    expression_forces.push(self.expression_force(f, &coord_idx, &coordinates)?)
                 }
                 "HuntCrossleyForce" | "ElasticFoundationForce" | "SmoothSphereHalfSpaceForce" => {
                     let names: Vec<String> = f
@@ -446,6 +491,7 @@ impl<'d, 'i> Importer<'d, 'i> {
             coordinates,
             muscles,
             limit_forces,
+            expression_forces,
             wrap_spheres,
             markers,
             warnings: self.warnings,
@@ -455,7 +501,7 @@ impl<'d, 'i> Importer<'d, 'i> {
     /// The body a marker or path point is attached to (4.x: `socket_parent_frame`; 3.x: `body`).
     fn body_ref(&self, n: Node, body_idx: &HashMap<&str, usize>) -> Result<usize> {
         let name = if self.v4 {
-            self.text_of(n, "socket_parent_frame")
+            self.socket(n, "socket_parent_frame")
                 .map(|s| Self::socket_target(&s).to_owned())
         } else {
             self.text_of(n, "body")
@@ -526,7 +572,10 @@ impl<'d, 'i> Importer<'d, 'i> {
             "WeldJoint" => Ok(JointKind::Weld),
             "FreeJoint" => Ok(JointKind::Free),
             "BallJoint" => Ok(JointKind::Ball),
-            _ => Err(self.unsupported(j, "joint type not supported (Weld, Free, Ball are)")),
+            "CustomJoint" => Ok(JointKind::Custom),
+            _ => {
+                Err(self.unsupported(j, "joint type not supported (Weld, Free, Ball, Custom are)"))
+            }
         }
     }
 
@@ -534,7 +583,7 @@ impl<'d, 'i> Importer<'d, 'i> {
         let expected = match kind {
             JointKind::Weld => 0,
             JointKind::Free => 6,
-            JointKind::Ball => 3,
+            JointKind::Ball | JointKind::Custom => 3,
         };
         if list.len() != expected {
             return Err(self.unsupported(
@@ -572,6 +621,7 @@ impl<'d, 'i> Importer<'d, 'i> {
             return Err(self.unsupported(j, "reversed joints are not supported"));
         }
         let coords = self.coords(set_objects(child(j, "CoordinateSet")), kind, j)?;
+        let spatial = self.spatial_transform(j, kind, &coords)?;
         Ok(RawJoint {
             node: j,
             kind,
@@ -587,6 +637,7 @@ impl<'d, 'i> Importer<'d, 'i> {
                 self.vec3_or(j, "location", DVec3::ZERO)?,
             ),
             coords,
+            spatial,
         })
     }
 
@@ -604,14 +655,14 @@ impl<'d, 'i> Importer<'d, 'i> {
             .unwrap_or_default();
         let resolve = |socket: &str| -> Result<(String, Transform)> {
             let target = self
-                .text_of(j, socket)
+                .socket(j, socket)
                 .ok_or_else(|| self.unsupported(j, format!("missing <{socket}>")))?;
             let short = Self::socket_target(&target).to_owned();
             if let Some(f) = frames.iter().find(|f| name_of(**f) == short) {
                 if f.tag_name().name() != "PhysicalOffsetFrame" {
                     return Err(self.unsupported(*f, "only PhysicalOffsetFrame joint frames"));
                 }
-                let parent = self.text_of(*f, "socket_parent").unwrap_or_default();
+                let parent = self.socket(*f, "socket_parent").unwrap_or_default();
                 let parent = Self::socket_target(&parent).to_owned();
                 let x = Transform::from_xyz_body_fixed(
                     self.vec3_or(*f, "orientation", DVec3::ZERO)?,
@@ -624,6 +675,7 @@ impl<'d, 'i> Importer<'d, 'i> {
         };
         let (parent_body, parent_offset) = resolve("socket_parent_frame")?;
         let (child_body, child_offset) = resolve("socket_child_frame")?;
+        let spatial = self.spatial_transform(j, kind, &coords)?;
         Ok(RawJoint {
             node: j,
             kind,
@@ -633,7 +685,323 @@ impl<'d, 'i> Importer<'d, 'i> {
             parent_offset,
             child_offset,
             coords,
+            spatial,
         })
+    }
+
+    /// A CustomJoint's SpatialTransform (OpenSim's `SpatialTransform`:
+    /// rotation1–3 then translation1–3; an absent axis is a constant 0).
+    fn spatial_transform(
+        &self,
+        j: Node,
+        kind: JointKind,
+        coords: &[RawCoord],
+    ) -> Result<Option<RawTransform>> {
+        if kind != JointKind::Custom {
+            return Ok(None);
+        }
+        let st = child(j, "SpatialTransform")
+            .ok_or_else(|| self.unsupported(j, "a CustomJoint needs a <SpatialTransform>"))?;
+        let axis_node = |name: &str| {
+            children(st).find(|n| n.tag_name().name() == "TransformAxis" && name_of(*n) == name)
+        };
+        let defaults = [DVec3::X, DVec3::Y, DVec3::Z];
+        let mut axes = defaults;
+        let mut functions = [
+            Func1::Constant(0.0),
+            Func1::Constant(0.0),
+            Func1::Constant(0.0),
+        ];
+        let mut coordinate = [usize::MAX; 3];
+        let mut translation = DVec3::ZERO;
+        let mut appearance: Vec<&str> = Vec::new();
+        let mut all_axes = [DVec3::X, DVec3::Y, DVec3::Z, DVec3::X, DVec3::Y, DVec3::Z];
+        let texts: Vec<String> = [
+            "rotation1",
+            "rotation2",
+            "rotation3",
+            "translation1",
+            "translation2",
+            "translation3",
+        ]
+        .iter()
+        .map(|n| {
+            axis_node(n)
+                .and_then(|t| self.text_of(t, "coordinates"))
+                .unwrap_or_default()
+        })
+        .collect();
+        for (i, name) in [
+            "rotation1",
+            "rotation2",
+            "rotation3",
+            "translation1",
+            "translation2",
+            "translation3",
+        ]
+        .iter()
+        .enumerate()
+        {
+            let Some(t) = axis_node(name) else { continue };
+            let axis = self.vec3_or(t, "axis", defaults[i % 3])?;
+            if axis.length() < 1e-12 {
+                return Err(self.unsupported(t, "a transform axis of zero length"));
+            }
+            all_axes[i] = axis.normalize();
+            let names: Vec<&str> = texts[i].split_whitespace().collect();
+            // 3.x wraps the function in <function>; 4.x writes it in place,
+            // named "function".
+            let function_node = match child(t, "function") {
+                Some(holder) => children(holder).next(),
+                None => {
+                    children(t).find(|n| !matches!(n.tag_name().name(), "coordinates" | "axis"))
+                }
+            };
+            let function = if let Some(f) = function_node {
+                self.function_node(f, &name_of(t))?
+            } else {
+                // OpenSim gives an axis without a function Constant(0), even
+                // when it names a coordinate.
+                Func1::Constant(0.0)
+            };
+            for name in &names {
+                if !appearance.contains(name) {
+                    appearance.push(name);
+                }
+            }
+            let coord = match names.as_slice() {
+                [] => None,
+                [c] => Some(coords.iter().position(|rc| rc.name == *c).ok_or_else(|| {
+                    ModelError::UnknownReference {
+                        kind: "coordinate of this joint",
+                        name: (*c).to_owned(),
+                        at: self.at(t),
+                    }
+                })?),
+                _ => {
+                    return Err(self.unsupported(
+                        t,
+                        "a transform function of several coordinates is not supported",
+                    ))
+                }
+            };
+            if i < 3 {
+                axes[i] = axis.normalize();
+                coordinate[i] = match (coord, &function) {
+                    (Some(c), _) => c,
+                    (None, Func1::Constant(_)) => 0,
+                    (None, _) => {
+                        return Err(self.unsupported(t, "a rotation that varies needs a coordinate"))
+                    }
+                };
+                functions[i] = function;
+            } else {
+                match (coord, &function) {
+                    (None, Func1::Constant(v)) => translation += axis.normalize() * *v,
+                    (Some(_), Func1::Constant(v)) => translation += axis.normalize() * *v,
+                    _ => return Err(self.unsupported(
+                        t,
+                        "translations driven by coordinates are not supported (constant ones are)",
+                    )),
+                }
+            }
+        }
+        // OpenSim refuses any two collinear axes of either triple.
+        for triple in [&all_axes[..3], &all_axes[3..]] {
+            for (i, j) in [(0, 1), (0, 2), (1, 2)] {
+                if triple[i].cross(triple[j]).length() < COLLINEAR {
+                    return Err(self.unsupported(st, "two transform axes are collinear"));
+                }
+            }
+        }
+        let mut mobility = [0usize; 3];
+        for (m, name) in appearance.iter().enumerate() {
+            let k = coords.iter().position(|c| c.name == *name).unwrap_or(m);
+            if m < 3 {
+                mobility[m] = k;
+            }
+        }
+        if appearance.len() != 3 {
+            return Err(self.unsupported(
+                st,
+                "the transform axes must name the joint's three coordinates",
+            ));
+        }
+        for (k, c) in coords.iter().enumerate() {
+            let drives =
+                (0..3).any(|i| coordinate[i] == k && !matches!(functions[i], Func1::Constant(_)));
+            if !drives && !c.locked {
+                return Err(self.unsupported(
+                    st,
+                    format!(
+                        "coordinate '{}' turns no rotation (ocular's CustomJoints rotate about three axes driven by their three coordinates)",
+                        c.name
+                    ),
+                ));
+            }
+        }
+        Ok(Some(RawTransform {
+            axes,
+            functions,
+            coordinate,
+            mobility,
+            translation,
+        }))
+    }
+
+    /// OpenSim's `ExpressionBasedCoordinateForce`, compiled once.
+    fn expression_force(
+        &self,
+        f: Node,
+        coord_idx: &HashMap<&str, usize>,
+        coordinates: &[Coordinate],
+    ) -> Result<ExpressionForce> {
+        let name = self.text_of(f, "coordinate").unwrap_or_default();
+        let coordinate =
+            *coord_idx
+                .get(name.as_str())
+                .ok_or_else(|| ModelError::UnknownReference {
+                    kind: "coordinate",
+                    name: name.clone(),
+                    at: self.at(f),
+                })?;
+        if coordinates[coordinate].motion_type != MotionType::Rotational {
+            return Err(
+                self.unsupported(f, "forces on translational coordinates are not supported")
+            );
+        }
+        let text = self
+            .text_of(f, "expression")
+            .unwrap_or_else(|| "0.0".into());
+        let expression = crate::expr::Expr::parse(&text, &["q", "qdot"]).map_err(|source| {
+            ModelError::Expression {
+                element: f.tag_name().name().to_owned(),
+                name: name_of(f),
+                at: self.at(f),
+                source: Box::new(source),
+            }
+        })?;
+        Ok(ExpressionForce {
+            name: name_of(f),
+            coordinate,
+            expression,
+        })
+    }
+
+    /// The ConstraintSet: `CoordinateCouplerConstraint`s between the
+    /// coordinates of CustomJoints, each joint's three coordinates following
+    /// those of one other joint. The dependent joint's state then follows
+    /// its leader's exactly (reduced coordinates; see `ocular-sim`).
+    fn constraints(
+        &mut self,
+        nodes: &[Node],
+        joints: &mut [RotatingJoint],
+        coordinates: &mut [Coordinate],
+    ) -> Result<()> {
+        let mut node_of = vec![None; coordinates.len()];
+        for &n in nodes {
+            if n.tag_name().name() != "CoordinateCouplerConstraint" {
+                return Err(self.unsupported(
+                    n,
+                    "constraint type not supported (CoordinateCouplerConstraint is)",
+                ));
+            }
+            let enforced =
+                self.bool_or(n, "isEnforced", true)? && !self.bool_or(n, "isDisabled", false)?;
+            if !enforced {
+                self.warnings.push(format!(
+                    "CoordinateCouplerConstraint '{}' is not enforced and has no effect",
+                    name_of(n)
+                ));
+                continue;
+            }
+            let find = |tag: &str| -> Result<usize> {
+                let names = self.text_of(n, tag).unwrap_or_default();
+                let names: Vec<&str> = names.split_whitespace().collect();
+                match names.as_slice() {
+                    [one] => coordinates
+                        .iter()
+                        .position(|c| c.name == *one)
+                        .ok_or_else(|| ModelError::UnknownReference {
+                            kind: "coordinate",
+                            name: (*one).to_owned(),
+                            at: self.at(n),
+                        }),
+                    _ => Err(self.unsupported(
+                        n,
+                        format!("<{tag}> must name one coordinate (couplings of several are not supported)"),
+                    )),
+                }
+            };
+            let independent = find("independent_coordinate_names")?;
+            let dependent = find("dependent_coordinate_name")?;
+            let holder = child(n, "coupled_coordinates_function")
+                .ok_or_else(|| self.unsupported(n, "no <coupled_coordinates_function>"))?;
+            let function = self.function(holder, &name_of(n))?;
+            let scale = self.f64_or(n, "scale_factor", 1.0)?;
+            let custom = |c: usize| {
+                let cd = &coordinates[c];
+                cd.dof.is_some() && matches!(joints[cd.joint].rotation, JointRotation::Axes(_))
+            };
+            if !custom(independent) || !custom(dependent) {
+                return Err(self.unsupported(
+                    n,
+                    "couplings are supported between free coordinates of CustomJoints",
+                ));
+            }
+            if coordinates[dependent].coupling.is_some() {
+                return Err(self.unsupported(n, "coordinate already coupled by another constraint"));
+            }
+            node_of[dependent] = Some(n);
+            coordinates[dependent].coupling = Some(CoordinateCoupling {
+                name: name_of(n),
+                independent,
+                function,
+                scale,
+            });
+        }
+        for (j, joint) in joints.iter_mut().enumerate() {
+            let coords: Vec<usize> = (0..coordinates.len())
+                .filter(|&c| coordinates[c].joint == j && coordinates[c].dof.is_some())
+                .collect();
+            let coupled: Vec<&CoordinateCoupling> = coords
+                .iter()
+                .filter_map(|&c| coordinates[c].coupling.as_ref())
+                .collect();
+            if coupled.is_empty() {
+                continue;
+            }
+            let first = coords
+                .iter()
+                .find_map(|&c| node_of[c])
+                .ok_or_else(|| ModelError::NotAModel("coupling without a constraint".into()))?;
+            let leaders: Vec<usize> = coupled
+                .iter()
+                .map(|k| coordinates[k.independent].joint)
+                .collect();
+            if coupled.len() != coords.len() || leaders.iter().any(|&l| l != leaders[0]) {
+                return Err(self.unsupported(
+                    first,
+                    format!(
+                        "joint '{}': ocular couples a joint's three coordinates to those of one other joint, not some of them",
+                        joint.name
+                    ),
+                ));
+            }
+            let leader = leaders[0];
+            if leader == j
+                || coordinates
+                    .iter()
+                    .any(|c| c.joint == leader && c.coupling.is_some())
+            {
+                return Err(self.unsupported(
+                    first,
+                    "a joint coupled to itself or to a coupled joint (chains of couplings) is not supported",
+                ));
+            }
+            joint.follows = Some(leader);
+        }
+        Ok(())
     }
 
     /// Resolves the joint tree into fixed and rotating bodies.
@@ -693,11 +1061,23 @@ impl<'d, 'i> Importer<'d, 'i> {
                 let rot_locked: Vec<bool> = rj.coords.iter().take(3).map(|c| c.locked).collect();
                 let trans: Vec<&RawCoord> = rj.coords.iter().skip(3).collect();
                 let q_default = |k: usize| rj.coords.get(k).map_or(0.0, |c| c.default_value);
-                let t_default = DVec3::new(
-                    trans.first().map_or(0.0, |c| c.default_value),
-                    trans.get(1).map_or(0.0, |c| c.default_value),
-                    trans.get(2).map_or(0.0, |c| c.default_value),
-                );
+                let t_default = match &rj.spatial {
+                    Some(st) => st.translation,
+                    None => DVec3::new(
+                        trans.first().map_or(0.0, |c| c.default_value),
+                        trans.get(1).map_or(0.0, |c| c.default_value),
+                        trans.get(2).map_or(0.0, |c| c.default_value),
+                    ),
+                };
+                let rotation = match &rj.spatial {
+                    Some(st) => JointRotation::Axes(Box::new(RotationAxes {
+                        axes: st.axes,
+                        functions: st.functions.clone(),
+                        coordinate: st.coordinate,
+                        mobility: st.mobility,
+                    })),
+                    None => JointRotation::EulerXyz,
+                };
                 if trans.iter().any(|c| !c.locked) {
                     return Err(self.unsupported(
                         rj.node,
@@ -708,7 +1088,10 @@ impl<'d, 'i> Importer<'d, 'i> {
                 let q = DVec3::new(q_default(0), q_default(1), q_default(2));
                 if all_locked {
                     let x_fm = Transform {
-                        rotation: rotation_xyz_body_fixed(q),
+                        rotation: match &rotation {
+                            JointRotation::EulerXyz => rotation_xyz_body_fixed(q),
+                            JointRotation::Axes(a) => a.kinematics(q).rotation,
+                        },
                         translation: t_default,
                     };
                     motion[childb] = Some(BodyMotion::Fixed(
@@ -737,6 +1120,8 @@ impl<'d, 'i> Importer<'d, 'i> {
                         first_dof: 3 * joint_index,
                         pivot_inertia: b.inertia + parallel,
                         pivot_to_com: d,
+                        rotation,
+                        follows: None,
                     });
                     motion[childb] = Some(BodyMotion::Rotating(joint_index));
                 }
@@ -765,6 +1150,7 @@ impl<'d, 'i> Importer<'d, 'i> {
                         joint: joint_index,
                         axis,
                         dof,
+                        coupling: None,
                     });
                 }
             }
@@ -800,6 +1186,10 @@ impl<'d, 'i> Importer<'d, 'i> {
         let f = children(holder)
             .next()
             .ok_or_else(|| self.unsupported(holder, "empty function"))?;
+        self.function_node(f, owner)
+    }
+
+    fn function_node(&self, f: Node, owner: &str) -> Result<Func1> {
         match f.tag_name().name() {
             "Constant" => Ok(Func1::Constant(self.f64_or(f, "value", 0.0)?)),
             "LinearFunction" => {
@@ -862,7 +1252,7 @@ impl<'d, 'i> Importer<'d, 'i> {
                             None => Func1::Constant(0.0),
                         };
                         let cname = if self.v4 {
-                            self.text_of(p, &format!("socket_{ax}_coordinate"))
+                            self.socket(p, &format!("socket_{ax}_coordinate"))
                                 .map(|s| Self::socket_target(&s).to_owned())
                         } else {
                             self.text_of(p, &format!("{ax}_coordinate"))

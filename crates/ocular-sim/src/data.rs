@@ -54,6 +54,8 @@ pub(crate) struct Constants {
     /// The whole plant, then its independent parts if it has several
     /// ([`crate::parts`]).
     pub(crate) parts: Vec<Part>,
+    /// Per joint: the joints that follow it by coupling constraints.
+    pub(crate) followers: Vec<Vec<usize>>,
 }
 
 /// Everything that changes during a simulation of one [`Model`].
@@ -112,6 +114,8 @@ pub struct Data {
     pub(crate) outputs_valid: bool,
     /// Per joint: (sin, cos) of its three angles at the current evaluation.
     pub(crate) joint_sin_cos: Vec<[(f64, f64); 3]>,
+    /// Per CustomJoint: its velocity map at the current evaluation.
+    pub(crate) joint_kin: Vec<crate::forward::JointKin>,
     /// Tabulated paths, when enabled ([`Data::set_path_table`]).
     pub(crate) path_table: Option<SharedPathTable>,
     /// Interpolated table values of the current evaluation.
@@ -188,6 +192,13 @@ impl Data {
                     })
                     .collect(),
                 parts,
+                followers: (0..model.joints.len())
+                    .map(|j| {
+                        (0..model.joints.len())
+                            .filter(|&l| model.joints[l].follows == Some(j))
+                            .collect()
+                    })
+                    .collect(),
             }),
             bodies: BodyKin::initial(model),
             spheres: Vec::with_capacity(model.wrap_spheres.len()),
@@ -206,6 +217,7 @@ impl Data {
             ramp_sampled: false,
             outputs_valid: false,
             joint_sin_cos: vec![[(0.0, 1.0); 3]; model.joints.len()],
+            joint_kin: vec![crate::forward::JointKin::default(); model.joints.len()],
             path_table: None,
             table_values: Vec::new(),
             table_cells: Vec::new(),
@@ -433,8 +445,9 @@ impl Data {
         c.dof.map_or(c.default_value, |d| self.state[d])
     }
 
-    /// Speed of coordinate `ci` (rad/s or m/s); for joint rotations this is the
-    /// angular-velocity component, as in OpenSim.
+    /// Speed of coordinate `ci` (rad/s or m/s); for the rotations of a
+    /// FreeJoint or BallJoint this is the angular-velocity component, as in
+    /// OpenSim; for a CustomJoint's coordinates it is q̇.
     pub fn coordinate_speed(&self, model: &Model, ci: usize) -> f64 {
         model.coordinates[ci]
             .dof
@@ -473,6 +486,7 @@ fn default_state(model: &Model, n_dof: usize, fiber_state: &[Option<usize>], sta
             state[n_dof + d] = c.default_speed;
         }
     }
+    crate::forward::project_followers(model, n_dof, state);
     for (i, m) in model.muscles.iter().enumerate() {
         state[2 * n_dof + i] = m.default_activation;
         if let Some(k) = fiber_state[i] {

@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use glam::{DMat3, DVec3};
-use ocular_model::{Model, MotionType, Transform};
+use ocular_model::{JointRotation, Model, MotionType, Transform};
 
 use crate::data::Data;
 use crate::error::SimError;
@@ -157,6 +157,14 @@ impl Data {
 #[inline]
 pub(crate) fn coordinate_at(model: &Model, q: &[f64], u: &[f64], ci: usize) -> CoordValue {
     let c = &model.coordinates[ci];
+    if let Some(cp) = &c.coupling {
+        let x = coordinate_at(model, q, u, cp.independent);
+        let (v, slope) = cp.function.value_and_derivative(x.q, x.q);
+        return CoordValue {
+            q: cp.scale * v,
+            u: cp.scale * slope * x.u,
+        };
+    }
     match c.dof {
         Some(k) => CoordValue { q: q[k], u: u[k] },
         None => CoordValue {
@@ -164,6 +172,81 @@ pub(crate) fn coordinate_at(model: &Model, q: &[f64], u: &[f64], ci: usize) -> C
             u: 0.0,
         },
     }
+}
+
+/// A CustomJoint's coordinates and velocity map at one evaluation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct JointKin {
+    /// Coordinates (rad) and their speeds (rad/s).
+    pub q: DVec3,
+    pub u: DVec3,
+    /// ω_F = h·u and ω̇_F = h·u̇ + bias.
+    pub h: DMat3,
+    pub bias: DVec3,
+    /// A follower's coupling: u = p·u_leader, u̇ = p·u̇_leader + p_bias.
+    pub p: DMat3,
+    pub p_bias: DVec3,
+}
+
+impl Default for JointKin {
+    fn default() -> Self {
+        Self {
+            q: DVec3::ZERO,
+            u: DVec3::ZERO,
+            h: DMat3::IDENTITY,
+            bias: DVec3::ZERO,
+            p: DMat3::ZERO,
+            p_bias: DVec3::ZERO,
+        }
+    }
+}
+
+/// Sets each following joint's coordinates and speeds from its leader's
+/// (the coupling constraints hold exactly: OpenSim's projection onto the
+/// constraint manifold, which the reduced dynamics never leave).
+pub(crate) fn project_followers(model: &Model, nd: usize, state: &mut [f64]) {
+    for joint in model.joints.iter().filter(|j| j.follows.is_some()) {
+        for &ci in &joint.rotation_coords {
+            let c = &model.coordinates[ci];
+            let (Some(d), Some(cp)) = (c.dof, &c.coupling) else {
+                continue;
+            };
+            let Some(k) = model.coordinates[cp.independent].dof else {
+                continue;
+            };
+            let (v, slope) = cp.function.value_and_derivative(state[k], state[k]);
+            state[d] = cp.scale * v;
+            state[nd + d] = cp.scale * slope * state[nd + k];
+        }
+    }
+}
+
+/// A follower's coordinates, speeds, P and p (see [`JointKin`]) from its
+/// leader's state.
+fn follower_coordinates(
+    model: &Model,
+    joint: &ocular_model::RotatingJoint,
+    q: &[f64],
+    u: &[f64],
+) -> (DVec3, DVec3, DMat3, DVec3) {
+    let (mut qj, mut uj, mut pb) = (DVec3::ZERO, DVec3::ZERO, DVec3::ZERO);
+    let mut p = DMat3::ZERO;
+    for (k, &ci) in joint.rotation_coords.iter().enumerate() {
+        let Some(cp) = &model.coordinates[ci].coupling else {
+            continue;
+        };
+        let ind = &model.coordinates[cp.independent];
+        let Some(d) = ind.dof else { continue };
+        let (x, xd) = (q[d], u[d]);
+        let (v, slope) = cp.function.value_and_derivative(x, x);
+        qj[k] = cp.scale * v;
+        uj[k] = cp.scale * slope * xd;
+        pb[k] = cp.scale * cp.function.second_derivative(x) * xd * xd;
+        // Row k of P: column `ind.axis` (the leader's local coordinate).
+        let col = p.col_mut(ind.axis);
+        col[k] = cp.scale * slope;
+    }
+    (qj, uj, p, pb)
 }
 
 /// Smooth step from y0 at x0 to y1 at x1 (Simbody's quintic `Function::Step`).
@@ -235,6 +318,7 @@ fn evaluate_masked<const WHOLE: bool>(
     interpolate_paths::<WHOLE>(d, q, p);
     muscles::<WHOLE>(model, d, s, out, p);
     tissue::<WHOLE>(model, d, q, u, out, p);
+    expression_forces::<WHOLE>(model, d, q, u, out, p);
     accelerations::<WHOLE>(model, d, u, out, p);
 }
 
@@ -247,6 +331,41 @@ fn kinematics<const WHOLE: bool>(model: &Model, d: &mut Data, q: &[f64], u: &[f6
             continue;
         }
         let b = 3 * j;
+        if let JointRotation::Axes(axes) = &joint.rotation {
+            let (qj, uj, pm, pb) = match joint.follows {
+                Some(_) => follower_coordinates(model, joint, q, u),
+                None => (
+                    DVec3::new(q[b], q[b + 1], q[b + 2]),
+                    DVec3::new(u[b], u[b + 1], u[b + 2]),
+                    DMat3::ZERO,
+                    DVec3::ZERO,
+                ),
+            };
+            let ak = axes.kinematics(qj);
+            let (h, bias) = ak.velocity_map(axes, uj);
+            d.joint_kin[j] = JointKin {
+                q: qj,
+                u: uj,
+                h,
+                bias,
+                p: pm,
+                p_bias: pb,
+            };
+            let x_fm = Transform {
+                rotation: ak.rotation,
+                translation: joint.locked_translation,
+            };
+            let pose = joint.ground_to_f.compose(&x_fm).compose(&d.c.m_to_body[j]);
+            d.bodies[joint.body] = BodyKin {
+                rotation: pose.rotation,
+                origin: pose.translation,
+                omega: joint.ground_to_f.rotation * (h * uj),
+                pivot: joint.center(),
+                joint: Some(j),
+            };
+            d.torque[j] = DVec3::ZERO;
+            continue;
+        }
         let sc = [q[b].sin_cos(), q[b + 1].sin_cos(), q[b + 2].sin_cos()];
         d.joint_sin_cos[j] = sc;
         let (rx, ry, rz) = (sc[0], sc[1], sc[2]);
@@ -412,7 +531,12 @@ fn tissue<const WHOLE: bool>(
         }
         let c = &model.coordinates[lf.coordinate];
         let Some(k) = c.dof else { continue };
-        let (qv, qd) = (q[k], u[k]);
+        let (qv, qd) = if c.coupling.is_some() {
+            let x = coordinate_at(model, q, u, lf.coordinate);
+            (x.q, x.u)
+        } else {
+            (q[k], u[k])
+        };
         let mut k_up = smooth_step(
             0.0,
             lf.upper_stiffness,
@@ -461,6 +585,89 @@ fn tissue<const WHOLE: bool>(
     }
 }
 
+/// Stage 4c: OpenSim's ExpressionBasedCoordinateForce, a mobility force on
+/// its coordinate's speed.
+#[inline(always)]
+fn expression_forces<const WHOLE: bool>(
+    model: &Model,
+    d: &Data,
+    q: &[f64],
+    u: &[f64],
+    out: &mut [f64],
+    p: &Part,
+) {
+    let nd = d.c.n_dof;
+    for f in &model.expression_forces {
+        let c = &model.coordinates[f.coordinate];
+        let Some(k) = c.dof else { continue };
+        if !WHOLE && !p.joint[c.joint] {
+            continue;
+        }
+        let x = coordinate_at(model, q, u, f.coordinate);
+        out[nd + k] += f.expression.eval(&[x.q, x.u]);
+    }
+}
+
+/// Inertia about the pivot in F, and the moment about the pivot in F of
+/// the body's applied forces and gravity.
+#[inline]
+fn joint_inertia_and_moment(model: &Model, d: &Data, j: usize) -> (DMat3, DVec3) {
+    let joint = &model.joints[j];
+    let kb = &d.bodies[joint.body];
+    let r_gf = joint.ground_to_f.rotation;
+    let mut tau_g = d.torque[j];
+    if joint.pivot_to_com != DVec3::ZERO {
+        let body = &model.bodies[joint.body];
+        tau_g += (kb.rotation * joint.pivot_to_com).cross(model.gravity * body.mass);
+    }
+    let r_fb = r_gf.transpose() * kb.rotation;
+    (
+        r_fb * joint.pivot_inertia * r_fb.transpose(),
+        r_gf.transpose() * tau_g,
+    )
+}
+
+/// Accelerations of a CustomJoint and of the joints that follow it, in
+/// reduced coordinates: M·u̇ = Σ Aᵀ(τ − ω×Iω − I·(ω̇ at u̇ = 0)) + Σ Pᵀ·Q over
+/// the leader (A = h, P = 1) and its followers (A = h·P), M = Σ Aᵀ·I·A.
+/// The same as OpenSim's Lagrange multipliers for a constraint that holds.
+#[inline(always)]
+fn custom_accelerations(model: &Model, d: &Data, j: usize, out: &mut [f64]) {
+    let nd = d.c.n_dof;
+    let b = 3 * j;
+    let gen = |out: &[f64], b: usize| DVec3::new(out[nd + b], out[nd + b + 1], out[nd + b + 2]);
+    let jk = &d.joint_kin[j];
+    let (i_f, tau) = joint_inertia_and_moment(model, d, j);
+    let w = jk.h * jk.u;
+    let ht = jk.h.transpose();
+    let mut m = ht * i_f * jk.h;
+    let mut rhs = ht * (tau - w.cross(i_f * w) - i_f * jk.bias) + gen(out, b);
+    for &l in &d.c.followers[j] {
+        let fk = &d.joint_kin[l];
+        let (i_l, tau_l) = joint_inertia_and_moment(model, d, l);
+        let a = fk.h * fk.p;
+        let w_l = fk.h * fk.u;
+        let at = a.transpose();
+        m += at * i_l * a;
+        let wdot0 = fk.h * fk.p_bias + fk.bias;
+        rhs +=
+            at * (tau_l - w_l.cross(i_l * w_l) - i_l * wdot0) + fk.p.transpose() * gen(out, 3 * l);
+    }
+    let udot = m.inverse() * rhs;
+    for k in 0..3 {
+        out[b + k] = jk.u[k];
+        out[nd + b + k] = udot[k];
+    }
+    for &l in &d.c.followers[j] {
+        let fk = &d.joint_kin[l];
+        let udot_l = fk.p * udot + fk.p_bias;
+        for k in 0..3 {
+            out[3 * l + k] = fk.u[k];
+            out[nd + 3 * l + k] = udot_l[k];
+        }
+    }
+}
+
 /// Stage 5: accelerations and kinematic derivatives.
 #[inline(always)]
 fn accelerations<const WHOLE: bool>(model: &Model, d: &Data, u: &[f64], out: &mut [f64], p: &Part) {
@@ -468,6 +675,12 @@ fn accelerations<const WHOLE: bool>(model: &Model, d: &Data, u: &[f64], out: &mu
     let torque = &d.torque;
     for (j, joint) in model.joints.iter().enumerate() {
         if !WHOLE && !p.joint[j] {
+            continue;
+        }
+        if let JointRotation::Axes(_) = joint.rotation {
+            if joint.follows.is_none() {
+                custom_accelerations(model, d, j, out);
+            }
             continue;
         }
         let b = 3 * j;

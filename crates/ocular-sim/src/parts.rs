@@ -50,6 +50,14 @@ pub(crate) fn independent_parts(model: &Model, fiber_state: &[Option<usize>]) ->
             label[hi] = lo;
         }
     }
+    // A coupling constraint ties a follower to its leader.
+    for (l, joint) in model.joints.iter().enumerate() {
+        if let Some(j) = joint.follows {
+            let (a, b) = (root(&label, l), root(&label, j));
+            let (lo, hi) = (a.min(b), a.max(b));
+            label[hi] = lo;
+        }
+    }
     let roots: Vec<usize> = (0..nj).map(|j| root(&label, j)).collect();
     let mut distinct: Vec<usize> = roots.clone();
     distinct.sort_unstable();

@@ -23,7 +23,7 @@ use std::str::FromStr;
 use std::sync::{Arc, Mutex};
 
 use glam::DVec3;
-use ocular_model::{BodyMotion, Model, PointLocation};
+use ocular_model::{BodyMotion, JointRotation, Model, PointLocation};
 
 use crate::error::SimError;
 use crate::path::{
@@ -456,6 +456,10 @@ fn path_joint(model: &Model, muscle: usize) -> Option<usize> {
         }
     }
     let joint = joint?;
+    // A coupled joint's paths depend on its leader's coordinates.
+    if model.joints[joint].follows.is_some() {
+        return None;
+    }
     for p in &path.points {
         if let PointLocation::Moving {
             coordinate: Some(ci),
@@ -544,13 +548,24 @@ impl<'a> Sampler<'a> {
         let jt = &model.joints[self.joint];
         let b = jt.first_dof;
         let mut kin = self.set_pose(q);
+        // ω_F = h·u: the identity for Euler angles (u = ω), the axes for a
+        // CustomJoint (u = q̇).
+        let h = match &jt.rotation {
+            JointRotation::EulerXyz => None,
+            JointRotation::Axes(a) => Some(
+                a.kinematics(DVec3::from_array(q))
+                    .velocity_map(a, DVec3::ZERO)
+                    .0,
+            ),
+        };
         let mut state = PathState::default();
         let mut nodes = std::mem::take(&mut self.nodes);
         let mut last = None;
         for axis in 0..3 {
             let mut u = [0.0; 3];
             u[axis] = 1.0;
-            kin.omega = jt.ground_to_f.rotation * DVec3::from_array(u);
+            let w = DVec3::from_array(u);
+            kin.omega = jt.ground_to_f.rotation * h.map_or(w, |h| h * w);
             self.bodies[jt.body] = kin;
             let coord = |ci: usize| {
                 let c = &model.coordinates[ci];
@@ -580,7 +595,10 @@ impl<'a> Sampler<'a> {
             &mut self.torque,
             &mut self.gen,
         );
-        let t = jt.ground_to_f.rotation.transpose() * self.torque[self.joint];
+        let mut t = jt.ground_to_f.rotation.transpose() * self.torque[self.joint];
+        if let Some(h) = h {
+            t = h.transpose() * t;
+        }
         for k in 0..3 {
             v[4 + k] = t[k] + self.gen[b + k];
         }

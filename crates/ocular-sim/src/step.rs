@@ -26,6 +26,7 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
     if let Some((tableau, tolerance)) = data.integrator.pair() {
         step_adaptive(model, data, dt, tableau, tolerance, WHOLE)?;
         data.time += dt;
+        crate::forward::project_followers(model, data.c.n_dof, &mut data.state);
         return Ok(());
     }
     let mut start = std::mem::take(&mut data.step_start);
@@ -37,6 +38,7 @@ pub fn step_for(model: &Model, data: &mut Data, dt: f64) -> Result<(), SimError>
         data.fsal_valid = false;
     } else {
         data.time += dt;
+        crate::forward::project_followers(model, data.c.n_dof, &mut data.state);
     }
     data.step_start = start;
     result
