@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use ocular_model::{rotation_xyz_body_fixed, Model};
+use ocular_model::Model;
 use ocular_sim::Data;
 
 use crate::PlantSetup;
@@ -147,24 +147,60 @@ fn read_table(path: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>)> {
     Ok((h, rows))
 }
 
-fn gaze(h: &[String], row: &[f64], eye: &str) -> Result<glam::DVec3> {
+/// How a globe's gaze is read from a row: the paper's PoG marker minus its
+/// eye-centre marker, or else a marker on the globe away from its pivot
+/// minus the pivot (fixed in ground).
+enum GazeMarker {
+    Pair { centre: String, tip: String },
+    Tip { tip: String, pivot: glam::DVec3 },
+}
+
+fn gaze_markers(model: &Model) -> Vec<GazeMarker> {
+    let has = |n: &str| model.marker_index(n).is_some();
+    if ["REye", "RPOG", "LEye", "LPOG"].iter().all(|n| has(n)) {
+        return ["R", "L"]
+            .iter()
+            .map(|e| GazeMarker::Pair {
+                centre: format!("{e}Eye"),
+                tip: format!("{e}POG"),
+            })
+            .collect();
+    }
+    model
+        .joints
+        .iter()
+        .filter_map(|j| {
+            let pivot_in_body = j.body_to_m.translation;
+            model
+                .markers
+                .iter()
+                .find(|m| m.body == j.body && (m.location - pivot_in_body).length() > 1e-6)
+                .map(|m| GazeMarker::Tip {
+                    tip: m.name.clone(),
+                    pivot: j.center(),
+                })
+        })
+        .collect()
+}
+
+fn gaze(h: &[String], row: &[f64], g: &GazeMarker) -> Result<glam::DVec3> {
     let get = |n: String| -> Result<f64> {
         h.iter()
             .position(|x| *x == n)
             .map(|i| row[i])
             .with_context(|| format!("no column {n}"))
     };
-    let c = glam::DVec3::new(
-        get(format!("{eye}Eye.x"))?,
-        get(format!("{eye}Eye.y"))?,
-        get(format!("{eye}Eye.z"))?,
-    );
-    let p = glam::DVec3::new(
-        get(format!("{eye}POG.x"))?,
-        get(format!("{eye}POG.y"))?,
-        get(format!("{eye}POG.z"))?,
-    );
-    Ok((p - c).normalize())
+    let point = |m: &str| -> Result<glam::DVec3> {
+        Ok(glam::DVec3::new(
+            get(format!("{m}.x"))?,
+            get(format!("{m}.y"))?,
+            get(format!("{m}.z"))?,
+        ))
+    };
+    Ok(match g {
+        GazeMarker::Pair { centre, tip } => (point(tip)? - point(centre)?).normalize(),
+        GazeMarker::Tip { tip, pivot } => (point(tip)? - *pivot).normalize(),
+    })
 }
 
 /// Runs one golden pair.
@@ -229,9 +265,13 @@ pub fn compare(
             Ok(cols)
         })
         .collect::<Result<Vec<_>>>()?;
-    let orientation = |row: &[f64], cols: &[usize; 3]| {
-        rotation_xyz_body_fixed(glam::DVec3::from_array(cols.map(|i| row[i])))
+    let orientation = |row: &[f64], j: usize, cols: &[usize; 3]| {
+        model.joints[j].rotation_fm(glam::DVec3::from_array(cols.map(|i| row[i])))
     };
+    let gazes = gaze_markers(model);
+    if gazes.is_empty() {
+        bail!("the model has no marker on a globe away from its centre to read the gaze from");
+    }
     let pole_cos = POLE_DEG.to_radians().sin();
     let pole_row = rr
         .iter()
@@ -248,9 +288,9 @@ pub fn compare(
                 orientation_max_deg: cmax,
             };
         }
-        for eye in ["R", "L"] {
-            let ga = gaze(&h, a, eye)?;
-            let gb = gaze(&h, b, eye)?;
+        for g in &gazes {
+            let ga = gaze(&h, a, g)?;
+            let gb = gaze(&h, b, g)?;
             let e = ga.dot(gb).clamp(-1.0, 1.0).acos().to_degrees();
             sq += e * e;
             n += 1;
@@ -259,8 +299,8 @@ pub fn compare(
         for (m, &col) in model.muscles.iter().zip(&force_cols) {
             tmax = tmax.max((a[col] - b[col]).abs() / m.max_isometric_force);
         }
-        for cols in &angle_cols {
-            let r = orientation(a, cols).transpose() * orientation(b, cols);
+        for (j, cols) in angle_cols.iter().enumerate() {
+            let r = orientation(a, j, cols).transpose() * orientation(b, j, cols);
             let cos = (0.5 * (r.x_axis.x + r.y_axis.y + r.z_axis.z - 1.0)).clamp(-1.0, 1.0);
             cmax = cmax.max(cos.acos().to_degrees());
         }

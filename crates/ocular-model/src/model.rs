@@ -352,6 +352,11 @@ pub struct WrapSphere {
     pub pose: Transform,
     /// Radius, m.
     pub radius: f64,
+    /// An OpenSim `WrapEllipsoid` with three equal dimensions: the same
+    /// great-circle path as a sphere (for every wrap method), with the
+    /// ellipsoid's own tests and its arc measured as OpenSim measures an
+    /// ellipsoid's, a polyline of ⌊chord / 1 mm⌋ segments (at most 499).
+    pub ellipsoid: bool,
 }
 
 /// A wrap applied to a path.

@@ -381,7 +381,8 @@ impl<'d, 'i> Importer<'d, 'i> {
                         name: body_name.clone(),
                         at: self.at(w),
                     })?;
-            if w.tag_name().name() != "WrapSphere" {
+            let tag = w.tag_name().name();
+            if tag != "WrapSphere" && tag != "WrapEllipsoid" {
                 other_wraps.insert(name_of(w), w);
                 continue;
             }
@@ -392,7 +393,22 @@ impl<'d, 'i> Importer<'d, 'i> {
             if !quadrant.is_empty() && quadrant != "all" {
                 return Err(self.unsupported(w, format!("quadrant '{quadrant}' (only 'all')")));
             }
-            let radius = self.f64_or(w, "radius", 0.05)?;
+            let radius = if tag == "WrapEllipsoid" {
+                let dims = self.vec3_or(w, "dimensions", DVec3::splat(0.05))?;
+                let spread = dims.max_element() - dims.min_element();
+                if spread > 1e-12 * dims.max_element().abs() {
+                    return Err(self.unsupported(
+                        w,
+                        format!(
+                            "dimensions {} {} {}: ocular wraps over spherical WrapEllipsoids (three equal dimensions) only",
+                            dims.x, dims.y, dims.z
+                        ),
+                    ));
+                }
+                dims.x
+            } else {
+                self.f64_or(w, "radius", 0.05)?
+            };
             if radius <= 0.0 {
                 return Err(ModelError::InvalidParameter {
                     owner: name_of(w),
@@ -409,6 +425,7 @@ impl<'d, 'i> Importer<'d, 'i> {
                     self.vec3_or(w, "translation", DVec3::ZERO)?,
                 ),
                 radius,
+                ellipsoid: tag == "WrapEllipsoid",
             });
         }
 
@@ -1306,14 +1323,17 @@ impl<'d, 'i> Importer<'d, 'i> {
             let Some(sphere) = spheres.iter().position(|s| s.name == wo) else {
                 if let Some(other) = other_wraps.get(&wo) {
                     return Err(
-                        self.unsupported(*other, "wrap object type not supported (WrapSphere is)")
+                        self.unsupported(
+                            *other,
+                            "wrap object type not supported (WrapSphere and spherical WrapEllipsoid are)",
+                        )
                     );
                 }
                 // An inactive sphere is skipped by OpenSim too; anything else is a bad reference.
-                let exists_inactive = self
-                    .doc
-                    .descendants()
-                    .any(|n| n.tag_name().name() == "WrapSphere" && name_of(n) == wo);
+                let exists_inactive = self.doc.descendants().any(|n| {
+                    matches!(n.tag_name().name(), "WrapSphere" | "WrapEllipsoid")
+                        && name_of(n) == wo
+                });
                 if exists_inactive {
                     continue;
                 }

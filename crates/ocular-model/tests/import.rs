@@ -309,3 +309,156 @@ fn classic_hill_model_below_minimum_activation_001_is_invalid() {
     assert!(damped.contains("<minimum_activation>0.001</minimum_activation>"));
     parse_osim(&damped).unwrap();
 }
+
+fn upat_text() -> String {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../models/upat/UPAT_Eye_Model_Passive_Pulleys_v4.osim");
+    std::fs::read_to_string(p).unwrap()
+}
+
+#[test]
+fn the_upat_model_imports_with_its_custom_joints_couplings_and_tissue() {
+    use ocular_model::JointRotation;
+    let m = parse_osim(&upat_text()).unwrap();
+    assert_eq!(m.muscles.len(), 6);
+    assert_eq!(m.joints.len(), 2);
+    let right = &m.joints[0];
+    let JointRotation::Axes(axes) = &right.rotation else {
+        panic!("a CustomJoint")
+    };
+    // rotation1 about y (add_abd), rotation2 about z, rotation3 about x.
+    assert_eq!(axes.axes, [glam::DVec3::Y, glam::DVec3::Z, glam::DVec3::X]);
+    assert_eq!(axes.coordinate, [0, 1, 2]);
+    assert_eq!(axes.mobility, [0, 1, 2]);
+    assert_eq!(right.follows, None);
+    // The left eye follows the right through three couplers, 62 mm to its side.
+    assert_eq!(m.joints[1].follows, Some(0));
+    assert!((m.joints[1].center() - glam::DVec3::new(0.0, 0.0, -0.062)).length() < 1e-15);
+    for name in ["l_eye_add_abd", "l_eye_sup_inf", "l_eye_inc_exc"] {
+        let c = &m.coordinates[m.coordinate_index(name).unwrap()];
+        let cp = c.coupling.as_ref().expect("coupled");
+        let r = name.replacen("l_", "r_", 1);
+        assert_eq!(cp.independent, m.coordinate_index(&r).unwrap());
+        assert_eq!(cp.scale, 1.0);
+        assert_eq!(cp.function.value(0.3), 0.3);
+    }
+    assert_eq!(m.expression_forces.len(), 3);
+    let f = &m.expression_forces[0];
+    assert_eq!(m.coordinates[f.coordinate].name, "r_eye_add_abd");
+    // -0.002225 q - 34.5297e-4 q^3 - 0.002 qdot, by hand at q = 0.2, qdot = 1.
+    let want = -0.002225 * 0.2 - 34.5297 * 0.0001 * 0.008 - 0.002;
+    assert!((f.expression.eval(&[0.2, 1.0]) - want).abs() < 1e-15);
+    // Its wrap objects are spheres written as ellipsoids of 12 mm.
+    assert_eq!(m.wrap_spheres.len(), 2);
+    assert!(m
+        .wrap_spheres
+        .iter()
+        .all(|w| w.ellipsoid && w.radius == 0.012));
+    // The plugin controller is ignored, with a warning naming it.
+    assert!(m
+        .warnings
+        .iter()
+        .any(|w| w.contains("FixationController") && w.contains("line 546")));
+    // Its empty curve properties take OpenSim's defaults.
+    assert!(m.muscles.iter().all(|mu| mu.ignore_tendon_compliance));
+}
+
+#[test]
+fn the_upat_rotation_is_the_body_fixed_product_of_its_axes() {
+    let m = parse_osim(&upat_text()).unwrap();
+    let q = glam::DVec3::new(0.3, -0.2, 0.1);
+    let r = m.joints[0].rotation_fm(q);
+    let want = glam::DMat3::from_rotation_y(0.3)
+        * glam::DMat3::from_rotation_z(-0.2)
+        * glam::DMat3::from_rotation_x(0.1);
+    assert!((r - want).abs_diff_eq(glam::DMat3::ZERO, 1e-15));
+}
+
+#[test]
+fn the_velocity_map_matches_finite_differences() {
+    use ocular_model::JointRotation;
+    let m = parse_osim(&upat_text()).unwrap();
+    let JointRotation::Axes(axes) = &m.joints[0].rotation else {
+        panic!()
+    };
+    let (q, qd) = (
+        glam::DVec3::new(0.3, -0.2, 0.1),
+        glam::DVec3::new(2.0, -1.0, 0.5),
+    );
+    let k = axes.kinematics(q);
+    let (h, bias) = k.velocity_map(axes, qd);
+    // ω from R(q + ε q̇) Rᵀ(q − ε q̇) / 2ε, skew part.
+    let eps = 1e-6;
+    let r = |t: f64| axes.kinematics(q + qd * t).rotation;
+    let w_of = |t: f64| {
+        let d = (r(t + eps) - r(t - eps)) * (1.0 / (2.0 * eps));
+        let s = d * r(t).transpose();
+        glam::DVec3::new(s.y_axis.z, s.z_axis.x, s.x_axis.y)
+    };
+    let w = h * qd;
+    assert!((w - w_of(0.0)).length() < 1e-8, "{w} vs {}", w_of(0.0));
+    // ω̇ at q̈ = 0 is the bias (rotation k driven by coordinate k: exact).
+    let wdot = (w_of(1e-4) - w_of(-1e-4)) / 2e-4;
+    assert!((bias - wdot).length() < 1e-6, "{bias} vs {wdot}");
+}
+
+#[test]
+fn unsupported_parts_of_the_upat_model_are_typed_errors_with_their_lines() {
+    // A true ellipsoid.
+    let text = upat_text().replacen(
+        "<dimensions> 0.012 0.012 0.012</dimensions>",
+        "<dimensions> 0.012 0.011 0.012</dimensions>",
+        1,
+    );
+    match parse_osim(&text) {
+        Err(ModelError::Unsupported {
+            element, name, at, ..
+        }) => {
+            assert_eq!(
+                (element.as_str(), name.as_str()),
+                ("WrapEllipsoid", "right_eye_wrap")
+            );
+            assert_eq!(at.line, 158);
+        }
+        other => panic!("expected Unsupported, got {other:?}"),
+    }
+    // A bad expression.
+    let text = upat_text().replacen(
+        "-1*0.002*qdot</expression>",
+        "-1*0.002*qdot+</expression>",
+        1,
+    );
+    match parse_osim(&text) {
+        Err(ModelError::Expression { name, at, .. }) => {
+            assert_eq!(name, "add_adb_tissue");
+            assert_eq!(at.line, 1432);
+        }
+        other => panic!("expected Expression, got {other:?}"),
+    }
+    // Only one of the left eye's coordinates coupled.
+    let text = upat_text().replacen(
+        "<isEnforced>true</isEnforced>",
+        "<isEnforced>false</isEnforced>",
+        1,
+    );
+    match parse_osim(&text) {
+        Err(ModelError::Unsupported { element, .. }) => {
+            assert_eq!(element, "CoordinateCouplerConstraint")
+        }
+        other => panic!("expected Unsupported, got {other:?}"),
+    }
+    // A translation driven by a coordinate.
+    let text = upat_text().replacen(
+        "<coordinates></coordinates>\n\t\t\t\t\t\t\t<!--Rotation or translation axis for the transform.-->\n\t\t\t\t\t\t\t<axis>1 0 0</axis>\n\t\t\t\t\t\t\t<!--Transform function of the generalized coordinates used to        represent the amount of displacement along a specified axis.-->\n\t\t\t\t\t\t\t<Constant name=\"function\">",
+        "<coordinates>r_eye_add_abd</coordinates>\n\t\t\t\t\t\t\t<axis>1 0 0</axis>\n\t\t\t\t\t\t\t<LinearFunction name=\"function\"><coefficients>1 0</coefficients></LinearFunction><Constant name=\"unused\">",
+        1,
+    );
+    assert_ne!(text, upat_text());
+    match parse_osim(&text) {
+        Err(ModelError::Unsupported { element, why, .. }) => {
+            assert_eq!(element, "TransformAxis");
+            assert!(why.contains("translations"), "{why}");
+        }
+        other => panic!("expected Unsupported, got {other:?}"),
+    }
+}

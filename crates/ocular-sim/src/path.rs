@@ -5,7 +5,9 @@
 use glam::{DMat3, DVec3};
 use ocular_model::{BodyMotion, GeometryPath, Model, PathPoint, PointLocation};
 
-use crate::wrap::{continued_wrap, wrap_sphere, WrapOutcome};
+use crate::wrap::{
+    continued_wrap, ellipsoid_polyline_arc, wrap_sphere, wrap_spherical_ellipsoid, WrapOutcome,
+};
 
 /// Pose and motion of one body at the current state.
 #[derive(Debug, Clone, Copy)]
@@ -146,12 +148,20 @@ pub(crate) fn compute_path(
         let mut a_local = to_sphere(nodes[w.start].pos);
         for i in w.start..w.end {
             let b_local = to_sphere(nodes[i + 1].pos);
-            if let WrapOutcome::Wrapped { r1, r2, arc } =
+            let outcome = if sphere.ellipsoid {
+                wrap_spherical_ellipsoid(a_local, b_local, sphere.radius, state.previous)
+            } else {
                 wrap_sphere(a_local, b_local, sphere.radius, state.previous)
-            {
+            };
+            if let WrapOutcome::Wrapped { r1, r2, arc } = outcome {
                 candidates += 1;
                 if candidates == 1 {
                     best = Some((i, r1, r2, arc));
+                    // An ellipsoid's wrap is mandatory: OpenSim takes the
+                    // first segment that wraps.
+                    if sphere.ellipsoid {
+                        break;
+                    }
                 } else {
                     let change = |(j, r1, r2, arc): (usize, DVec3, DVec3, f64)| {
                         let (a, b) = (nodes[j].pos, nodes[j + 1].pos);
@@ -228,11 +238,14 @@ pub(crate) fn compute_branch(
     let sphere = &model.wrap_spheres[w.sphere];
     let kb = &bodies[sphere.body];
     let sk = &spheres[w.sphere];
-    let (r1, r2, arc) = continued_wrap(
+    let (r1, r2, mut arc) = continued_wrap(
         sk.rotation_t * (nodes[i].pos - sk.centre),
         sk.rotation_t * (nodes[i + 1].pos - sk.centre),
         sphere.radius,
     )?;
+    if sphere.ellipsoid {
+        arc = arc.signum() * ellipsoid_polyline_arc(r1, r2, sphere.radius);
+    }
     insert_tangent_points(
         nodes,
         i,

@@ -35,7 +35,9 @@ fn tangent_points(p: DVec3, dist: f64, n: DVec3, radius: f64) -> (DVec3, DVec3) 
     let z = n.cross(y);
     // Angle between the line to the centre and the tangent line: sin a = R/|p|.
     let sa = radius / dist;
-    let ca = (1.0 - sa * sa).sqrt();
+    // A point on the surface (to round-off, or within an ellipsoid's
+    // tolerance of it) is its own tangent point.
+    let ca = (1.0 - sa * sa).max(0.0).sqrt();
     let base = p + (dist * ca * ca) * y;
     let off = (dist * ca * sa) * z;
     (base - off, base + off)
@@ -88,6 +90,83 @@ pub fn wrap_sphere(
 /// The pair of tangent points, one from each end, in the plane through both
 /// ends and the centre that are closest to each other (the shortest wrap);
 /// `None` where that plane is undefined (a segment through the centre).
+/// OpenSim's `WrapEllipsoid::wrapLine` on an ellipsoid of three equal
+/// dimensions `radius`: the sphere's great-circle path (the plane every
+/// wrap method picks contains the centre), with the ellipsoid's tests (a
+/// point inside when |p|² < 0.9999·R², no wrap when the points lie within
+/// ~0.8° of one direction from the centre, a point within that tolerance of
+/// the surface its own tangent point) and its arc length
+/// ([`ellipsoid_polyline_arc`]). OpenSim solves for the tangent points
+/// iteratively to ~1e-6 m; the closed form changes the length by < 1e-8 m.
+#[inline(always)]
+pub fn wrap_spherical_ellipsoid(
+    p1: DVec3,
+    p2: DVec3,
+    radius: f64,
+    previous: Option<(DVec3, DVec3)>,
+) -> WrapOutcome {
+    // Normalised ellipsoid function |p|²/R² − 1 and OpenSim's tolerances.
+    const TOL: f64 = 1e-4;
+    let r2 = radius * radius;
+    let (e1, e2) = (
+        p1.length_squared() / r2 - 1.0,
+        p2.length_squared() / r2 - 1.0,
+    );
+    if e1 < -TOL || e2 < -TOL {
+        return WrapOutcome::InsideRadius;
+    }
+    if (normalize_or_zero(p1).dot(normalize_or_zero(p2)) - 1.0).abs() < TOL {
+        return WrapOutcome::NoWrap;
+    }
+    let ri = p1 - p2;
+    let a = ri.dot(ri);
+    let b = 2.0 * p2.dot(ri);
+    let c = p2.length_squared() - r2;
+    let disc = b * b - 4.0 * a * c;
+    if disc < 0.0 {
+        return WrapOutcome::NoWrap;
+    }
+    let sq = disc.sqrt();
+    let l1 = (-b + sq) / (2.0 * a);
+    let l2 = (-b - sq) / (2.0 * a);
+    if !(0.0 < l1 && l1 < 1.0 && 0.0 < l2 && l2 < 1.0) {
+        return WrapOutcome::NoWrap;
+    }
+    let (mut r1, mut r2) = match closest_tangent_pair(p1, p2, radius) {
+        Some(pair) => pair,
+        None => match previous {
+            Some(prev) => prev,
+            None => return WrapOutcome::NoWrap,
+        },
+    };
+    if e1.abs() < TOL {
+        r1 = p1;
+    }
+    if e2.abs() < TOL {
+        r2 = p2;
+    }
+    WrapOutcome::Wrapped {
+        r1,
+        r2,
+        arc: ellipsoid_polyline_arc(r1, r2, radius),
+    }
+}
+
+/// The length OpenSim gives an ellipsoid's wrap arc between tangent points
+/// `r1` and `r2` on a sphere of `radius` (m): the chord below 1 mm, else
+/// N = ⌊chord / 1 mm⌋ (at most 499) chords of equal angle,
+/// 2·N·R·sin(φ/2N) (`WrapEllipsoid::CalcDistanceOnEllipsoid`).
+#[inline]
+pub fn ellipsoid_polyline_arc(r1: DVec3, r2: DVec3, radius: f64) -> f64 {
+    const SEGMENT: f64 = 0.001;
+    let chord = (r1 - r2).length();
+    if chord < SEGMENT {
+        return chord;
+    }
+    let n = (chord / SEGMENT).floor().min(499.0);
+    2.0 * n * radius * (unit_angle(r1, r2) / (2.0 * n)).sin()
+}
+
 #[inline(always)]
 fn closest_tangent_pair(p1: DVec3, p2: DVec3, radius: f64) -> Option<(DVec3, DVec3)> {
     let (n1, n2) = (p1.length(), p2.length());
