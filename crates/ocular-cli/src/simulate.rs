@@ -14,7 +14,9 @@ pub struct Args {
     /// 10 ms control step, values in [0, 1] held over the step.
     #[arg(long)]
     excitations: PathBuf,
-    /// Model file (.osim, OpenSim 3.x or 4.x); default: the paper's model, embedded.
+    /// Model file (.osim, OpenSim 3.x or 4.x); default: the paper's model,
+    /// embedded. Its controllers (ControllerSet) are ignored with a warning:
+    /// the excitations replace them.
     #[arg(long)]
     model: Option<PathBuf>,
     /// Clinical variant of the model, repeatable, applied in order:

@@ -239,3 +239,29 @@ fn clinical_variants_match_opensim_within_the_required_accuracy() {
         }
     }
 }
+
+#[test]
+fn the_upat_model_matches_opensim_within_the_required_accuracy() {
+    // A second OpenSim eye model (Filip, Stanev & Moustakas 2018): CustomJoint,
+    // CoordinateCouplerConstraint, spherical WrapEllipsoid and
+    // ExpressionBasedCoordinateForce (tools/opensim_golden.py --model-family;
+    // OpenSim ran the file without its plugin controller).
+    let dir = golden_dir().join("upat");
+    let model = load_osim(&golden_model_path(&dir).expect("model.osim")).unwrap();
+    assert_eq!(model.muscles.len(), 6);
+    assert_eq!(model.joints[1].follows, Some(0));
+    let pairs = golden_pairs(&dir).unwrap();
+    assert!(
+        pairs.len() >= 6,
+        "upat golden files missing: {}",
+        pairs.len()
+    );
+    for setup in setups() {
+        for (exc, reference) in &pairs {
+            let g = compare(&model, &setup, exc, reference).unwrap();
+            let what = format!("upat/{} ({})", g.name, setup.describe());
+            assert_within_limits(&g, &what);
+            assert_within_margins(&g, &what);
+        }
+    }
+}
