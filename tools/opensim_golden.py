@@ -573,6 +573,24 @@ def write_gz_csv(path, header, rows, digits=10):
             w.writerow([f"{v:.{digits}g}" for v in r])
 
 
+def run_family(out_dir, model_path, names, a, markers):
+    """The family members --only and --shard select, on `model_path`, into
+    `out_dir` (compared columns only, gzipped)."""
+    os.makedirs(out_dir, exist_ok=True)
+    only = set(a.only.split(",")) if a.only else None
+    k, n = (int(v) for v in a.shard.split("/"))
+    for j, name in enumerate(family_names()):
+        if (only and name not in only) or j % n != k:
+            continue
+        rows = family_sequence(name)
+        write_csv(os.path.join(out_dir, f"{name}.excitations.csv"), names, rows)
+        header, out = simulate(model_path, rows, names, a.accuracy)
+        keep = compared_columns(header, markers)
+        write_gz_csv(os.path.join(out_dir, f"{name}.opensim.csv.gz"), [header[i] for i in keep],
+                     [[r[i] for i in keep] for r in out])
+        print(name, len(rows), "steps", flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", default=DEFAULT_MODEL)
@@ -621,19 +639,7 @@ def main():
             write_csv(os.path.join(a.suite, f"{name}.opensim.csv"), header, out)
             print(name, len(rows), "steps", flush=True)
     if a.family:
-        os.makedirs(a.family, exist_ok=True)
-        only = set(a.only.split(",")) if a.only else None
-        k, n = (int(v) for v in a.shard.split("/"))
-        for j, name in enumerate(family_names()):
-            if (only and name not in only) or j % n != k:
-                continue
-            rows = family_sequence(name)
-            write_csv(os.path.join(a.family, f"{name}.excitations.csv"), MUSCLES, rows)
-            header, out = simulate(a.model, rows, MUSCLES, a.accuracy)
-            keep = compared_columns(header)
-            write_gz_csv(os.path.join(a.family, f"{name}.opensim.csv.gz"), [header[i] for i in keep],
-                         [[r[i] for i in keep] for r in out])
-            print(name, len(rows), "steps", flush=True)
+        run_family(a.family, a.model, MUSCLES, a, None)
     if a.model_family:
         # Any model: the family drawn for its muscle count, run on a copy
         # OpenSim can load; model.osim beside the references is the file as given.
@@ -648,18 +654,7 @@ def main():
         NM = len(names)
         m = osim.Model(loadable)
         markers = {m.getMarkerSet().get(i).getName() for i in range(m.getMarkerSet().getSize())}
-        only = set(a.only.split(",")) if a.only else None
-        k, n = (int(v) for v in a.shard.split("/"))
-        for j, name in enumerate(family_names()):
-            if (only and name not in only) or j % n != k:
-                continue
-            rows = family_sequence(name)
-            write_csv(os.path.join(a.model_family, f"{name}.excitations.csv"), names, rows)
-            header, out = simulate(loadable, rows, names, a.accuracy)
-            keep = compared_columns(header, markers)
-            write_gz_csv(os.path.join(a.model_family, f"{name}.opensim.csv.gz"), [header[i] for i in keep],
-                         [[r[i] for i in keep] for r in out])
-            print(name, len(rows), "steps", flush=True)
+        run_family(a.model_family, loadable, names, a, markers)
         os.remove(loadable)
     if a.compliant_suite:
         only = set(a.only.split(",")) if a.only else None

@@ -158,6 +158,15 @@ const IGNORED_MODEL_CHILDREN: &[&str] = &[
     "ProbeSet",
 ];
 const MUST_BE_EMPTY_SETS: &[&str] = &["ComponentSet"];
+/// A SpatialTransform's TransformAxis names, in OpenSim's order.
+const TRANSFORM_AXES: [&str; 6] = [
+    "rotation1",
+    "rotation2",
+    "rotation3",
+    "translation1",
+    "translation2",
+    "translation3",
+];
 /// Smallest |â × b̂| of two axes of a CustomJoint's rotations or
 /// translations (OpenSim refuses axes closer to collinear).
 const COLLINEAR: f64 = 1e-5;
@@ -722,8 +731,6 @@ impl<'d, 'i> Importer<'d, 'i> {
         let axis_node = |name: &str| {
             children(st).find(|n| n.tag_name().name() == "TransformAxis" && name_of(*n) == name)
         };
-        let defaults = [DVec3::X, DVec3::Y, DVec3::Z];
-        let mut axes = defaults;
         let mut functions = [
             Func1::Constant(0.0),
             Func1::Constant(0.0),
@@ -732,35 +739,19 @@ impl<'d, 'i> Importer<'d, 'i> {
         let mut coordinate = [usize::MAX; 3];
         let mut translation = DVec3::ZERO;
         let mut appearance: Vec<&str> = Vec::new();
+        // Rotations, then translations; an absent axis is x, y, z in turn.
         let mut all_axes = [DVec3::X, DVec3::Y, DVec3::Z, DVec3::X, DVec3::Y, DVec3::Z];
-        let texts: Vec<String> = [
-            "rotation1",
-            "rotation2",
-            "rotation3",
-            "translation1",
-            "translation2",
-            "translation3",
-        ]
-        .iter()
-        .map(|n| {
-            axis_node(n)
-                .and_then(|t| self.text_of(t, "coordinates"))
-                .unwrap_or_default()
-        })
-        .collect();
-        for (i, name) in [
-            "rotation1",
-            "rotation2",
-            "rotation3",
-            "translation1",
-            "translation2",
-            "translation3",
-        ]
-        .iter()
-        .enumerate()
-        {
+        let texts: Vec<String> = TRANSFORM_AXES
+            .iter()
+            .map(|n| {
+                axis_node(n)
+                    .and_then(|t| self.text_of(t, "coordinates"))
+                    .unwrap_or_default()
+            })
+            .collect();
+        for (i, name) in TRANSFORM_AXES.iter().enumerate() {
             let Some(t) = axis_node(name) else { continue };
-            let axis = self.vec3_or(t, "axis", defaults[i % 3])?;
+            let axis = self.vec3_or(t, "axis", all_axes[i])?;
             if axis.length() < 1e-12 {
                 return Err(self.unsupported(t, "a transform axis of zero length"));
             }
@@ -803,7 +794,6 @@ impl<'d, 'i> Importer<'d, 'i> {
                 }
             };
             if i < 3 {
-                axes[i] = axis.normalize();
                 coordinate[i] = match (coord, &function) {
                     (Some(c), _) => c,
                     (None, Func1::Constant(_)) => 0,
@@ -858,7 +848,7 @@ impl<'d, 'i> Importer<'d, 'i> {
             }
         }
         Ok(Some(RawTransform {
-            axes,
+            axes: [all_axes[0], all_axes[1], all_axes[2]],
             functions,
             coordinate,
             mobility,

@@ -58,19 +58,7 @@ pub fn wrap_sphere(
     if s1 < r2 || s2 < r2 {
         return WrapOutcome::InsideRadius;
     }
-    // Intersections of the line p2 + l (p1 − p2) with the sphere; both in (0, 1).
-    let ri = p1 - p2;
-    let a = ri.dot(ri);
-    let b = 2.0 * p2.dot(ri);
-    let c = s2 - r2;
-    let disc = b * b - 4.0 * a * c;
-    if disc < 0.0 {
-        return WrapOutcome::NoWrap;
-    }
-    let sq = disc.sqrt();
-    let l1 = (-b + sq) / (2.0 * a);
-    let l2 = (-b - sq) / (2.0 * a);
-    if !(0.0 < l1 && l1 < 1.0 && 0.0 < l2 && l2 < 1.0) {
+    if !pierces(p1, p2, s2, r2) {
         return WrapOutcome::NoWrap;
     }
     let (r1, r2) = match closest_tangent_pair(p1, p2, radius) {
@@ -118,18 +106,7 @@ pub fn wrap_spherical_ellipsoid(
     if (normalize_or_zero(p1).dot(normalize_or_zero(p2)) - 1.0).abs() < TOL {
         return WrapOutcome::NoWrap;
     }
-    let ri = p1 - p2;
-    let a = ri.dot(ri);
-    let b = 2.0 * p2.dot(ri);
-    let c = p2.length_squared() - r2;
-    let disc = b * b - 4.0 * a * c;
-    if disc < 0.0 {
-        return WrapOutcome::NoWrap;
-    }
-    let sq = disc.sqrt();
-    let l1 = (-b + sq) / (2.0 * a);
-    let l2 = (-b - sq) / (2.0 * a);
-    if !(0.0 < l1 && l1 < 1.0 && 0.0 < l2 && l2 < 1.0) {
+    if !pierces(p1, p2, p2.length_squared(), r2) {
         return WrapOutcome::NoWrap;
     }
     let (mut r1, mut r2) = match closest_tangent_pair(p1, p2, radius) {
@@ -150,6 +127,25 @@ pub fn wrap_spherical_ellipsoid(
         r2,
         arc: ellipsoid_polyline_arc(r1, r2, radius),
     }
+}
+
+/// Whether the segment p1–p2 crosses the sphere of squared radius `r2`
+/// twice: both intersections of the line p2 + l·(p1 − p2) with l in (0, 1)
+/// (`s2` = |p2|²).
+#[inline(always)]
+fn pierces(p1: DVec3, p2: DVec3, s2: f64, r2: f64) -> bool {
+    let ri = p1 - p2;
+    let a = ri.dot(ri);
+    let b = 2.0 * p2.dot(ri);
+    let c = s2 - r2;
+    let disc = b * b - 4.0 * a * c;
+    if disc < 0.0 {
+        return false;
+    }
+    let sq = disc.sqrt();
+    let l1 = (-b + sq) / (2.0 * a);
+    let l2 = (-b - sq) / (2.0 * a);
+    0.0 < l1 && l1 < 1.0 && 0.0 < l2 && l2 < 1.0
 }
 
 /// The length OpenSim gives an ellipsoid's wrap arc between tangent points
