@@ -14,7 +14,9 @@ use crate::motion::{Motion, MotionConfig, Schedule};
 use crate::task::{Info, ResetOptions, RewardTerms, Task};
 use crate::{BoxSpace, EnvError};
 
-/// Order of the 27 observation elements (`"paper"`, `"jeyerl"`).
+/// Order of the paper's observation elements (`"paper"`, `"jeyerl"`): 27 on
+/// the paper's model; on another, the same blocks with each eye's muscles
+/// (the UPAT model: 21, its six muscles all on the right eye).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ObsLayout {
@@ -32,16 +34,17 @@ pub enum ObsLayout {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ObservationKind {
-    /// The paper's 27 elements in ground coordinates, ordered by [`ObsLayout`].
+    /// The paper's elements in ground coordinates, ordered by [`ObsLayout`].
     #[default]
     Paper,
-    /// 32 elements, 16 per eye (right, then left), each in the eye's own
+    /// 16 elements per eye on the paper's model (right, then left), each in the eye's own
     /// frame: the target's direction from the line of sight as horizontal
     /// and vertical angles (rad, positive towards the eye's +z and +y), the
     /// same two angles compressed as sign(e)·ln(1 + |e|/0.1°) (so that
     /// errors below a degree stay visible beside ones of tens of degrees),
-    /// the eye's three coordinates (rad) and their speeds (rad/s), and its
-    /// six activations (LR MR SR IR SO IO). Markov, unlike the paper's (which
+    /// the eye's three coordinates (rad) and their speeds (rad/s), and the
+    /// activations of its muscles (the paper's six: LR MR SR IR SO IO; none
+    /// for an eye that follows the other by constraint). Markov, unlike the paper's (which
     /// lacks the speeds), and independent of where the head is.
     Egocentric,
 }
@@ -283,10 +286,12 @@ impl FixationConfig {
 #[derive(Debug, Clone)]
 pub struct Fixation {
     pog: [usize; 2],
-    centre: [usize; 2],
+    centre: [Centre; 2],
     coords: [[usize; 3]; 2],
-    /// Muscle indices of r/l LR MR SR IR SO IO.
-    muscles: [[usize; 6]; 2],
+    /// Per eye, the muscles that act on it, in model order (the paper's: LR
+    /// MR SR IR SO IO; none for an eye that follows the other by
+    /// constraint).
+    muscles: [Vec<usize>; 2],
     /// Ground position of the target for coordinates (0, 0, 0), and the
     /// coordinate ranges (from the model's `ball` body, or the head frame).
     target_origin: DVec3,
@@ -317,6 +322,116 @@ fn signed_log(e: f64, s: f64) -> f64 {
 const EYE_SIDE: [&str; 2] = ["r", "l"];
 const MUSCLES: [&str; 6] = ["LR", "MR", "SR", "IR", "SO", "IO"];
 
+/// Where an eye's centre is read: its centre marker (the paper's model), or
+/// its joint's pivot, fixed in ground.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Centre {
+    Marker(usize),
+    Pivot(DVec3),
+}
+
+/// What the task reads of each eye (right, then left).
+struct Eyes {
+    pog: [usize; 2],
+    centre: [Centre; 2],
+    coords: [[usize; 3]; 2],
+    muscles: [Vec<usize>; 2],
+}
+
+impl Eyes {
+    /// The paper's names when the model has them (markers RPOG/REye,
+    /// coordinates r…/l…, muscles rLR … lIO); else any binocular model: its
+    /// two rotating joints, the right eye the one further along ground +z
+    /// (both models' convention), each eye's line of sight the first marker
+    /// on its globe away from the pivot, its muscles those whose path
+    /// touches the globe.
+    fn find(model: &Model) -> Result<Self, EnvError> {
+        let marker = |n: &str| model.marker_index(n);
+        if let (Some(rp), Some(lp), Some(rc), Some(lc)) = (
+            marker("RPOG"),
+            marker("LPOG"),
+            marker("REye"),
+            marker("LEye"),
+        ) {
+            let coord = |n: String| {
+                model
+                    .coordinate_index(&n)
+                    .ok_or_else(|| EnvError::Model(format!("coordinate {n}")))
+            };
+            let mut coords = [[0; 3]; 2];
+            let mut muscles = [Vec::new(), Vec::new()];
+            for (e, side) in EYE_SIDE.iter().enumerate() {
+                for (k, c) in ["in_ex_cyclotorsion", "ab_ad_duction", "infra_supra_duction"]
+                    .iter()
+                    .enumerate()
+                {
+                    coords[e][k] = coord(format!("{side}{c}"))?;
+                }
+                for m in MUSCLES {
+                    let name = format!("{side}{m}");
+                    muscles[e].push(
+                        model
+                            .muscle_index(&name)
+                            .ok_or_else(|| EnvError::Model(format!("muscle {name}")))?,
+                    );
+                }
+            }
+            return Ok(Self {
+                pog: [rp, lp],
+                centre: [Centre::Marker(rc), Centre::Marker(lc)],
+                coords,
+                muscles,
+            });
+        }
+        if model.joints.len() != 2 {
+            return Err(EnvError::Model(format!(
+                "two eyes (rotating joints), found {}",
+                model.joints.len()
+            )));
+        }
+        let mut order = [0, 1];
+        if model.joints[1].center().z > model.joints[0].center().z {
+            order = [1, 0];
+        }
+        let eye = |j: usize| -> Result<(usize, Centre, [usize; 3], Vec<usize>), EnvError> {
+            let joint = &model.joints[j];
+            let pivot_in_body = joint.body_to_m.translation;
+            let pog = model
+                .markers
+                .iter()
+                .position(|m| m.body == joint.body && (m.location - pivot_in_body).length() > 1e-6)
+                .ok_or_else(|| {
+                    EnvError::Model(format!(
+                        "a marker on {} away from its centre (the line of sight)",
+                        model.bodies[joint.body].name
+                    ))
+                })?;
+            let muscles = (0..model.muscles.len())
+                .filter(|&m| {
+                    model.muscles[m]
+                        .path
+                        .points
+                        .iter()
+                        .any(|p| p.body == joint.body)
+                })
+                .collect();
+            Ok((
+                pog,
+                Centre::Pivot(joint.center()),
+                joint.rotation_coords,
+                muscles,
+            ))
+        };
+        let (r, l) = (eye(order[0])?, eye(order[1])?);
+        Ok(Self {
+            pog: [r.0, l.0],
+            centre: [r.1, l.1],
+            coords: [r.2, l.2],
+            muscles: [r.3, l.3],
+        })
+    }
+}
+
 impl Fixation {
     /// The task on `model` with `config`: locates its markers, coordinates
     /// and muscles, and checks that the targets stay in the ball
@@ -330,34 +445,21 @@ impl Fixation {
         }
         config.precision.check()?;
         config.movement.check()?;
-        let marker = |n: &str| {
-            model
-                .marker_index(n)
-                .ok_or_else(|| EnvError::Model(format!("marker {n}")))
-        };
         let coord = |n: String| {
             model
                 .coordinate_index(&n)
                 .ok_or_else(|| EnvError::Model(format!("coordinate {n}")))
         };
-        let mut coords = [[0; 3]; 2];
-        let mut muscles = [[0; 6]; 2];
-        for (e, side) in EYE_SIDE.iter().enumerate() {
-            for (k, c) in ["in_ex_cyclotorsion", "ab_ad_duction", "infra_supra_duction"]
-                .iter()
-                .enumerate()
-            {
-                coords[e][k] = coord(format!("{side}{c}"))?;
-            }
-            for (k, m) in MUSCLES.iter().enumerate() {
-                let name = format!("{side}{m}");
-                muscles[e][k] = model
-                    .muscle_index(&name)
-                    .ok_or_else(|| EnvError::Model(format!("muscle {name}")))?;
-            }
-        }
-        let pog = [marker("RPOG")?, marker("LPOG")?];
-        let centre = [marker("REye")?, marker("LEye")?];
+        let Eyes {
+            pog,
+            centre,
+            coords,
+            muscles,
+        } = Eyes::find(model)?;
+        let centre_at = |d: &Data, c: Centre| match c {
+            Centre::Marker(m) => d.marker_position(model, m),
+            Centre::Pivot(p) => p,
+        };
         // The target: the `ball` body moved by its (locked) translation
         // coordinates along ground axes, as in the paper's code; without a
         // ball, a point in the head frame centred between the eyes.
@@ -378,8 +480,7 @@ impl Fixation {
             None => {
                 let mut d = Data::new(model);
                 d.refresh(model);
-                let mid = 0.5
-                    * (d.marker_position(model, centre[0]) + d.marker_position(model, centre[1]));
+                let mid = 0.5 * (centre_at(&d, centre[0]) + centre_at(&d, centre[1]));
                 (mid, [[0.25, 10.0], [-2.0, 2.0], [-2.0, 2.0]])
             }
         };
@@ -389,14 +490,14 @@ impl Fixation {
             let frame = |e: usize| -> Result<(usize, [DVec3; 3]), EnvError> {
                 let body = model.markers[pog[e]].body;
                 let rt = d.body_pose(body).0.transpose();
-                let at = |m: usize| d.marker_position(model, m);
-                let forward = (rt * (at(pog[e]) - at(centre[e]))).normalize_or_zero();
+                let forward = (rt * (d.marker_position(model, pog[e]) - centre_at(&d, centre[e])))
+                    .normalize_or_zero();
                 let up_ref = rt * DVec3::Y;
                 let up = (up_ref - up_ref.dot(forward) * forward).normalize_or_zero();
                 if forward == DVec3::ZERO || up == DVec3::ZERO {
                     return Err(EnvError::Model(format!(
-                        "a line of sight (marker {} away from {}, not vertical)",
-                        model.markers[pog[e]].name, model.markers[centre[e]].name
+                        "a line of sight (marker {} away from the eye's centre, not vertical)",
+                        model.markers[pog[e]].name
                     )));
                 }
                 Ok((body, [forward, up, forward.cross(up)]))
@@ -419,8 +520,7 @@ impl Fixation {
         let cyclopean = {
             let mut d = Data::new(model);
             d.refresh(model);
-            let mid =
-                0.5 * (d.marker_position(model, centre[0]) + d.marker_position(model, centre[1]));
+            let mid = 0.5 * (centre_at(&d, centre[0]) + centre_at(&d, centre[1]));
             (mid - target_origin).to_array()
         };
         Ok(Self {
@@ -467,15 +567,26 @@ impl Fixation {
         let at = |m: usize| data.marker_position(model, m);
         (
             [at(self.pog[0]), at(self.pog[1])],
-            [at(self.centre[0]), at(self.centre[1])],
+            [
+                self.centre_at(model, data, 0),
+                self.centre_at(model, data, 1),
+            ],
         )
+    }
+
+    /// Ground position of eye `e`'s centre, m.
+    fn centre_at(&self, model: &Model, data: &Data, e: usize) -> DVec3 {
+        match self.centre[e] {
+            Centre::Marker(m) => data.marker_position(model, m),
+            Centre::Pivot(p) => p,
+        }
     }
 
     /// The target's direction from eye `e`'s line of sight, in the eye's
     /// frame: (horizontal, vertical) angles, rad.
     fn gaze_error(&self, model: &Model, data: &Data, e: usize) -> (f64, f64) {
         let (body, [forward, up, right]) = self.eye_frame[e];
-        let centre = data.marker_position(model, self.centre[e]);
+        let centre = self.centre_at(model, data, e);
         let t = data.body_pose(body).0.transpose() * (self.target_at(data.time) - centre);
         let (f, u, r) = (t.dot(forward), t.dot(up), t.dot(right));
         (r.atan2(f), u.atan2(f.hypot(r)))
@@ -595,9 +706,15 @@ impl Fixation {
             d
         };
         for e in 0..2 {
-            let c = d.marker_position(model, self.centre[e]);
+            let c = self.centre_at(model, &d, e);
             let m = &model.markers[self.pog[e]];
-            let reach = m.location.length() + 1e-6;
+            let reach = match self.centre[e] {
+                Centre::Marker(_) => m.location.length(),
+                Centre::Pivot(_) => {
+                    let joint = model.joints.iter().find(|j| j.body == m.body);
+                    (m.location - joint.map_or(DVec3::ZERO, |j| j.body_to_m.translation)).length()
+                }
+            } + 1e-6;
             for (k, axis) in ["x", "y", "z"].iter().enumerate() {
                 low.push((c[k] - reach) as f32);
                 high.push((c[k] + reach) as f32);

@@ -848,3 +848,79 @@ fn motor_noise_scales_with_the_excitation_and_is_seeded() {
         );
     }
 }
+
+fn upat_model() -> Arc<ocular_model::Model> {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../models/upat/UPAT_Eye_Model_Passive_Pulleys_v4.osim");
+    Arc::new(ocular_model::load_osim(&p).unwrap())
+}
+
+#[test]
+fn the_upat_model_gives_spaces_that_follow_it() {
+    // Six muscles on the right eye; the left eye follows by constraint.
+    let model = upat_model();
+    let mut e = EyeEnv::new(model.clone(), FixationConfig::default()).unwrap();
+    assert_eq!(e.action_space().low.len(), 6);
+    let names = e.observation_space().names.clone();
+    // target 3, two lines of sight 6, two eyes' coordinates 6, six activations.
+    assert_eq!(names.len(), 21);
+    assert_eq!(names[3], "r_eye_marker.x");
+    assert_eq!(names[6], "l_eye_marker.x");
+    assert_eq!(names[9], "r_eye_add_abd");
+    assert_eq!(names[12], "l_eye_add_abd");
+    assert_eq!(names[15], "r_Lateral_Rectus.activation");
+    let (obs, info) = e
+        .reset(
+            Some(3),
+            Some(&ResetOptions {
+                offset: Some([0.1, -0.2]),
+                ..Default::default()
+            }),
+        )
+        .unwrap();
+    // Target 1 m ahead of the point between the eyes (z = 0 and −0.062), offset.
+    let expect = [1.0, 0.1, -0.031 - 0.2, 0.3, 0.0, 0.0, 0.3, 0.0, -0.062];
+    for (i, v) in expect.iter().enumerate() {
+        assert!(close(obs[i], *v, 1e-6), "{}: {} vs {v}", names[i], obs[i]);
+    }
+    let to = |c: f64| glam::DVec3::new(1.0, 0.1, -0.031 - 0.2 - c);
+    let dev = to(0.0).angle_between(glam::DVec3::X).to_degrees();
+    assert!(
+        (info.deviation_deg[0] - dev).abs() < 1e-6,
+        "{:?}",
+        info.deviation_deg
+    );
+    let dev_l = to(-0.062).angle_between(glam::DVec3::X).to_degrees();
+    assert!((info.deviation_deg[1] - dev_l).abs() < 1e-6);
+    // Moving: the left eye turns with the right, observations in the space.
+    let space = e.observation_space().clone();
+    let mut u = [0.05; 6];
+    u[0] = 0.6; // lateral rectus: abduction
+    let mut last = Vec::new();
+    for _ in 0..20 {
+        last = e.step(&u).unwrap().obs;
+        for (i, v) in last.iter().enumerate() {
+            assert!(
+                v.is_finite() && *v >= space.low[i] && *v <= space.high[i],
+                "{}",
+                names[i]
+            );
+        }
+    }
+    assert!(last[9].abs() > 1e-3, "the right eye turned: {}", last[9]);
+    assert_eq!(last[9], last[12], "the left eye follows");
+    let mut ego = EyeEnv::new(
+        model,
+        FixationConfig {
+            observation: ObservationKind::Egocentric,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let names = &ego.observation_space().names;
+    // Per eye 4 errors, 3 coordinates, 3 speeds; the right eye's 6 activations.
+    assert_eq!(names.len(), 16 + 10);
+    assert_eq!(names[16], "l.gaze_error.horizontal");
+    ego.reset(Some(1), None).unwrap();
+    assert!(ego.step(&u).unwrap().obs.iter().all(|v| v.is_finite()));
+}
