@@ -115,10 +115,17 @@ pub fn run(args: &Args) -> Result<()> {
     for &(n, k) in &coords {
         println!("{n:<24} {:>10.4}", s.q[k].to_degrees());
     }
-    println!("{:<8} {:>12} {:>12}", "muscle", "activation", "force (N)");
+    let w = model
+        .muscles
+        .iter()
+        .map(|m| m.name.len())
+        .max()
+        .unwrap_or(0)
+        .max(8);
+    println!("{:<w$} {:>12} {:>12}", "muscle", "activation", "force (N)");
     for (i, m) in model.muscles.iter().enumerate() {
         println!(
-            "{:<8} {:>12.6} {:>12.6}",
+            "{:<w$} {:>12.6} {:>12.6}",
             m.name, s.activations[i], s.forces_n[i]
         );
     }

@@ -155,32 +155,24 @@ enum GazeMarker {
     Tip { tip: String, pivot: glam::DVec3 },
 }
 
-fn gaze_markers(model: &Model) -> Vec<GazeMarker> {
-    let has = |n: &str| model.marker_index(n).is_some();
-    if ["REye", "RPOG", "LEye", "LPOG"].iter().all(|n| has(n)) {
-        return ["R", "L"]
-            .iter()
-            .map(|e| GazeMarker::Pair {
-                centre: format!("{e}Eye"),
-                tip: format!("{e}POG"),
-            })
-            .collect();
-    }
-    model
-        .joints
+fn gaze_markers(model: &Model) -> Result<Vec<GazeMarker>> {
+    Ok(model
+        .lines_of_sight()?
         .iter()
-        .filter_map(|j| {
-            let pivot_in_body = j.body_to_m.translation;
-            model
-                .markers
-                .iter()
-                .find(|m| m.body == j.body && (m.location - pivot_in_body).length() > 1e-6)
-                .map(|m| GazeMarker::Tip {
-                    tip: m.name.clone(),
-                    pivot: j.center(),
-                })
+        .map(|l| {
+            let tip = model.markers[l.pog].name.clone();
+            match l.centre_marker {
+                Some(c) => GazeMarker::Pair {
+                    centre: model.markers[c].name.clone(),
+                    tip,
+                },
+                None => GazeMarker::Tip {
+                    tip,
+                    pivot: model.joints[l.joint].center(),
+                },
+            }
         })
-        .collect()
+        .collect())
 }
 
 fn gaze(h: &[String], row: &[f64], g: &GazeMarker) -> Result<glam::DVec3> {
@@ -268,10 +260,7 @@ pub fn compare(
     let orientation = |row: &[f64], j: usize, cols: &[usize; 3]| {
         model.joints[j].rotation_fm(glam::DVec3::from_array(cols.map(|i| row[i])))
     };
-    let gazes = gaze_markers(model);
-    if gazes.is_empty() {
-        bail!("the model has no marker on a globe away from its centre to read the gaze from");
-    }
+    let gazes = gaze_markers(model)?;
     let pole_cos = POLE_DEG.to_radians().sin();
     let pole_row = rr
         .iter()

@@ -151,7 +151,23 @@ impl<'m> FixationController<'m> {
                 w_ground += rotation_vector(later * want.transpose()) / H;
             }
             let w = joint.ground_to_f.rotation.transpose() * w_ground;
-            command[b..b + 3].copy_from_slice(&w.to_array());
+            // The plant's speeds: ω_F for Euler angles, q̇ = H⁻¹·ω_F for a
+            // CustomJoint; a follower's come from its leader's.
+            let speeds = match (&joint.rotation, joint.follows) {
+                (_, Some(_)) => DVec3::ZERO,
+                (ocular_model::JointRotation::EulerXyz, None) => w,
+                (ocular_model::JointRotation::Axes(axes), None) => {
+                    let qj = DVec3::new(q[b], q[b + 1], q[b + 2]);
+                    let h = axes.kinematics(qj).velocity_map(axes, DVec3::ZERO).0;
+                    if h.determinant().abs() < 1e-9 {
+                        return Err(ControlError::Pose(
+                            "the joint's angles are singular (gimbal lock)".into(),
+                        ));
+                    }
+                    h.inverse() * w
+                }
+            };
+            command[b..b + 3].copy_from_slice(&speeds.to_array());
         }
         let mut probe = data.clone();
         let statics = self

@@ -19,15 +19,14 @@ pub struct GazePose {
     pub gaze_error_rad: [f64; 2],
 }
 
-/// Markers of an eye's line of sight in the paper's model: centre, point of gaze.
-const EYES: [(&str, &str); 2] = [("REye", "RPOG"), ("LEye", "LPOG")];
-
 /// The pose of both eyes fixating `target` (ground, m): each eye's line of
-/// sight (from its centre marker to its point-of-gaze marker: `REye` →
+/// sight ([`ocular_model::Model::lines_of_sight`]: the paper's `REye` →
 /// `RPOG`, `LEye` → `LPOG`) through the target, reached from the primary
 /// position (every coordinate at zero) by a rotation about an axis
 /// perpendicular to the primary line of sight. Every other DoF stays at
-/// its coordinate's default value.
+/// its coordinate's default value. An eye that follows the other by
+/// coupling constraints (the UPAT model's left eye) takes the pose the
+/// coupling gives it, and its gaze error is what that leaves.
 pub fn gaze_pose(model: &Model, target: DVec3) -> Result<GazePose, ControlError> {
     if !target.is_finite() {
         return Err(ControlError::Target("the target is not finite".into()));
@@ -40,28 +39,43 @@ pub fn gaze_pose(model: &Model, target: DVec3) -> Result<GazePose, ControlError>
     }
     let mut rotations = [DVec3::ZERO; 2];
     let mut gaze_error_rad = [0.0; 2];
-    for (e, (centre, pog)) in EYES.iter().enumerate() {
-        let marker = |n: &str| {
-            model
-                .marker_index(n)
-                .map(|i| &model.markers[i])
-                .ok_or_else(|| ControlError::Model(format!("marker {n}")))
-        };
-        let (c, p) = (marker(centre)?, marker(pog)?);
-        if c.body != p.body {
-            return Err(ControlError::Model(format!(
-                "markers {centre} and {pog} on one body"
-            )));
-        }
-        let j = model
-            .joints
-            .iter()
-            .position(|j| j.body == c.body)
-            .ok_or_else(|| ControlError::Model(format!("rotating joint for marker {centre}")))?;
-        let joint = &model.joints[j];
+    let los = model
+        .lines_of_sight()
+        .map_err(|e| ControlError::Model(e.to_string().replacen("the model has no ", "", 1)))?;
+    // Leaders first: a follower's pose comes from its leader's.
+    let mut eyes = [0, 1];
+    eyes.sort_by_key(|&e| model.joints[los[e].joint].follows.is_some());
+    for e in eyes {
+        let line = &los[e];
+        let joint = &model.joints[line.joint];
+        let centre = line.centre_marker.map_or_else(
+            || model.bodies[joint.body].name.clone(),
+            |m| model.markers[m].name.clone(),
+        );
+        let (c_loc, p_loc) = (line.centre, model.markers[line.pog].location);
         let pose = |q: DVec3| joint.body_pose(q);
         let rest = pose(DVec3::ZERO);
-        let (c0, p0) = (rest.apply(c.location), rest.apply(p.location));
+        if joint.follows.is_some() {
+            let mut qe = DVec3::ZERO;
+            for (k, &ci) in joint.rotation_coords.iter().enumerate() {
+                let cp = model.coordinates[ci]
+                    .coupling
+                    .as_ref()
+                    .ok_or_else(|| ControlError::Model(format!("coupling of {centre}")))?;
+                let ind = &model.coordinates[cp.independent];
+                let x = ind.dof.map_or(ind.default_value, |d| q[d]);
+                qe[k] = cp.scale * cp.function.value(x);
+                if let Some(dof) = model.coordinates[ci].dof {
+                    q[dof] = qe[k];
+                }
+            }
+            let now = pose(qe);
+            let los = now.apply(p_loc) - now.apply(c_loc);
+            gaze_error_rad[e] = angle(los, target - now.apply(c_loc));
+            rotations[e] = rotation_vector(now.rotation * rest.rotation.transpose());
+            continue;
+        }
+        let (c0, p0) = (rest.apply(c_loc), rest.apply(p_loc));
         let f0 = (p0 - c0).normalize_or_zero();
         let to_target = target - c0;
         if f0 == DVec3::ZERO || to_target.dot(f0) <= 0.0 {
@@ -76,7 +90,7 @@ pub fn gaze_pose(model: &Model, target: DVec3) -> Result<GazePose, ControlError>
         let mut rot = DQuat::IDENTITY;
         let mut aim = DVec3::ZERO;
         for _ in 0..20 {
-            let centre_now = pose_from_rotation(joint, rest, rot).apply(c.location);
+            let centre_now = pose_from_rotation(joint, rest, rot).apply(c_loc);
             let t = (target - centre_now).normalize_or_zero();
             if (t - aim).length() < 1e-15 {
                 break;
@@ -103,8 +117,8 @@ pub fn gaze_pose(model: &Model, target: DVec3) -> Result<GazePose, ControlError>
             }
         }
         let now = pose(qe);
-        let los = now.apply(p.location) - now.apply(c.location);
-        let t = target - now.apply(c.location);
+        let los = now.apply(p_loc) - now.apply(c_loc);
+        let t = target - now.apply(c_loc);
         gaze_error_rad[e] = angle(los, t);
         rotations[e] = rotation_vector(now.rotation * rest.rotation.transpose());
     }
@@ -157,6 +171,9 @@ fn pose_from_rotation(
 /// M₂₂ = cos q₁ cos q₂, M₀₁ = −cos q₂ sin q₃, M₀₀ = cos q₂ cos q₃.
 fn solve_angles(joint: &ocular_model::RotatingJoint, want: DMat3) -> Result<DVec3, ControlError> {
     let m = joint.ground_to_f.rotation.transpose() * want * joint.body_to_m.rotation;
+    if let ocular_model::JointRotation::Axes(axes) = &joint.rotation {
+        return solve_axes(axes, m);
+    }
     // Element (row r, column c); glam's matrices are column-major.
     let at = |r: usize, c: usize| m.col(c)[r];
     let cos_q2 = at(1, 2).hypot(at(2, 2));
@@ -169,6 +186,34 @@ fn solve_angles(joint: &ocular_model::RotatingJoint, want: DMat3) -> Result<DVec
         (-at(1, 2)).atan2(at(2, 2)),
         at(0, 2).atan2(cos_q2),
         (-at(0, 1)).atan2(at(0, 0)),
+    ))
+}
+
+/// A CustomJoint's coordinates whose R_FM is `m`, by Newton's method on
+/// the rotation error: ω_F = H·q̇, so a small rotation e (in F) is
+/// H·δq.
+fn solve_axes(axes: &ocular_model::RotationAxes, m: DMat3) -> Result<DVec3, ControlError> {
+    let mut q = DVec3::ZERO;
+    for _ in 0..50 {
+        let k = axes.kinematics(q);
+        let e = rotation_vector(m * k.rotation.transpose());
+        if e.length() < 1e-14 {
+            return Ok(q);
+        }
+        let h = k.velocity_map(axes, DVec3::ZERO).0;
+        if h.determinant().abs() < 1e-9 {
+            return Err(ControlError::Target(
+                "the joint's angles are singular (gimbal lock) at this gaze".into(),
+            ));
+        }
+        q += h.inverse() * e;
+    }
+    let k = axes.kinematics(q);
+    if rotation_vector(m * k.rotation.transpose()).length() < 1e-10 {
+        return Ok(q);
+    }
+    Err(ControlError::Target(
+        "no joint angles give this orientation".into(),
     ))
 }
 

@@ -4,7 +4,6 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
-use glam::DVec3;
 use ocular_model::Model;
 use ocular_sim::Data;
 
@@ -151,18 +150,7 @@ impl<'m> StaticOptimizer<'m> {
         s[2 * nd..2 * nd + a.len()].copy_from_slice(a);
         data.set_state(&s)?;
         data.set_excitations(model, a)?;
-        let d = data.state_derivative(model);
-        let mut tau = vec![0.0; nd];
-        for joint in &model.joints {
-            let b = joint.first_dof;
-            let r_fb = joint.ground_to_f.rotation.transpose() * data.body_pose(joint.body).0;
-            let inertia = r_fb * joint.pivot_inertia * r_fb.transpose();
-            let w = DVec3::new(u[b], u[b + 1], u[b + 2]);
-            let t = inertia * DVec3::new(d[nd + b], d[nd + b + 1], d[nd + b + 2])
-                + w.cross(inertia * w);
-            tau[b..b + 3].copy_from_slice(&t.to_array());
-        }
-        Ok(tau)
+        Ok(data.net_generalized_forces(model))
     }
 
     /// The least-effort activations holding pose `q` (rad, every DoF) at rest.
@@ -312,6 +300,10 @@ impl<'m> StaticOptimizer<'m> {
             let (g, rhs, bounds) = self.problem(data, q, &u)?;
             let mut again = false;
             for j in 0..nj {
+                // A follower's moments are its leader's (its rows are 0).
+                if model.joints[j].follows.is_some() {
+                    done[j] = Some(Vec::new());
+                }
                 if done[j].is_some() {
                     continue;
                 }
@@ -772,6 +764,7 @@ mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used)]
 
     use super::*;
+    use glam::DVec3;
 
     /// On the plant's own problems (25 targets over the training range, at
     /// rest and turning) the active-set method settles and agrees with the

@@ -339,20 +339,25 @@ struct Eyes {
 }
 
 impl Eyes {
-    /// The paper's names when the model has them (markers RPOG/REye,
-    /// coordinates r…/l…, muscles rLR … lIO); else any binocular model: its
-    /// two rotating joints, the right eye the one further along ground +z
-    /// (both models' convention), each eye's line of sight the first marker
-    /// on its globe away from the pivot, its muscles those whose path
-    /// touches the globe.
+    /// The eyes' lines of sight ([`Model::lines_of_sight`]); the paper's
+    /// coordinate and muscle names when the model has them (r…/l…, rLR …
+    /// lIO); else each eye's joint coordinates and the muscles whose path
+    /// touches its globe, in model order.
     fn find(model: &Model) -> Result<Self, EnvError> {
-        let marker = |n: &str| model.marker_index(n);
-        if let (Some(rp), Some(lp), Some(rc), Some(lc)) = (
-            marker("RPOG"),
-            marker("LPOG"),
-            marker("REye"),
-            marker("LEye"),
-        ) {
+        let los = model
+            .lines_of_sight()
+            .map_err(|e| EnvError::Model(e.to_string()))?;
+        let centre = los.map(|l| match l.centre_marker {
+            Some(m) => Centre::Marker(m),
+            None => Centre::Pivot(model.joints[l.joint].center()),
+        });
+        let pog = los.map(|l| l.pog);
+        let paper = EYE_SIDE.iter().all(|side| {
+            model
+                .coordinate_index(&format!("{side}ab_ad_duction"))
+                .is_some()
+        });
+        if paper {
             let coord = |n: String| {
                 model
                     .coordinate_index(&n)
@@ -377,36 +382,15 @@ impl Eyes {
                 }
             }
             return Ok(Self {
-                pog: [rp, lp],
-                centre: [Centre::Marker(rc), Centre::Marker(lc)],
+                pog,
+                centre,
                 coords,
                 muscles,
             });
         }
-        if model.joints.len() != 2 {
-            return Err(EnvError::Model(format!(
-                "two eyes (rotating joints), found {}",
-                model.joints.len()
-            )));
-        }
-        let mut order = [0, 1];
-        if model.joints[1].center().z > model.joints[0].center().z {
-            order = [1, 0];
-        }
-        let eye = |j: usize| -> Result<(usize, Centre, [usize; 3], Vec<usize>), EnvError> {
-            let joint = &model.joints[j];
-            let pivot_in_body = joint.body_to_m.translation;
-            let pog = model
-                .markers
-                .iter()
-                .position(|m| m.body == joint.body && (m.location - pivot_in_body).length() > 1e-6)
-                .ok_or_else(|| {
-                    EnvError::Model(format!(
-                        "a marker on {} away from its centre (the line of sight)",
-                        model.bodies[joint.body].name
-                    ))
-                })?;
-            let muscles = (0..model.muscles.len())
+        let of_eye = |l: &ocular_model::LineOfSight| {
+            let joint = &model.joints[l.joint];
+            let muscles: Vec<usize> = (0..model.muscles.len())
                 .filter(|&m| {
                     model.muscles[m]
                         .path
@@ -415,19 +399,14 @@ impl Eyes {
                         .any(|p| p.body == joint.body)
                 })
                 .collect();
-            Ok((
-                pog,
-                Centre::Pivot(joint.center()),
-                joint.rotation_coords,
-                muscles,
-            ))
+            (joint.rotation_coords, muscles)
         };
-        let (r, l) = (eye(order[0])?, eye(order[1])?);
+        let (r, l) = (of_eye(&los[0]), of_eye(&los[1]));
         Ok(Self {
-            pog: [r.0, l.0],
-            centre: [r.1, l.1],
-            coords: [r.2, l.2],
-            muscles: [r.3, l.3],
+            pog,
+            centre,
+            coords: [r.0, l.0],
+            muscles: [r.1, l.1],
         })
     }
 }

@@ -92,6 +92,9 @@ pub enum ModelError {
         /// What is wrong with the expression.
         source: Box<crate::expr::ExprError>,
     },
+    /// The model lacks what a task or tool reads (its eyes' lines of sight).
+    #[error("the model has no {0}")]
+    Missing(String),
     /// A curve's parameters do not define a valid curve.
     #[error("curve {curve}: {why}")]
     InvalidCurve {

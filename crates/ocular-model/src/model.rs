@@ -511,7 +511,84 @@ impl Muscle {
     }
 }
 
+/// An eye's line of sight: from its centre through its point-of-gaze
+/// marker, both fixed in the globe.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LineOfSight {
+    /// The globe's rotating joint.
+    pub joint: usize,
+    /// The point-of-gaze marker.
+    pub pog: usize,
+    /// The centre marker (the paper's `REye`, `LEye`), or `None` for the
+    /// joint's pivot.
+    pub centre_marker: Option<usize>,
+    /// The centre in the globe's body frame, m.
+    pub centre: DVec3,
+}
+
 impl Model {
+    /// The two eyes' lines of sight, right then left: the paper's markers
+    /// (`REye` → `RPOG`, `LEye` → `LPOG`) when the model has them; else its
+    /// two rotating joints, the right eye the one further along ground +z
+    /// (the paper's and the UPAT model's convention), each from its pivot
+    /// through the first marker on its globe away from the pivot.
+    pub fn lines_of_sight(&self) -> Result<[LineOfSight; 2], crate::ModelError> {
+        let missing = |what: String| crate::ModelError::Missing(what);
+        let joint_of = |body: usize| self.joints.iter().position(|j| j.body == body);
+        let named = ["REye", "RPOG", "LEye", "LPOG"].map(|n| self.marker_index(n));
+        if let [Some(rc), Some(rp), Some(lc), Some(lp)] = named {
+            let eye = |c: usize, p: usize| {
+                let (mc, mp) = (&self.markers[c], &self.markers[p]);
+                let joint = joint_of(mc.body)
+                    .filter(|_| mc.body == mp.body)
+                    .ok_or_else(|| {
+                        missing(format!(
+                            "rotating globe carrying both markers {} and {}",
+                            mc.name, mp.name
+                        ))
+                    })?;
+                Ok(LineOfSight {
+                    joint,
+                    pog: p,
+                    centre_marker: Some(c),
+                    centre: mc.location,
+                })
+            };
+            return Ok([eye(rc, rp)?, eye(lc, lp)?]);
+        }
+        if self.joints.len() != 2 {
+            return Err(missing(format!(
+                "two eyes: it has {} rotating joints",
+                self.joints.len()
+            )));
+        }
+        let mut order = [0, 1];
+        if self.joints[1].center().z > self.joints[0].center().z {
+            order = [1, 0];
+        }
+        let eye = |j: usize| {
+            let joint = &self.joints[j];
+            let pivot = joint.body_to_m.translation;
+            let pog = self
+                .markers
+                .iter()
+                .position(|m| m.body == joint.body && (m.location - pivot).length() > 1e-6)
+                .ok_or_else(|| {
+                    missing(format!(
+                        "marker on {} away from its centre (the line of sight)",
+                        self.bodies[joint.body].name
+                    ))
+                })?;
+            Ok(LineOfSight {
+                joint: j,
+                pog,
+                centre_marker: None,
+                centre: pivot,
+            })
+        };
+        Ok([eye(order[0])?, eye(order[1])?])
+    }
+
     /// Number of rotational degrees of freedom (3 per rotating joint).
     pub fn dof_count(&self) -> usize {
         3 * self.joints.len()

@@ -313,6 +313,14 @@ pub fn render(s: &FrameState) -> Image {
         Point::new(FRONT_WIDTH as i32 + 8, 28),
         dark,
     );
+    // Names of up to four characters (the paper's rLR …) beside their bars,
+    // longer ones above them.
+    let beside = s.activations.iter().all(|(n, _)| n.chars().count() <= 4);
+    let (bar_x, bar_dy, bar_w, bar_h) = if beside {
+        (x0, 0, 110, 10)
+    } else {
+        (FRONT_WIDTH as i32 + 8, 11, 140, 8)
+    };
     for (i, (name, a)) in s.activations.iter().enumerate() {
         let y = 48 + 21 * i as i32;
         text(
@@ -321,17 +329,17 @@ pub fn render(s: &FrameState) -> Image {
             Point::new(FRONT_WIDTH as i32 + 8, y + 8),
             dark,
         );
-        let _ = Rectangle::new(Point::new(x0, y), Size::new(110, 10))
+        let _ = Rectangle::new(Point::new(bar_x, y + bar_dy), Size::new(bar_w, bar_h))
             .into_styled(style(grey, 1, None))
             .draw(&mut img);
-        let w = (a.clamp(0.0, 1.0) * 110.0).round() as u32;
+        let w = (a.clamp(0.0, 1.0) * bar_w as f64).round() as u32;
         if w > 0 {
             let colour = if name.starts_with('r') {
                 colours[0]
             } else {
                 colours[1]
             };
-            let _ = Rectangle::new(Point::new(x0, y), Size::new(w, 10))
+            let _ = Rectangle::new(Point::new(bar_x, y + bar_dy), Size::new(w, bar_h))
                 .into_styled(PrimitiveStyle::with_fill(colour))
                 .draw(&mut img);
         }

@@ -104,13 +104,55 @@ impl Data {
         let mut torque = vec![DVec3::ZERO; model.joints.len()];
         let mut gen = vec![0.0; nd];
         accumulate_tension(model, &self.bodies, &nodes, 1.0, &mut torque, &mut gen);
+        let moment_f = |l: usize| model.joints[l].ground_to_f.rotation.transpose() * torque[l];
         for (j, joint) in model.joints.iter().enumerate() {
-            let t = joint.ground_to_f.rotation.transpose() * torque[j];
-            for k in 0..3 {
-                out[3 * j + k] = t[k] + gen[3 * j + k];
-            }
+            let t = match (&joint.rotation, joint.follows) {
+                (JointRotation::EulerXyz, _) => {
+                    let t = moment_f(j);
+                    DVec3::new(t.x + gen[3 * j], t.y + gen[3 * j + 1], t.z + gen[3 * j + 2])
+                }
+                // A follower's forces act on its leader's speeds.
+                (JointRotation::Axes(_), Some(_)) => DVec3::ZERO,
+                (JointRotation::Axes(_), None) => leader_force(self, j, moment_f, |l| {
+                    DVec3::new(gen[3 * l], gen[3 * l + 1], gen[3 * l + 2])
+                }),
+            };
+            out[3 * j..3 * j + 3].copy_from_slice(&t.to_array());
         }
         out
+    }
+
+    /// The net generalised force on every DoF at the current state and
+    /// excitations, what accelerates the plant (zero where it is balanced):
+    /// for a FreeJoint or BallJoint I·u̇ + u × I·u about its parent frame's
+    /// axes (N·m); for a CustomJoint M·u̇ plus the inertial force, in the
+    /// reduced coordinates of it and its followers (a follower's entries
+    /// are 0). Also refreshes the output caches.
+    pub fn net_generalized_forces(&mut self, model: &Model) -> Vec<f64> {
+        let d = self.state_derivative(model);
+        let nd = self.c.n_dof;
+        let u = &self.state[nd..2 * nd];
+        let mut tau = vec![0.0; nd];
+        for (j, joint) in model.joints.iter().enumerate() {
+            let b = joint.first_dof;
+            let udot = DVec3::new(d[nd + b], d[nd + b + 1], d[nd + b + 2]);
+            let t = match (&joint.rotation, joint.follows) {
+                (JointRotation::EulerXyz, _) => {
+                    let r_fb =
+                        joint.ground_to_f.rotation.transpose() * self.bodies[joint.body].rotation;
+                    let inertia = r_fb * joint.pivot_inertia * r_fb.transpose();
+                    let w = DVec3::new(u[b], u[b + 1], u[b + 2]);
+                    inertia * udot + w.cross(inertia * w)
+                }
+                (JointRotation::Axes(_), Some(_)) => DVec3::ZERO,
+                (JointRotation::Axes(_), None) => {
+                    let (m, inertial) = reduced_inertia(model, self, j);
+                    m * udot + inertial
+                }
+            };
+            tau[b..b + 3].copy_from_slice(&t.to_array());
+        }
+        tau
     }
 
     /// Every muscle's moment arms (model order; each as in
@@ -627,33 +669,61 @@ fn joint_inertia_and_moment(model: &Model, d: &Data, j: usize) -> (DMat3, DVec3)
     )
 }
 
-/// Accelerations of a CustomJoint and of the joints that follow it, in
-/// reduced coordinates: M·u̇ = Σ Aᵀ(τ − ω×Iω − I·(ω̇ at u̇ = 0)) + Σ Pᵀ·Q over
-/// the leader (A = h, P = 1) and its followers (A = h·P), M = Σ Aᵀ·I·A.
-/// The same as OpenSim's Lagrange multipliers for a constraint that holds.
-#[inline(always)]
-fn custom_accelerations(model: &Model, d: &Data, j: usize, out: &mut [f64]) {
-    let nd = d.c.n_dof;
-    let b = 3 * j;
-    let gen = |out: &[f64], b: usize| DVec3::new(out[nd + b], out[nd + b + 1], out[nd + b + 2]);
+/// The generalised force on CustomJoint `j`'s speeds (its own and its
+/// followers' mapped through A = h·P, P): from `moment_f(l)`, the moment
+/// about joint l's pivot in its F, and `gen(l)`, the mobility forces on
+/// joint l's speeds.
+#[inline]
+fn leader_force(
+    d: &Data,
+    j: usize,
+    moment_f: impl Fn(usize) -> DVec3,
+    gen: impl Fn(usize) -> DVec3,
+) -> DVec3 {
     let jk = &d.joint_kin[j];
-    let (i_f, tau) = joint_inertia_and_moment(model, d, j);
+    let mut f = jk.h.transpose() * moment_f(j) + gen(j);
+    for &l in &d.c.followers[j] {
+        let fk = &d.joint_kin[l];
+        f += (fk.h * fk.p).transpose() * moment_f(l) + fk.p.transpose() * gen(l);
+    }
+    f
+}
+
+/// CustomJoint `j` with its followers in reduced coordinates: the mass
+/// matrix M = Σ Aᵀ·I·A and the inertial force Σ Aᵀ(ω×Iω + I·ω̇₀) (ω̇₀: the
+/// angular acceleration at u̇ = 0), so that M·u̇ = applied − inertial.
+#[inline]
+fn reduced_inertia(model: &Model, d: &Data, j: usize) -> (DMat3, DVec3) {
+    let jk = &d.joint_kin[j];
+    let (i_f, _) = joint_inertia_and_moment(model, d, j);
     let w = jk.h * jk.u;
     let ht = jk.h.transpose();
     let mut m = ht * i_f * jk.h;
-    let mut rhs = ht * (tau - w.cross(i_f * w) - i_f * jk.bias) + gen(out, b);
+    let mut inertial = ht * (w.cross(i_f * w) + i_f * jk.bias);
     for &l in &d.c.followers[j] {
         let fk = &d.joint_kin[l];
-        let (i_l, tau_l) = joint_inertia_and_moment(model, d, l);
+        let (i_l, _) = joint_inertia_and_moment(model, d, l);
         let a = fk.h * fk.p;
         let w_l = fk.h * fk.u;
         let at = a.transpose();
         m += at * i_l * a;
-        let wdot0 = fk.h * fk.p_bias + fk.bias;
-        rhs +=
-            at * (tau_l - w_l.cross(i_l * w_l) - i_l * wdot0) + fk.p.transpose() * gen(out, 3 * l);
+        inertial += at * (w_l.cross(i_l * w_l) + i_l * (fk.h * fk.p_bias + fk.bias));
     }
-    let udot = m.inverse() * rhs;
+    (m, inertial)
+}
+
+/// Accelerations of a CustomJoint and of the joints that follow it, in
+/// reduced coordinates (see [`reduced_inertia`]): the same as OpenSim's
+/// Lagrange multipliers for a constraint that holds.
+#[inline(always)]
+fn custom_accelerations(model: &Model, d: &Data, j: usize, out: &mut [f64]) {
+    let nd = d.c.n_dof;
+    let b = 3 * j;
+    let gen = |l: usize| DVec3::new(out[nd + 3 * l], out[nd + 3 * l + 1], out[nd + 3 * l + 2]);
+    let applied = leader_force(d, j, |l| joint_inertia_and_moment(model, d, l).1, gen);
+    let (m, inertial) = reduced_inertia(model, d, j);
+    let udot = m.inverse() * (applied - inertial);
+    let jk = &d.joint_kin[j];
     for k in 0..3 {
         out[b + k] = jk.u[k];
         out[nd + b + k] = udot[k];
