@@ -178,6 +178,25 @@ def test_fixation_env_runs_a_model_with_elastic_tendons() -> None:
     assert np.all(np.isfinite(obs)) and np.isfinite(reward)
 
 
+def test_the_upat_model_gives_spaces_that_follow_it() -> None:
+    # Six muscles on the right eye, the left eye coupled to it.
+    upat = str(ROOT / "models" / "upat" / "UPAT_Eye_Model_Passive_Pulleys_v4.osim")
+    env = gym.make("ocular/Fixation-v0", model=upat, render_mode="rgb_array")
+    check_env(env.unwrapped)
+    assert env.observation_space.shape == (21,) and env.action_space.shape == (6,)
+    obs, _ = env.reset(seed=2)
+    a = np.full(6, 0.05, dtype=np.float32)
+    a[0] = 0.6
+    for _ in range(20):
+        obs, reward, _, _, info = env.step(a)
+    assert np.all(np.isfinite(obs)) and np.isfinite(reward)
+    # The right eye turned (r_eye_add_abd) and the left followed.
+    assert abs(obs[9]) > 1e-3 and obs[9] == obs[12]
+    assert env.render().shape[2] == 3
+    ego = gym.make("ocular/Fixation-v0", model=upat, observation="egocentric")
+    assert ego.observation_space.shape == (26,)
+
+
 def test_bad_inputs_raise_typed_errors() -> None:
     env = ocular.FixationEnv()
     with pytest.raises(ocular.ResetNeeded):
