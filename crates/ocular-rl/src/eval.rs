@@ -79,6 +79,7 @@ pub fn run_episode(
 }
 
 fn env_for(model: &Arc<Model>, policy: &Policy, max_steps: usize) -> Result<EyeEnv, RlError> {
+    crate::check_muscles(model)?;
     EyeEnv::new(
         model.clone(),
         FixationConfig {

@@ -74,3 +74,19 @@ pub fn flush_denormals() {
         }
     }
 }
+
+/// ocular's learners and policies act on the paper's 12 muscles
+/// ([`nets::ACT_DIM`]); a model with another count (the UPAT model's 6) is
+/// refused up front. Its environment, controllers and Python environments
+/// follow the model; SB3 or RLlib train on them.
+pub fn check_muscles(model: &ocular_model::Model) -> Result<(), RlError> {
+    let n = model.muscles.len();
+    if n == nets::ACT_DIM {
+        return Ok(());
+    }
+    Err(RlError::Config(format!(
+        "ocular's learners act on {} muscles; model '{}' has {n} (its environment, controllers and Python environments follow it: train it with SB3 or RLlib)",
+        nets::ACT_DIM,
+        model.name
+    )))
+}

@@ -554,6 +554,7 @@ impl Trainer {
     /// Starts a new run in `dir` (created; it must not hold a run already).
     pub fn start(config: TrainConfig, model: Arc<Model>, dir: &Path) -> Result<Self, RlError> {
         config.validate()?;
+        crate::check_muscles(&model)?;
         if dir.join("checkpoint").exists() || dir.join("log.jsonl").exists() {
             return Err(RlError::Config(format!(
                 "{} already holds a training run; use --resume or another --out",
@@ -889,6 +890,7 @@ impl Trainer {
 }
 
 fn make_envs(model: &Arc<Model>, config: &TrainConfig) -> Result<Vec<EyeEnv>, RlError> {
+    crate::check_muscles(model)?;
     let fixation = config.task.fixation()?;
     (0..config.num_envs)
         .map(|_| {
