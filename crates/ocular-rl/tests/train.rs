@@ -384,7 +384,9 @@ fn a_model_with_other_than_twelve_muscles_is_refused_before_the_run_starts() {
         .join("../../models/upat/UPAT_Eye_Model_Passive_Pulleys_v4.osim");
     let model = Arc::new(ocular_model::load_osim(&p).unwrap());
     let dir = tmp("upat-refused");
-    let err = Trainer::start(small(), model, &dir).err().expect("refused");
+    let Err(err) = Trainer::start(small(), model, &dir) else {
+        panic!("a 6-muscle model was accepted")
+    };
     assert!(err.to_string().contains("has 6"), "{err}");
     assert!(!dir.join("log.jsonl").exists(), "nothing written");
 }
