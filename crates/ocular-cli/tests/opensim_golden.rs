@@ -252,7 +252,7 @@ fn the_upat_model_matches_opensim_within_the_required_accuracy() {
     assert_eq!(model.joints[1].follows, Some(0));
     let pairs = golden_pairs(&dir).unwrap();
     assert!(
-        pairs.len() >= 6,
+        pairs.len() >= 18,
         "upat golden files missing: {}",
         pairs.len()
     );
