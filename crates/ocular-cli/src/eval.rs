@@ -71,7 +71,8 @@ pub struct Args {
     /// Output directory.
     #[arg(long)]
     pub out: PathBuf,
-    /// Model file (.osim); default: the embedded paper model.
+    /// Model file (.osim); default: the embedded paper model. Its controllers
+    /// (ControllerSet) are ignored with a warning: ocular drives the muscles.
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Clinical variant of the model, repeatable, applied in order:

@@ -10,6 +10,7 @@ use ocular_sim::variant;
 #[derive(clap::Args)]
 pub struct Args {
     /// Model file (.osim); default: the paper's model (its OpenSim 4 form).
+    /// Its controllers (ControllerSet) are ignored with a warning.
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Clinical variant, repeatable, applied in order:

@@ -36,7 +36,8 @@ pub struct Args {
     /// Step whose frame a .png output shows (default: the last).
     #[arg(long)]
     frame: Option<usize>,
-    /// Model file (.osim); default: the embedded paper model.
+    /// Model file (.osim); default: the embedded paper model. Its controllers
+    /// (ControllerSet) are ignored with a warning: ocular drives the muscles.
     #[arg(long)]
     model: Option<PathBuf>,
     /// Clinical variant of the model, repeatable, applied in order:

@@ -24,7 +24,8 @@ pub struct Args {
     /// `activation_exponent`; > 1).
     #[arg(long, default_value_t = 2.0)]
     pub exponent: f64,
-    /// Model file (.osim); default: the embedded paper model.
+    /// Model file (.osim); default: the embedded paper model. Its controllers
+    /// (ControllerSet) are ignored with a warning: ocular drives the muscles.
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Clinical variant of the model, repeatable, applied in order:

@@ -74,7 +74,8 @@ pub struct Args {
     /// Continue the run in --out from its last checkpoint.
     #[arg(long)]
     pub resume: bool,
-    /// Model file (.osim); default: the embedded paper model.
+    /// Model file (.osim); default: the embedded paper model. Its controllers
+    /// (ControllerSet) are ignored with a warning: ocular drives the muscles.
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Clinical variant of the model, repeatable, applied in order after

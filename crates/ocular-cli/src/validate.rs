@@ -2,12 +2,13 @@
 //!
 //! For every `NAME.excitations.csv` beside a `NAME.opensim.csv` or
 //! `NAME.opensim.csv.gz` (written by `tools/opensim_golden.py`), runs the
-//! excitations from the default state and compares gaze direction (PoG
-//! marker − eye-centre marker), tendon forces and globe orientations. A
-//! reference may hold only the columns compared (the generated family does);
-//! each must be one of `ocular simulate`'s.
+//! excitations from the default state and compares gaze direction (each
+//! eye's line of sight, `Model::lines_of_sight`: the paper's PoG marker −
+//! eye-centre marker, or a globe marker − the pivot), tendon forces and
+//! globe orientations. A reference may hold only the columns compared (the
+//! generated family does); each must be one of `ocular simulate`'s.
 //! The model is the directory's `model.osim` when it has one (the
-//! elastic-tendon variants), else the embedded default model.
+//! elastic-tendon variants, the UPAT model), else the embedded default model.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
