@@ -7,7 +7,9 @@ Part 1, one env runner in this process, E environments on one core, steps/s of:
   excitations drawn as the untrained policy's;
 * ``vector env + policy``: the same env driven by the RLlib module's forward
   pass and action sampling in a plain loop (the work any sampler must do);
-* ``OcularEnvRunner``: ``sample()`` of ocular's env runner;
+* ``OcularEnvRunner``: ``sample()`` of ocular's env runner, inference in Rust;
+* ``OcularEnvRunner, torch``: the same runner with inference in torch
+  (``OcularTorchEnvRunner``);
 * ``SingleAgentEnvRunner``: ``sample()`` of RLlib's own env runner on the same env.
 
 Part 2, K remote env runners on a local Ray: steps/s of the whole group
@@ -47,13 +49,14 @@ def part1(envs: list[int], seconds: float, rounds: int, algo: str, hidden: list[
     from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
     from ray.rllib.utils.spaces.space_utils import unsquash_action
 
-    from ocular.rllib import TASKS, OcularEnvRunner, config
+    from ocular.rllib import TASKS, OcularEnvRunner, OcularTorchEnvRunner, config
 
     torch.set_num_threads(1)
     out = {}
     for e in envs:
         cfg = config(algo, env_runners=0, envs_per_runner=e, hidden=hidden)
         lean = OcularEnvRunner(config=cfg)
+        lean_torch = OcularTorchEnvRunner(config=cfg)
         stock = SingleAgentEnvRunner(config=config(algo, env_runners=0, envs_per_runner=e, runner="rllib", hidden=hidden))
         venv = gym.make_vec(TASKS["fixation"], num_envs=e, vectorization_mode="vector_entry_point", **cfg.env_config)
         venv.reset(seed=0)
@@ -92,6 +95,7 @@ def part1(envs: list[int], seconds: float, rounds: int, algo: str, hidden: list[
             "vector env": env_only,
             "vector env + policy": env_policy,
             "OcularEnvRunner": lambda: sample(lean),
+            "OcularEnvRunner, torch": lambda: sample(lean_torch),
             "SingleAgentEnvRunner": lambda: sample(stock),
         }
         got: dict[str, list[float]] = {k: [] for k in cases}
@@ -102,15 +106,19 @@ def part1(envs: list[int], seconds: float, rounds: int, algo: str, hidden: list[
         # Ratios within a round, where the machine was the same.
         for name, num, den in (
             ("OcularEnvRunner / vector env", "OcularEnvRunner", "vector env"),
-            ("OcularEnvRunner / vector env + policy", "OcularEnvRunner", "vector env + policy"),
+            ("OcularEnvRunner, torch / vector env", "OcularEnvRunner, torch", "vector env"),
+            ("OcularEnvRunner, torch / vector env + policy", "OcularEnvRunner, torch", "vector env + policy"),
             ("SingleAgentEnvRunner / vector env", "SingleAgentEnvRunner", "vector env"),
         ):
             out[e][name] = statistics.median(a / b for a, b in zip(got[num], got[den]))
         row = "  ".join(f"{k} {v:8.0f}" for k, v in out[e].items() if "/" not in k)
         ratios = "  ".join(f"{out[e][k]:.2f}" for k in out[e] if "/" in k)
-        print(f"E={e:<3} {row}  ratios (lean/env, lean/env+policy, rllib/env) {ratios}", flush=True)
+        print(f"E={e:<3} {row}  ratios (native/env, torch/env, torch/env+policy, rllib/env) {ratios}", flush=True)
         venv.close()
+        if lean.native_off is not None:
+            raise SystemExit(f"native inference is off: {lean.native_off}")
         lean.stop()
+        lean_torch.stop()
         stock.stop()
     return out
 

@@ -3,6 +3,9 @@
 
 use std::sync::Arc;
 
+mod policy;
+use policy::NativePolicy;
+
 use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArrayLike1, PyArrayLike2, PyArrayMethods};
 use ocular_env::{
     AutoReset, Env, EnvError, EnvState, EyeEnv, FixationConfig, Info, ResetOptions, VecEnv,
@@ -649,6 +652,126 @@ impl FixationVecEnv {
             finals,
         ))
     }
+
+    /// Samples `policy` on every environment until `num_timesteps` steps
+    /// have been taken (steps that only reset an environment do not count),
+    /// all in Rust with the GIL released. Next-step autoreset only.
+    ///
+    /// `obs` [N, obs_dim] is the observation the environments are at (what
+    /// the last reset or step returned). Returns a dict of arrays over the S
+    /// steps taken: `obs` [S + 1, N, obs_dim] (row S is where the
+    /// environments are now), `actions` and `env_actions` [S, N, A],
+    /// `logp` [S, N], `dist_inputs` [S, N, 2A], `rewards`, `terminated`,
+    /// `truncated` and `reset` (the steps that reset instead) [S, N], and
+    /// `timesteps`.
+    fn rollout<'py>(
+        &mut self,
+        py: Python<'py>,
+        mut policy: PyRefMut<'py, NativePolicy>,
+        obs: PyArrayLike2<'py, f32, AllowTypeChange>,
+        num_timesteps: usize,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        if self.inner.autoreset() != AutoReset::NextStep {
+            return Err(ConfigError::new_err(
+                "rollout needs a vector env in next_step autoreset mode",
+            ));
+        }
+        let n = self.inner.num_envs();
+        let od = self.inner.observation_space().len();
+        let ad = self.inner.action_space().len();
+        if policy.obs_dim() != od || policy.act_dim() != ad {
+            return Err(ConfigError::new_err(format!(
+                "the policy maps {} observations to {} actions; the environment has {od} and {ad}",
+                policy.obs_dim(),
+                policy.act_dim()
+            )));
+        }
+        let o = obs.as_array();
+        if o.shape() != [n, od] {
+            return Err(ConfigError::new_err(format!(
+                "obs must have shape ({n}, {od}), got {:?}",
+                o.shape()
+            )));
+        }
+        let first: Vec<f32> = o.iter().copied().collect();
+        let inner = &mut self.inner;
+        let pol: &mut NativePolicy = &mut policy;
+        let r = py
+            .allow_threads(move || -> Result<Rollout, EnvError> {
+                let mut r = Rollout {
+                    steps: 0,
+                    timesteps: 0,
+                    obs: first,
+                    actions: Vec::new(),
+                    env_actions: Vec::new(),
+                    logp: Vec::new(),
+                    dist_inputs: Vec::new(),
+                    rewards: Vec::new(),
+                    terminated: Vec::new(),
+                    truncated: Vec::new(),
+                    reset: Vec::new(),
+                };
+                while r.timesteps < num_timesteps {
+                    let s0 = r.steps;
+                    r.actions.resize((s0 + 1) * n * ad, 0.0);
+                    r.env_actions.resize((s0 + 1) * n * ad, 0.0);
+                    r.logp.resize((s0 + 1) * n, 0.0);
+                    r.dist_inputs.resize((s0 + 1) * n * 2 * ad, 0.0);
+                    pol.step_rows(
+                        &r.obs[s0 * n * od..],
+                        n,
+                        &mut r.actions[s0 * n * ad..],
+                        &mut r.env_actions[s0 * n * ad..],
+                        &mut r.logp[s0 * n..],
+                        &mut r.dist_inputs[s0 * n * 2 * ad..],
+                    );
+                    let s = inner.step(&r.env_actions[s0 * n * ad..])?;
+                    r.obs.extend_from_slice(&s.obs);
+                    r.rewards.extend_from_slice(&s.rewards);
+                    r.terminated.extend_from_slice(&s.terminated);
+                    r.truncated.extend_from_slice(&s.truncated);
+                    r.timesteps += s.reset.iter().filter(|&&x| !x).count();
+                    r.reset.extend_from_slice(&s.reset);
+                    r.steps += 1;
+                }
+                Ok(r)
+            })
+            .map_err(env_err)?;
+        let s = r.steps;
+        let d = PyDict::new(py);
+        d.set_item("obs", r.obs.into_pyarray(py).reshape([s + 1, n, od])?)?;
+        d.set_item("actions", r.actions.into_pyarray(py).reshape([s, n, ad])?)?;
+        d.set_item(
+            "env_actions",
+            r.env_actions.into_pyarray(py).reshape([s, n, ad])?,
+        )?;
+        d.set_item("logp", r.logp.into_pyarray(py).reshape([s, n])?)?;
+        d.set_item(
+            "dist_inputs",
+            r.dist_inputs.into_pyarray(py).reshape([s, n, 2 * ad])?,
+        )?;
+        d.set_item("rewards", r.rewards.into_pyarray(py).reshape([s, n])?)?;
+        d.set_item("terminated", r.terminated.into_pyarray(py).reshape([s, n])?)?;
+        d.set_item("truncated", r.truncated.into_pyarray(py).reshape([s, n])?)?;
+        d.set_item("reset", r.reset.into_pyarray(py).reshape([s, n])?)?;
+        d.set_item("timesteps", r.timesteps)?;
+        Ok(d)
+    }
+}
+
+/// The arrays of one [`FixationVecEnv::rollout`], row-major.
+struct Rollout {
+    steps: usize,
+    timesteps: usize,
+    obs: Vec<f32>,
+    actions: Vec<f32>,
+    env_actions: Vec<f32>,
+    logp: Vec<f32>,
+    dist_inputs: Vec<f32>,
+    rewards: Vec<f64>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+    reset: Vec<bool>,
 }
 
 /// The eye plant alone: forward simulation of excitations, as `ocular simulate`.
@@ -756,6 +879,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(defaults, m)?)?;
     m.add_class::<FixationEnv>()?;
     m.add_class::<FixationVecEnv>()?;
+    m.add_class::<NativePolicy>()?;
     m.add_class::<Plant>()?;
     let py = m.py();
     m.add("OcularError", py.get_type::<OcularError>())?;

@@ -23,7 +23,7 @@ import ray  # noqa: E402
 from ray.rllib.utils.spaces.space_utils import unsquash_action  # noqa: E402
 
 import ocular  # noqa: E402
-from ocular.rllib import OcularEnvRunner, config, main  # noqa: E402
+from ocular.rllib import OcularEnvRunner, OcularTorchEnvRunner, config, main  # noqa: E402
 
 
 def _replay(episodes, env_ids: list[list[str]], kwargs: dict, seed: int, space) -> float:
@@ -52,12 +52,14 @@ def _replay(episodes, env_ids: list[list[str]], kwargs: dict, seed: int, space) 
     return worst
 
 
+@pytest.mark.parametrize("cls", [OcularEnvRunner, OcularTorchEnvRunner])
 @pytest.mark.parametrize("algo", ["PPO", "SAC"])
-def test_lean_runner_chunks_replay_on_the_environment(algo: str) -> None:
+def test_lean_runner_chunks_replay_on_the_environment(algo: str, cls) -> None:
     # Fragments of 30 steps over 20-step episodes: chunks cut mid-episode,
     # resets on the step after an episode ends, episodes across sample() calls.
+    # Inference in Rust (the default) and in torch.
     cfg = config(algo, env_runners=0, envs_per_runner=3, rollout_fragment_length=30, seed=7, max_steps=20)
-    runner = OcularEnvRunner(config=cfg)
+    runner = cls(config=cfg)
     assert runner._lean_ok
     calls = [runner.sample() for _ in range(3)]
     episodes = [e for c in calls for e in c]
@@ -78,7 +80,134 @@ def test_lean_runner_chunks_replay_on_the_environment(algo: str) -> None:
         assert np.all(np.isfinite(e.get_extra_model_outputs("action_logp")))
     m = runner.get_metrics()
     assert m["num_episodes"].peek() == sum(e.is_done for e in episodes)
+    assert (runner.native_off is None) == (cls is OcularEnvRunner), runner.native_off
     runner.stop()
+
+
+def _module_dist(runner, obs: np.ndarray):
+    """The module's own distribution inputs and distribution at obs (torch)."""
+    import torch
+    from ray.rllib.core.columns import Columns
+
+    with torch.no_grad():
+        d = runner.module._forward_exploration({Columns.OBS: torch.from_numpy(obs)})[Columns.ACTION_DIST_INPUTS]
+    return d.numpy(), runner.module.get_exploration_action_dist_cls().from_logits(d)
+
+
+@pytest.mark.parametrize(
+    "algo,model_config",
+    [("PPO", {}), ("SAC", {}), ("PPO", {"fcnet_hiddens": [64, 32, 16], "fcnet_activation": "relu"}),
+     ("PPO", {"fcnet_activation": "silu", "head_fcnet_hiddens": [32], "head_fcnet_activation": "elu"})],
+)
+def test_native_policy_matches_the_module(algo: str, model_config: dict) -> None:
+    import torch
+
+    cfg = config(algo, env_runners=0, envs_per_runner=4, seed=1).rl_module(model_config=model_config)
+    runner = OcularEnvRunner(config=cfg)
+    runner.sample()
+    assert runner.native_off is None
+    pol = runner._native
+    obs = np.random.default_rng(0).uniform(-2, 2, (256, 27)).astype(np.float32)
+    dist_cls = runner.module.get_exploration_action_dist_cls()
+    space = runner.env.single_action_space
+    # Draws, their environment actions and log-probabilities (at the initial
+    # weights, where a squashed Gaussian's draws are not all saturated).
+    actions, env_actions, logp, dist_inputs = pol.sample(obs)
+    np.testing.assert_allclose(dist_inputs, _module_dist(runner, obs)[0], rtol=1e-5, atol=2e-6)
+    np.testing.assert_allclose(env_actions, unsquash_action(actions, space), atol=1e-6)
+    assert np.all((env_actions >= space.low) & (env_actions <= space.high))
+    tlp = dist_cls.from_logits(torch.from_numpy(dist_inputs)).logp(torch.from_numpy(actions)).numpy()
+    if algo == "SAC":
+        # RLlib's logp of a squashed action unsquashes it (clamped near ±1):
+        # compare where that is exact.
+        assert np.all(np.abs(actions) <= 1.0)
+        inner = np.abs(actions).max(axis=1) < 0.95
+        assert inner.sum() >= 10
+        np.testing.assert_allclose(logp[inner], tlp[inner], rtol=1e-4, atol=1e-3)
+    else:
+        np.testing.assert_allclose(logp, tlp, rtol=1e-5, atol=1e-4)
+    # Trained modules are not at their initial weights: perturb them; the next
+    # sample() copies them.
+    g = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        for p in runner.module.parameters():
+            p.add_(0.3 * torch.randn(p.shape, generator=g))
+    runner.sample()
+    assert runner.native_off is None
+    # f32 sums in another order: agreement to ~1e-6 of the outputs' scale.
+    ref = _module_dist(runner, obs)[0]
+    np.testing.assert_allclose(pol.forward(obs), ref, rtol=1e-5, atol=2e-6 * np.abs(ref).max())
+    runner.stop()
+
+
+@pytest.mark.parametrize("algo", ["PPO", "SAC"])
+def test_native_draws_follow_the_modules_distribution(algo: str) -> None:
+    # 40 000 draws at one observation: per-dimension mean and standard deviation
+    # of the (pre-squash, for SAC via atanh) Gaussian against the module's.
+    runner = OcularEnvRunner(config=config(algo, env_runners=0, envs_per_runner=2, seed=2))
+    runner.sample()
+    n = 40_000
+    obs = np.tile(np.random.default_rng(1).uniform(-1, 1, (1, 27)).astype(np.float32), (n, 1))
+    ref, _ = _module_dist(runner, obs[:1])
+    mean, std = ref[0, :12], np.exp(ref[0, 12:])
+    if algo == "SAC":
+        std = np.exp(np.clip(ref[0, 12:], -5, 2))
+    a, _, _, _ = runner._native.sample(obs)
+    u = np.arctanh(np.clip(a.astype(np.float64), -1 + 1e-7, 1 - 1e-7)) if algo == "SAC" else a.astype(np.float64)
+    # 5 standard errors; the atanh of a saturated f32 tanh loses the tails.
+    assert np.all(np.abs(u.mean(0) - mean) < 5 * std / np.sqrt(n) + (0.01 if algo == "SAC" else 0))
+    assert np.all(np.abs(u.std(0) / std - 1) < (0.02 if algo == "SAC" else 5 / np.sqrt(2 * n)))
+    runner.stop()
+
+
+def test_native_runner_is_reproducible_from_the_seed() -> None:
+    def actions(seed: int) -> np.ndarray:
+        r = OcularEnvRunner(config=config("PPO", env_runners=0, envs_per_runner=3, rollout_fragment_length=25, seed=seed))
+        eps = r.sample() + r.sample()
+        r.stop()
+        # Chunks come in a fixed order (finished, then ongoing, env by env).
+        return np.concatenate([e.get_actions() for e in eps], axis=None)
+
+    a, b, c = actions(5), actions(5), actions(6)
+    assert np.array_equal(a, b)
+    assert a.shape != c.shape or not np.array_equal(a, c)
+
+
+def test_runner_falls_back_to_torch_for_other_modules() -> None:
+    # A layer-normed encoder is not a plain MLP: the torch loop samples it.
+    cfg = config("PPO", env_runners=0, envs_per_runner=2, seed=3, max_steps=10).rl_module(
+        model_config={"fcnet_use_layernorm": True}
+    )
+    runner = OcularEnvRunner(config=cfg)
+    eps = runner.sample(num_timesteps=20)
+    assert sum(len(e) for e in eps) == 20
+    assert runner.native_off is not None and runner._native is None
+    runner.stop()
+
+
+def test_native_policy_reports_bad_input() -> None:
+    w, b = np.zeros((24, 27), np.float32), np.zeros(24, np.float32)
+    low, high = np.zeros(12, np.float32), np.ones(12, np.float32)
+    pol = ocular._native.NativePolicy([(w, b, "linear")], "diag_gaussian", low, high)
+    for bad in (
+        lambda: ocular._native.NativePolicy([(w, b, "sigmoid")], "diag_gaussian", low, high),
+        lambda: ocular._native.NativePolicy([(w, b, "linear")], "beta", low, high),
+        lambda: ocular._native.NativePolicy([(w, b[:5], "linear")], "diag_gaussian", low, high),
+        lambda: ocular._native.NativePolicy([(w, b, "linear")], "diag_gaussian", low[:6], high[:6]),
+        lambda: ocular._native.NativePolicy([(w, b, "linear")], "diag_gaussian", high, low),
+        lambda: ocular._native.NativePolicy([(w * np.nan, b, "linear")], "diag_gaussian", low, high),
+        lambda: ocular._native.NativePolicy([], "diag_gaussian", low, high),
+        lambda: pol.forward(np.zeros((2, 5), np.float32)),
+        lambda: pol.set_weights([(w[:, :5], b, "linear")]),
+    ):
+        with pytest.raises(ValueError):
+            bad()
+    same = ocular.FixationVectorEnv(2, threads=1)
+    with pytest.raises(ocular.ConfigError, match="next_step"):
+        same.rollout(pol, same.reset(seed=0)[0], 10)
+    nxt = ocular.FixationVectorEnv(2, threads=1, autoreset_mode="next_step")
+    with pytest.raises(ocular.ConfigError, match="shape"):
+        nxt.rollout(pol, np.zeros((3, 27), np.float32), 10)
 
 
 def test_lean_runner_hands_over_to_rllibs_loop_and_back() -> None:

@@ -70,6 +70,44 @@ class FixationVecEnv:
         dict[str, Any],
         list[tuple[npt.NDArray[np.float32], dict[str, Any]] | None],
     ]: ...
+    def rollout(
+        self, policy: NativePolicy, obs: npt.ArrayLike, num_timesteps: int
+    ) -> dict[str, Any]:
+        """Samples ``policy`` in Rust until ``num_timesteps`` steps are taken
+        (next-step autoreset only); see ``FixationVectorEnv.rollout``."""
+
+class NativePolicy:
+    """A Gaussian MLP policy evaluated in Rust (RLlib's default modules)."""
+
+    def __init__(
+        self,
+        layers: list[tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], str]],
+        distribution: str,
+        action_low: npt.ArrayLike,
+        action_high: npt.ArrayLike,
+        action_map: str = "normalize",
+        seed: int = 0,
+        log_std_clip: float | None = None,
+    ) -> None:
+        """``layers``: (weight [out, in], bias [out], activation: linear, tanh,
+        relu, silu or elu); ``distribution``: diag_gaussian or
+        squashed_gaussian; ``action_map``: normalize, clip or raw;
+        ``log_std_clip`` c clamps log_std to [-c, c]."""
+    def set_weights(
+        self, layers: list[tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], str]]
+    ) -> None: ...
+    @property
+    def obs_dim(self) -> int: ...
+    @property
+    def act_dim(self) -> int: ...
+    def forward(self, obs: npt.ArrayLike) -> npt.NDArray[np.float32]:
+        """Distribution inputs [batch, 2·act_dim]: mean, then log_std."""
+    def sample(
+        self, obs: npt.ArrayLike
+    ) -> tuple[
+        npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.float32]
+    ]:
+        """(actions, env_actions, logp, dist_inputs) for observations [batch, obs_dim]."""
 
 class Plant:
     def __init__(self, model: str | None = None) -> None: ...

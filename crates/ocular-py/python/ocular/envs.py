@@ -165,6 +165,21 @@ class FixationVectorEnv(VectorEnv):
             raise _native.ConfigError("give one seed: environment i gets seed + i")
         return self._env.reset(seed)
 
+    def rollout(self, policy: _native.NativePolicy, obs: np.ndarray, num_timesteps: int) -> dict[str, Any]:
+        """Samples ``policy`` on every environment, in Rust with the GIL
+        released, until ``num_timesteps`` steps are taken (a step that only
+        resets an environment does not count). Next-step autoreset only.
+
+        ``obs`` [N, obs_dim] is where the environments are (what the last
+        ``reset`` or step returned). Returns arrays over the S steps taken:
+        ``obs`` [S + 1, N, obs_dim] (row S is where they are now),
+        ``actions`` (as drawn) and ``env_actions`` (as stepped) [S, N, A],
+        ``logp`` [S, N], ``dist_inputs`` [S, N, 2A], ``rewards``,
+        ``terminated``, ``truncated`` and ``reset`` [S, N], and ``timesteps``.
+        No infos are made.
+        """
+        return self._env.rollout(policy, np.asarray(obs, dtype=np.float32), int(num_timesteps))
+
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         obs, rewards, terminated, truncated, info, finals = self._env.step(np.asarray(actions, dtype=np.float32))
         ended = np.array([f is not None for f in finals], dtype=bool)

@@ -43,6 +43,8 @@ from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
 from ray.rllib.env.single_agent_episode import SingleAgentEpisode
 from ray.rllib.utils.spaces.space_utils import clip_action, unsquash_action
 
+from ocular import _native
+
 #: Task name → registered Gymnasium id (the ``ocular:`` prefix imports ocular
 #: in whichever process makes the environment).
 TASKS = {
@@ -65,6 +67,58 @@ class CountRunnerSteps(RLlibCallback):
         metrics_logger.log_value((RUNNER_STEPS, str(env_runner.worker_index)), steps, reduce="lifetime_sum")
 
 
+#: torch activation modules → the native policy's activation names.
+_ACTIVATIONS = {
+    torch.nn.Tanh: "tanh",
+    torch.nn.ReLU: "relu",
+    torch.nn.SiLU: "silu",
+    torch.nn.Identity: "linear",
+}
+
+
+def _mlp_layers(seq: Any) -> list[tuple[np.ndarray, np.ndarray, str]] | None:
+    """(weight, bias, activation) of a torch ``Sequential`` of Linear layers,
+    each followed by at most one activation; None for anything else."""
+    layers: list[list[Any]] = []
+    for m in seq:
+        if type(m) is torch.nn.Linear and m.bias is not None:
+            layers.append([m.weight.detach().cpu().numpy().astype(np.float32),
+                           m.bias.detach().cpu().numpy().astype(np.float32), "linear"])
+        elif type(m) in _ACTIVATIONS and layers and layers[-1][2] == "linear":
+            layers[-1][2] = _ACTIVATIONS[type(m)]
+        elif type(m) is torch.nn.ELU and m.alpha == 1.0 and layers and layers[-1][2] == "linear":
+            layers[-1][2] = "elu"
+        else:
+            return None
+    return [(w, b, a) for w, b, a in layers]
+
+
+def native_layers(module: Any) -> list[tuple[np.ndarray, np.ndarray, str]] | None:
+    """The exploration network of RLlib's default PPO or SAC module as
+    (weight, bias, activation) layers, or None where the module is another
+    (a custom class, a stateful or layer-normed encoder, a free log-std head)."""
+    from ray.rllib.algorithms.ppo.torch.default_ppo_torch_rl_module import DefaultPPOTorchRLModule
+    from ray.rllib.algorithms.sac.torch.default_sac_torch_rl_module import DefaultSACTorchRLModule
+    from ray.rllib.core.models.torch.encoder import TorchActorCriticEncoder, TorchMLPEncoder
+    from ray.rllib.core.models.torch.heads import TorchMLPHead
+
+    if type(module) is DefaultPPOTorchRLModule:
+        enc = module.encoder
+        if type(enc) is not TorchActorCriticEncoder:
+            return None
+        enc = enc.actor_encoder
+    elif type(module) is DefaultSACTorchRLModule:
+        enc = module.pi_encoder
+    else:
+        return None
+    if type(enc) is not TorchMLPEncoder or type(module.pi) is not TorchMLPHead:
+        return None
+    body, head = _mlp_layers(enc.net.mlp), _mlp_layers(module.pi.net.mlp)
+    if body is None or head is None:
+        return None
+    return body + head
+
+
 class OcularEnvRunner(SingleAgentEnvRunner):
     """RLlib's single-agent env runner with a lean sampling loop for ocular.
 
@@ -77,6 +131,19 @@ class OcularEnvRunner(SingleAgentEnvRunner):
     environment; it stores the step in arrays and builds the episode chunks
     once per ``sample()`` call. Episodes, metrics, weights and states are
     RLlib's.
+
+    With native inference (the default, :attr:`native_inference`) the module's
+    exploration network is copied at every ``sample()`` into an
+    ``ocular._native.NativePolicy`` and the whole rollout, network, action
+    draws and plant, runs in Rust with the GIL released
+    (``FixationVectorEnv.rollout``). This holds for RLlib's default PPO and
+    SAC modules (MLP encoder and head, a diagonal or squashed Gaussian); the
+    copy is checked against the module's own forward pass on the current
+    observations each time, and any other module, or a mismatch, falls back
+    to the torch loop. Actions are drawn from the runner's own seeded stream
+    (from the runner's seed); a squashed Gaussian's log-probability is
+    computed from the draw before squashing (exact, where RLlib's ``logp``
+    of the squashed action clamps it near ±1).
 
     Where that would change results it steps aside to RLlib's own loop: when
     the config adds env-to-module or module-to-env connectors, for
@@ -99,6 +166,9 @@ class OcularEnvRunner(SingleAgentEnvRunner):
             and getattr(self.env.unwrapped.metadata.get("autoreset_mode"), "value", None) == "NextStep"
         )
         self._lean: dict[str, Any] | None = None
+        self._native: Any = None
+        #: Why native inference is off, once it is (None while it is on).
+        self.native_off: str | None = None if self.native_inference else "native_inference is False"
 
     def _sample(
         self,
@@ -139,10 +209,57 @@ class OcularEnvRunner(SingleAgentEnvRunner):
         self._ongoing_episodes_for_metrics.clear()
         self._needs_initial_reset = False
 
+    #: Run the module's exploration network in Rust where it is one RLlib's
+    #: default MLP modules (see the class docstring).
+    native_inference = True
+
+    def _native_policy(self) -> Any:
+        """The native copy of the module with its current weights, or None."""
+        if self.native_off is not None:
+            return None
+        from ray.rllib.core.distribution.torch.torch_distribution import TorchDiagGaussian, TorchSquashedGaussian
+
+        layers = native_layers(self.module)
+        dist = {TorchDiagGaussian: "diag_gaussian", TorchSquashedGaussian: "squashed_gaussian"}.get(
+            self.module.get_exploration_action_dist_cls()
+        )
+        if layers is None or dist is None:
+            self.native_off = "the module is not one of RLlib's default MLP modules with a Gaussian"
+            return None
+        if self._native is None:
+            space = self.env.single_action_space
+            mapping = "normalize" if self.config.normalize_actions else "clip" if self.config.clip_actions else "raw"
+            entropy = np.random.SeedSequence(None if self._seed is None else [self._seed]).generate_state(2, np.uint32)
+            self._native = _native.NativePolicy(
+                layers, dist, space.low.astype(np.float32), space.high.astype(np.float32), mapping,
+                int(entropy[0]) << 32 | int(entropy[1]),
+                float(self.module.pi.log_std_clip_param_const) if self.module.pi.clip_log_std else None,
+            )
+        else:
+            self._native.set_weights(layers)
+        # The copy must give the module's own distribution inputs.
+        obs = self._lean["obs"]
+        with torch.no_grad():
+            ref = self.module._forward_exploration({Columns.OBS: torch.from_numpy(obs).to(self._device)})
+        ref = ref[Columns.ACTION_DIST_INPUTS].cpu().numpy()
+        if not np.allclose(self._native.forward(obs), ref, rtol=1e-4, atol=1e-4):
+            self.native_off = "the native forward pass differs from the module's"
+            return None
+        return self._native
+
     def _lean_sample(self, num_timesteps: int, force_reset: bool) -> list[SingleAgentEpisode]:
         if force_reset or self._needs_initial_reset or self._lean is None:
             self._lean_reset()
         st = self._lean
+        policy = self._native_policy()
+        if policy is not None:
+            r = self.env.unwrapped.rollout(policy, st["obs"], num_timesteps)
+            st["obs"] = r["obs"][-1].copy()
+            st["pending"] = (r["terminated"][-1] | r["truncated"][-1]) & ~r["reset"][-1]
+            return self._lean_episodes(
+                r["obs"], r["actions"], r["logp"], r["dist_inputs"], r["rewards"],
+                r["terminated"], r["truncated"], r["reset"], int(r["timesteps"]),
+            )
         venv = self.env.unwrapped
         n = self.num_envs
         space = self.env.single_action_space
@@ -264,6 +381,16 @@ class OcularEnvRunner(SingleAgentEnvRunner):
         return done_chunks + ongoing
 
 
+class OcularTorchEnvRunner(OcularEnvRunner):
+    """:class:`OcularEnvRunner` with the module's inference in torch, step by step."""
+
+    native_inference = False
+
+
+#: ``runner`` names → env runner classes.
+RUNNERS = {"ocular": OcularEnvRunner, "ocular-torch": OcularTorchEnvRunner, "rllib": SingleAgentEnvRunner}
+
+
 def env_kwargs(
     *,
     reward: str | None = None,
@@ -318,8 +445,8 @@ def config(
         raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
     if task not in TASKS:
         raise ValueError(f"task must be one of {sorted(TASKS)}, got {task!r}")
-    if runner not in ("ocular", "rllib"):
-        raise ValueError(f"runner must be 'ocular' or 'rllib', got {runner!r}")
+    if runner not in RUNNERS:
+        raise ValueError(f"runner must be one of {sorted(RUNNERS)}, got {runner!r}")
     if env_runners < 0 or envs_per_runner < 1 or rollout_fragment_length < 1:
         raise ValueError("env_runners ≥ 0, envs_per_runner ≥ 1 and rollout_fragment_length ≥ 1")
     if algo == "PPO":
@@ -348,7 +475,7 @@ def config(
             num_envs_per_env_runner=envs_per_runner,
             rollout_fragment_length=rollout_fragment_length,
             gym_env_vectorize_mode="vector_entry_point",
-            env_runner_cls=OcularEnvRunner if runner == "ocular" else SingleAgentEnvRunner,
+            env_runner_cls=RUNNERS[runner],
             num_cpus_per_env_runner=1,
         )
         .callbacks(CountRunnerSteps)
@@ -476,7 +603,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--lr", type=float, help="learning rate (default: PPO 3e-4, SAC RLlib's)")
     p.add_argument("--hidden", help="hidden layer widths, e.g. 64,64 (default RLlib's 256,256)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--runner", choices=("ocular", "rllib"), default="ocular", help="ocular's lean env runner or RLlib's own (default ocular)")
+    p.add_argument(
+        "--runner",
+        choices=sorted(RUNNERS),
+        default="ocular",
+        help="ocular's lean env runner with inference in Rust (default), the same with inference in torch "
+        "(ocular-torch), or RLlib's own (rllib)",
+    )
     p.add_argument("--out", default="rllib-run", help="output directory (default rllib-run)")
     p.add_argument("--address", help="Ray cluster address (default $RAY_ADDRESS, else a local Ray)")
     p.add_argument("--num-cpus", type=int, help="CPUs of a local Ray (default: all)")
