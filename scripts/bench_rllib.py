@@ -15,11 +15,11 @@ Part 1, one env runner in this process, E environments on one core, steps/s of:
 Part 2, K remote env runners on a local Ray: steps/s of the whole group
 sampling in parallel (``foreach_env_runner(sample)``, no learning), K = 1, 2;
 and, for the machine's own ceiling, two plain processes stepping the vector
-env at once against one.
+env at once against one. One runner kind at a time, as in training.
 
 Rounds are interleaved; rates are medians over rounds and ratios medians of
 the ratios within a round. Usage:
-    python scripts/bench_rllib.py [--envs 8,32,128] [--seconds 1.5] [--rounds 7] [--json OUT]
+    python scripts/bench_rllib.py [--envs 8,32,128] [--seconds 1.5] [--rounds 7] [--runners …] [--json OUT]
 """
 
 from __future__ import annotations
@@ -152,7 +152,8 @@ def _plain(ctx, k: int, e: int, seconds: float) -> float:
 
 def part2(e: int, seconds: float, rounds: int, algo: str, runners: list[str]) -> dict:
     """K = 1, 2 remote runners of each kind, and K = 1, 2 plain processes (what
-    the machine gives two single-threaded workers, Ray or not), in the same rounds."""
+    the machine gives two single-threaded workers, Ray or not), in the same
+    rounds. One kind at a time: as in training, only its runners are alive."""
     import multiprocessing as mp
 
     import ray
@@ -162,48 +163,47 @@ def part2(e: int, seconds: float, rounds: int, algo: str, runners: list[str]) ->
     ctx = mp.get_context("spawn")
     # Three logical CPUs hold a K = 1 and a K = 2 runner group at once (on two
     # cores); a group samples only when asked.
-    ray.init(num_cpus=3 * len(runners), include_dashboard=False, log_to_driver=False)
+    ray.init(num_cpus=3, include_dashboard=False, log_to_driver=False)
 
     def one(r) -> int:
         n = sum(len(ep) for ep in r.sample())
         r.get_metrics()
         return n
 
+    out = {}
     try:
-        algos = {
-            (runner, k): config(algo, env_runners=k, envs_per_runner=e, runner=runner).build_algo()
-            for runner in runners
-            for k in (1, 2)
-        }
-        got: dict = {key: [] for key in algos}
-        got.update({("plain", 1): [], ("plain", 2): []})
-        for _ in range(rounds):
-            for key, a in algos.items():
-                group = a.env_runner_group
-                got[key].append(timed(lambda g=group: sum(g.foreach_env_runner(one, local_env_runner=False)), seconds))
-            for k in (1, 2):
-                got[("plain", k)].append(_plain(ctx, k, e, 2 * seconds))
-        for a in algos.values():
-            a.stop()
+        for runner in runners:
+            algos = {k: config(algo, env_runners=k, envs_per_runner=e, runner=runner).build_algo() for k in (1, 2)}
+            got: dict = {key: [] for key in ("K=1", "K=2", "plain K=1", "plain K=2")}
+            for _ in range(rounds):
+                for k, a in algos.items():
+                    group = a.env_runner_group
+                    got[f"K={k}"].append(
+                        timed(lambda g=group: sum(g.foreach_env_runner(one, local_env_runner=False)), seconds)
+                    )
+                for k in (1, 2):
+                    got[f"plain K={k}"].append(_plain(ctx, k, e, 2 * seconds))
+            for a in algos.values():
+                a.stop()
+            sp = [b / a for a, b in zip(got["K=1"], got["K=2"])]
+            ceiling = [b / a for a, b in zip(got["plain K=1"], got["plain K=2"])]
+            o = out[runner] = {
+                **{k: statistics.median(v) for k, v in got.items()},
+                "speedup": statistics.median(sp),
+                "plain speedup": statistics.median(ceiling),
+                "speedup_over_plain": statistics.median(x / c for x, c in zip(sp, ceiling)),
+                "speedups": sp,
+                "plain speedups": ceiling,
+            }
+            print(
+                f"{runner}: K=1 {o['K=1']:8.0f}  K=2 {o['K=2']:8.0f}  speedup {o['speedup']:.2f}"
+                f"  (rounds {min(sp):.2f}–{max(sp):.2f}); plain processes {o['plain K=1']:8.0f} {o['plain K=2']:8.0f}"
+                f"  speedup {o['plain speedup']:.2f} (rounds {min(ceiling):.2f}–{max(ceiling):.2f});"
+                f" ratio of the two {o['speedup_over_plain']:.2f}",
+                flush=True,
+            )
     finally:
         ray.shutdown()
-    out = {}
-    ceiling = [b / a for a, b in zip(got[("plain", 1)], got[("plain", 2)])]
-    for name in [*runners, "plain"]:
-        sp = [b / a for a, b in zip(got[(name, 1)], got[(name, 2)])]
-        out[name] = {
-            "K=1": statistics.median(got[(name, 1)]),
-            "K=2": statistics.median(got[(name, 2)]),
-            "speedup": statistics.median(sp),
-            "speedup_over_plain": statistics.median(x / c for x, c in zip(sp, ceiling)),
-            "speedups": sp,
-        }
-        o = out[name]
-        print(
-            f"{name}: K=1 {o['K=1']:8.0f}  K=2 {o['K=2']:8.0f}  speedup {o['speedup']:.2f}"
-            f"  (rounds {min(sp):.2f}–{max(sp):.2f}; over the plain processes' {o['speedup_over_plain']:.2f})",
-            flush=True,
-        )
     return out
 
 
@@ -215,7 +215,7 @@ def main() -> None:
     p.add_argument("--rounds", type=int, default=7, help="interleaved rounds (default 7)")
     p.add_argument("--algo", default="PPO")
     p.add_argument("--hidden", help="hidden layer widths, e.g. 64,64 (default RLlib's 256,256)")
-    p.add_argument("--runners", default="ocular,rllib", help="part 2 runners (default ocular,rllib)")
+    p.add_argument("--runners", default="ocular,ocular-torch,rllib", help="part 2 runners (default ocular,ocular-torch,rllib)")
     p.add_argument("--skip", choices=("1", "2"), help="skip a part")
     p.add_argument("--json", help="write the numbers here")
     a = p.parse_args()

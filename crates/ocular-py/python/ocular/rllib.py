@@ -17,9 +17,10 @@ Every env runner builds its environments itself, from the Gymnasium id
 ``ocular:ocular/<Task>-v0`` (``gymnasium.make_vec`` imports ``ocular`` in the
 runner's process): only the id and keyword arguments travel. The environments
 are ocular's native vector environment in next-step autoreset mode, and
-:class:`OcularEnvRunner` samples them with a lean loop (see its docstring);
-``runner="rllib"`` uses RLlib's own ``SingleAgentEnvRunner`` on the same
-environments instead.
+:class:`OcularEnvRunner` samples them with a lean loop, the policy's network
+evaluated in Rust (see its docstring); ``runner="ocular-torch"`` evaluates it
+in torch, and ``runner="rllib"`` uses RLlib's own ``SingleAgentEnvRunner`` on
+the same environments instead.
 """
 
 from __future__ import annotations
@@ -435,7 +436,8 @@ def config(
     ``env`` goes to :func:`env_kwargs` (``reward``, ``variants``,
     ``motor_noise``, ``max_steps``, ``model``, ``env_threads``).
     ``hidden`` sets the hidden layer widths of every network (RLlib's default
-    is [256, 256]).
+    is [256, 256]). ``runner`` is a key of :data:`RUNNERS`: ``"ocular"``
+    (:class:`OcularEnvRunner`), ``"ocular-torch"`` or ``"rllib"``.
     PPO trains on batches of ``env_runners × envs_per_runner ×
     rollout_fragment_length`` steps. Failed env runners are restarted
     (``restart_delay_s`` after the failure is seen) and training goes on.
