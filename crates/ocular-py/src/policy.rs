@@ -398,7 +398,7 @@ impl NativePolicy {
     ) -> PyResult<Bound<'py, PyAny>> {
         let (x, batch) = self.check_obs(&obs)?;
         let out = self.forward_batch(&x, batch).to_vec();
-        let w = out.len() / batch.max(1);
+        let w = 2 * self.act_dim();
         Ok(out.into_pyarray(py).reshape([batch, w])?.into_any())
     }
 
