@@ -765,6 +765,7 @@ impl Task for Fixation {
             rng,
             start,
             self.cyclopean,
+            self.target_range[0][0],
             c.max_steps as f64 * c.control_step,
             c.control_step,
         );

@@ -64,7 +64,9 @@ pub struct MotionConfig {
     /// Pursuit sinusoid amplitudes, degrees. Default [2, 15].
     pub sine_amplitude_deg: [f64; 2],
     /// Vergence target depths from the cyclopean point, m. Default
-    /// [0.25, 2]: the paper model's `ball_tx` range starts at 0.25 m.
+    /// [0.25, 2]: the paper model's `ball_tx` range starts at 0.25 m. An
+    /// off-midline target nearer than that range allows is pushed out along
+    /// its line to the range's edge.
     pub depth_m: [f64; 2],
     /// Vergence targets off the midline: azimuth range ±this, degrees (half
     /// of the targets sit on the midline). Default 10.
@@ -241,13 +243,16 @@ impl Schedule {
 
     /// Draws the schedule of `motion` for an episode of `horizon` s with
     /// control step `dt` s (jumps fall on step boundaries), starting at
-    /// `start` (target coordinates, m), angles taken at `origin`.
+    /// `start` (target coordinates, m), angles taken at `origin`. `x_min` is
+    /// the nearest target x the model allows (m).
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn draw(
         motion: Motion,
         config: &MotionConfig,
         rng: &mut ChaCha8Rng,
         start: [f64; 3],
         origin: [f64; 3],
+        x_min: f64,
         horizon: f64,
         dt: f64,
     ) -> Schedule {
@@ -287,7 +292,14 @@ impl Schedule {
                         let a = config.vergence_azimuth_deg.to_radians();
                         uniform(rng, [-a, a])
                     };
-                    steps.push((t, at_angles(origin, depth, az, 0.0)));
+                    let mut c = at_angles(origin, depth, az, 0.0);
+                    if c[0] < x_min && az.cos() > 0.0 {
+                        // Off the midline the nearest depths fall short of the
+                        // model's x range: push the target out along its line.
+                        c = at_angles(origin, (x_min - origin[0]) / az.cos(), az, 0.0);
+                        c[0] = c[0].max(x_min);
+                    }
+                    steps.push((t, c));
                     t = to_step(t + uniform(rng, config.interval_s));
                 }
                 Schedule::Steps(steps)
@@ -498,6 +510,7 @@ mod tests {
                     &mut rng,
                     [1.0, 0.1, -0.2],
                     origin,
+                    0.0,
                     2.0,
                     0.01,
                 );
@@ -551,6 +564,7 @@ mod tests {
                 &mut rng,
                 [1.0, 0.0, 0.0],
                 [0.0; 3],
+                0.0,
                 1.0,
                 0.01,
             );
@@ -563,6 +577,58 @@ mod tests {
             }
         }
         assert!(ramps > 3);
+    }
+
+    /// Off-midline vergence targets at the nearest depths would sit nearer
+    /// than `x_min`: they are pushed out along their line, the rest kept.
+    #[test]
+    fn vergence_targets_stay_beyond_x_min() {
+        let config = MotionConfig::default();
+        let (mut pushed, mut targets) = (0, 0);
+        for seed in 0..3000 {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let s = Schedule::draw(
+                Motion::Vergence,
+                &config,
+                &mut rng,
+                [1.0, 0.0, 0.0],
+                [0.0; 3],
+                0.25,
+                2.0,
+                0.01,
+            );
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let free = Schedule::draw(
+                Motion::Vergence,
+                &config,
+                &mut rng,
+                [1.0, 0.0, 0.0],
+                [0.0; 3],
+                f64::NEG_INFINITY,
+                2.0,
+                0.01,
+            );
+            let (Schedule::Steps(a), Schedule::Steps(b)) = (&s, &free) else {
+                panic!()
+            };
+            assert_eq!(a.len(), b.len(), "the same draws");
+            for ((_, c), (_, f)) in a.iter().zip(b) {
+                targets += 1;
+                assert!(c[0] >= 0.25, "x {}", c[0]);
+                if f[0] >= 0.25 {
+                    assert_eq!(c, f);
+                } else {
+                    pushed += 1;
+                    let (d, df) = (DVec3::from(*c), DVec3::from(*f));
+                    assert!(d.normalize().angle_between(df.normalize()) < 1e-9);
+                    assert!(d.length() < 0.25 / 10f64.to_radians().cos() + 1e-9);
+                }
+            }
+        }
+        assert!(
+            pushed > 0 && pushed * 100 < targets,
+            "{pushed} of {targets}"
+        );
     }
 
     #[test]

@@ -681,6 +681,20 @@ fn setting_names_read_back_and_bad_ones_are_config_errors() {
     }
 }
 
+/// Every vergence reset draws targets inside the model's range: an
+/// off-midline target at the nearest depths used to fall short of its
+/// `ball_tx` minimum (seed 8034429048544257871 among them).
+#[test]
+fn vergence_resets_stay_in_the_models_target_range() {
+    use ocular_env::Motion;
+    let mut e = env(FixationConfig::moving(Motion::Vergence));
+    for seed in (0..3000).chain([8_034_429_048_544_257_871]) {
+        if let Err(err) = e.reset(Some(seed), None) {
+            panic!("seed {seed}: {err}");
+        }
+    }
+}
+
 /// The moving targets through the environment: the saccade target jumps
 /// on step boundaries and stays put between, a pursuit target moves every
 /// step, a vergence target changes depth; the task state carries the
