@@ -585,29 +585,22 @@ mod tests {
     fn vergence_targets_stay_beyond_x_min() {
         let config = MotionConfig::default();
         let (mut pushed, mut targets) = (0, 0);
+        let draw = |seed: u64, x_min: f64| {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let origin = [0.0; 3];
+            Schedule::draw(
+                Motion::Vergence,
+                &config,
+                &mut rng,
+                [1.0, 0.0, 0.0],
+                origin,
+                x_min,
+                2.0,
+                0.01,
+            )
+        };
         for seed in 0..3000 {
-            let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            let s = Schedule::draw(
-                Motion::Vergence,
-                &config,
-                &mut rng,
-                [1.0, 0.0, 0.0],
-                [0.0; 3],
-                0.25,
-                2.0,
-                0.01,
-            );
-            let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            let free = Schedule::draw(
-                Motion::Vergence,
-                &config,
-                &mut rng,
-                [1.0, 0.0, 0.0],
-                [0.0; 3],
-                f64::NEG_INFINITY,
-                2.0,
-                0.01,
-            );
+            let (s, free) = (draw(seed, 0.25), draw(seed, f64::NEG_INFINITY));
             let (Schedule::Steps(a), Schedule::Steps(b)) = (&s, &free) else {
                 panic!()
             };

@@ -281,11 +281,9 @@ impl NativePolicy {
         batch: usize,
     ) -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {
         let n = self.act_dim();
-        let d = self.forward_batch(obs, batch).to_vec();
-        let mut a = vec![0.0; batch * n];
-        let mut e = vec![0.0; batch * n];
-        let mut lp = vec![0.0; batch];
-        self.sample_into(&d, &mut a, &mut e, &mut lp);
+        let (mut a, mut e) = (vec![0.0; batch * n], vec![0.0; batch * n]);
+        let (mut lp, mut d) = (vec![0.0; batch], vec![0.0; batch * 2 * n]);
+        self.step_rows(obs, batch, &mut a, &mut e, &mut lp, &mut d);
         (a, e, lp, d)
     }
 }
